@@ -1,0 +1,260 @@
+"""Scenario loading at the edge: TOML files, the embedded default, and the shared CLI flags.
+
+:mod:`mission.config` parses text; this module reads files, resolves the paths a config names
+(``area.file``, ``users.file``) against the config's own folder, and applies the command-line
+flags of DESIGN.md over the config. Every bad value becomes a :class:`SweepSearchError` that
+names the flag (or the config key) and says how to fix it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+from dataclasses import replace
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mission.config import ScenarioConfig, check_proportions, config_from_toml
+from mission.errors import InvalidArea, InvalidConfig, InvalidFleet, InvalidInput
+
+if TYPE_CHECKING:
+    from mission.area import OperatingArea
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONFIG_NAME = "demo.toml"
+
+# config key -> the flag that overrides it, so an error found by validation names the flag.
+FLAG_OF_KEY = {
+    "radio.coverage_radius_m": "--coverage-radius",
+    "fleet.speed_m_s": "--speed",
+    "search.sample_period_s": "--sample-period",
+    "search.threshold_users": "--threshold",
+    "fleet.drones": "--drones",
+    "fleet.proportions": "--proportions",
+    "fleet.launch_deg": "--launch",
+}
+
+
+def default_config_text() -> str:
+    """The embedded default scenario (a copy of ``configs/demo.toml``)."""
+    return (resources.files("gcs") / "default_configs" / DEFAULT_CONFIG_NAME).read_text("utf-8")
+
+
+def default_scenario() -> ScenarioConfig:
+    """The embedded default scenario the ``demo`` command flies."""
+    return config_from_toml(default_config_text())
+
+
+def _resolve(path_text: str | None, folder: Path) -> str | None:
+    if path_text is None:
+        return None
+    path = Path(path_text).expanduser()
+    return str(path if path.is_absolute() else (folder / path).resolve())
+
+
+def load_scenario(path: str | Path | None) -> ScenarioConfig:
+    """Read a TOML scenario; ``None`` gives the seed's Table 2 defaults.
+
+    ``area.file`` and ``users.file`` are made absolute, relative to the config's folder.
+    """
+    if path is None:
+        return ScenarioConfig()
+    file = Path(path).expanduser()
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise InvalidConfig("--config", f"{file} does not exist",
+                            "give the path of a .toml") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidConfig("--config", f"cannot read {file} ({exc})", "give a readable UTF-8 .toml"
+                            ) from exc
+    try:
+        config = config_from_toml(text)
+    except InvalidConfig as exc:
+        raise InvalidConfig(f"{file.name}: {exc.field}", exc.problem, exc.fix) from exc
+    folder = file.resolve().parent
+    area = replace(config.area, file=_resolve(config.area.file, folder))
+    users = replace(config.users, file=_resolve(config.users.file, folder))
+    return replace(config, area=area, users=users)
+
+
+def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> None:
+    """The flags DESIGN.md lists; each overrides its config key wherever it applies.
+
+    Values are kept as text here and checked by :func:`scenario_from_args`, so a bad value
+    gives one error line naming the flag and the fix.
+    """
+    parser.add_argument("--config", metavar="C.toml",
+                        help="scenario TOML (default: the seed's Table 2 values)")
+    parser.add_argument("--coverage-radius", metavar="M", dest="coverage_radius",
+                        help="coverage radius R_d of one drone, metres")
+    parser.add_argument("--speed", metavar="M_S", help="cruise ground speed, m/s")
+    parser.add_argument("--sample-period", metavar="S", dest="sample_period",
+                        help="user-count sample period T_s, seconds")
+    parser.add_argument("--threshold", metavar="USERS",
+                        help="encounter threshold eps_th, users between two samples")
+    if fleet:
+        parser.add_argument("--drones", metavar="N", help="number of drones")
+        parser.add_argument("--proportions", metavar="P1,P2,..",
+                            help="share of the area per drone, summing to 1 (default: equal)")
+        parser.add_argument("--launch", metavar="LAT,LON",
+                            help="launch point in degrees; write --launch=-33.91,151.23 when "
+                                 "the latitude is negative")
+
+
+def parse_float(text: str, field: str, *, unit: str, positive: bool = True) -> float:
+    """A finite number from a flag; ``positive`` also refuses 0 and negatives."""
+    try:
+        value = float(text)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(field, f"{text!r} is not a number", f"give a number in {unit}") from exc
+    if not math.isfinite(value):
+        raise InvalidInput(field, f"{text!r} is not finite", f"give a number in {unit}")
+    if positive and value <= 0:
+        raise InvalidInput(field, f"must be > 0, got {text}", f"give a positive number in {unit}")
+    if not positive and value < 0:
+        raise InvalidInput(field, f"must be >= 0, got {text}", f"give a number >= 0 in {unit}")
+    return value
+
+
+def parse_drones(text: str, field: str = "--drones") -> int:
+    try:
+        value = int(text)
+    except (TypeError, ValueError) as exc:
+        raise InvalidFleet(field, f"{text!r} is not a whole number", "give a drone count >= 1"
+                           ) from exc
+    if value < 1:
+        raise InvalidFleet(field, f"must be at least 1, got {value}", "give a drone count >= 1")
+    return value
+
+
+def parse_proportions(text: str, field: str = "--proportions") -> tuple[float, ...]:
+    """``0.5,0.3,0.2`` -> (0.5, 0.3, 0.2); the count and sum are checked against the fleet."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError as exc:
+        raise InvalidFleet(field, f"{text!r} is not a list of numbers",
+                           "write the shares as P1,P2,.. e.g. 0.5,0.3,0.2") from exc
+    return values
+
+
+def parse_latlon(text: str, field: str) -> tuple[float, float]:
+    """``LAT,LON`` in degrees -> (lat, lon); south and west are negative.
+
+    A value whose latitude is outside [-90, 90] while its longitude would fit there is
+    reported as swapped.
+    """
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) != 2:
+        raise InvalidInput(field, f"{text!r} is not LAT,LON",
+                           f"write {field}=LAT,LON in degrees, e.g. {field}=-33.91,151.23")
+    try:
+        lat, lon = float(parts[0]), float(parts[1])
+    except ValueError as exc:
+        raise InvalidInput(field, f"{text!r} is not two numbers",
+                           f"write {field}=LAT,LON in degrees, e.g. {field}=-33.91,151.23"
+                           ) from exc
+    if not (math.isfinite(lat) and math.isfinite(lon)):
+        raise InvalidInput(field, f"{text!r} is not finite", "give LAT,LON in degrees")
+    if not -90.0 <= lat <= 90.0:
+        if -90.0 <= lon <= 90.0 and -180.0 <= lat <= 180.0:
+            raise InvalidInput(field, f"latitude {lat:g} is out of range (lat and lon swapped?)",
+                               "write LAT first, then LON")
+        raise InvalidInput(field, f"latitude {lat:g} is out of range",
+                           "give a latitude in [-90, 90]")
+    if not -180.0 <= lon <= 180.0:
+        raise InvalidInput(field, f"longitude {lon:g} is out of range",
+                           "give a longitude in [-180, 180]")
+    return lat, lon
+
+
+def _flag(args: argparse.Namespace, name: str) -> Any:
+    return getattr(args, name, None)
+
+
+def scenario_from_args(args: argparse.Namespace) -> ScenarioConfig:
+    """The ``--config`` scenario (or Table 2) with the common flags applied over it."""
+    config = load_scenario(_flag(args, "config"))
+    fleet: dict[str, Any] = {}
+    radio: dict[str, Any] = {}
+    search: dict[str, Any] = {}
+    if _flag(args, "coverage_radius") is not None:
+        radio["coverage_radius_m"] = parse_float(args.coverage_radius, "--coverage-radius",
+                                                 unit="metres")
+    if _flag(args, "speed") is not None:
+        fleet["speed_m_s"] = parse_float(args.speed, "--speed", unit="m/s")
+    if _flag(args, "sample_period") is not None:
+        search["sample_period_s"] = parse_float(args.sample_period, "--sample-period",
+                                                unit="seconds")
+    if _flag(args, "threshold") is not None:
+        search["threshold_users"] = parse_float(args.threshold, "--threshold", unit="users",
+                                                positive=False)
+    drones = config.fleet.drones
+    if _flag(args, "drones") is not None:
+        drones = parse_drones(args.drones)
+        fleet["drones"] = drones
+    if _flag(args, "proportions") is not None:
+        proportions = parse_proportions(args.proportions)
+        try:
+            check_proportions(proportions, drones, key="--proportions")
+        except InvalidConfig as exc:
+            raise InvalidFleet(exc.field, exc.problem, exc.fix) from exc
+        fleet["proportions"] = proportions
+    elif "drones" in fleet and config.fleet.proportions is not None and len(
+            config.fleet.proportions) != drones:
+        log.info("--drones %d: the config's %d proportions do not apply, using equal shares",
+                 drones, len(config.fleet.proportions))
+        fleet["proportions"] = None
+    if _flag(args, "launch") is not None:
+        fleet["launch_deg"] = parse_latlon(args.launch, "--launch")
+    try:
+        return config.with_overrides(fleet=fleet, radio=radio, search=search)
+    except InvalidConfig as exc:
+        flag = FLAG_OF_KEY.get(exc.field)
+        if flag is None:
+            raise
+        raise InvalidConfig(flag, exc.problem, exc.fix) from exc
+
+
+def read_geojson(path: str | Path, field: str = "--area") -> Any:
+    """Parsed JSON of an area file; a missing file or bad JSON names the file."""
+    file = Path(path).expanduser()
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise InvalidArea(field, f"{file} does not exist", "give the path of a GeoJSON file"
+                          ) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidArea(field, f"cannot read {file} ({exc})", "give a readable GeoJSON file"
+                          ) from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidArea(field, f"{file} is not valid JSON (line {exc.lineno}: {exc.msg})",
+                          "give a GeoJSON Polygon or a FeatureCollection with one") from exc
+
+
+def load_area(args: argparse.Namespace | None, config: ScenarioConfig) -> OperatingArea:
+    """The operating area: ``--area A.geojson`` when given, else the config's ``[area]``.
+
+    ``--convex-hull`` (or ``area.allow_convex_hull``) replaces a non-convex polygon by its
+    convex hull instead of refusing it.
+    """
+    from mission.area import area_from_config, area_from_geojson
+
+    allow_hull = bool(_flag(args, "convex_hull")) or config.area.allow_convex_hull
+    area_path = _flag(args, "area")
+    if area_path is None and config.area.file is not None:
+        area_path, field = config.area.file, "area.file"
+    else:
+        field = "--area"
+    if area_path is not None:
+        data = read_geojson(area_path, field)
+        return area_from_geojson(data, allow_convex_hull=allow_hull)
+    area_config = replace(config.area, allow_convex_hull=allow_hull)
+    return area_from_config(area_config)
