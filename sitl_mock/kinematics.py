@@ -1,0 +1,228 @@
+"""Multicopter point-mass kinematics shared by the fast simulator and the MAVLink mock.
+
+A vehicle is a point with a horizontal velocity limited in magnitude (``speed_m_s``) and in rate
+of change (``accel_m_s2``), and a vertical velocity limited by ``climb_m_s`` / ``descent_m_s``.
+Position targets are approached on a braking curve, so the vehicle stops at the target without
+overshoot (what a GUIDED position target or an AUTO waypoint does on a real autopilot).
+
+Pure Python floats (``math``), no numpy: one step costs a few microseconds, and the simulator's
+cruise fast path (:func:`advance_to_position`) takes whole sample periods at once when the motion
+is exactly uniform.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+_EPS_M = 1e-9
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class KinematicLimits:
+    speed_m_s: float  # horizontal ground speed limit
+    accel_m_s2: float  # horizontal acceleration limit
+    climb_m_s: float = 3.0
+    descent_m_s: float = 2.0
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class KinematicState:
+    """Position in the area's local frame (x east, y north, altitude up) and velocity."""
+
+    x_m: float
+    y_m: float
+    alt_m: float = 0.0
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+    vz_m_s: float = 0.0
+
+    @property
+    def position_m(self) -> tuple[float, float]:
+        return (self.x_m, self.y_m)
+
+    @property
+    def velocity_m_s(self) -> tuple[float, float]:
+        return (self.vx_m_s, self.vy_m_s)
+
+    @property
+    def ground_speed_m_s(self) -> float:
+        return math.hypot(self.vx_m_s, self.vy_m_s)
+
+
+def braking_speed_m_s(distance_m: float, accel_m_s2: float, dt_s: float) -> float:
+    """Highest speed from which a vehicle decelerating ``accel`` per step of ``dt`` stops in time.
+
+    Solves v^2 / (2a) + v dt / 2 = d (the discrete braking distance), so that integrating with
+    step ``dt`` never carries the vehicle past the target.
+    """
+    if distance_m <= 0.0:
+        return 0.0
+    half = 0.5 * accel_m_s2 * dt_s
+    return -half + math.sqrt(half * half + 2.0 * accel_m_s2 * distance_m)
+
+
+def _vertical(alt_m: float, vz_m_s: float, target_alt_m: float | None, dt_s: float,
+              limits: KinematicLimits) -> tuple[float, float]:
+    if target_alt_m is None:
+        return alt_m, 0.0
+    dz = target_alt_m - alt_m
+    if abs(dz) <= _EPS_M:
+        return target_alt_m, 0.0
+    vmax = limits.climb_m_s if dz > 0 else limits.descent_m_s
+    want = min(vmax, braking_speed_m_s(abs(dz), limits.accel_m_s2, dt_s), abs(dz) / dt_s)
+    want = math.copysign(want, dz)
+    dv = want - vz_m_s
+    lim = limits.accel_m_s2 * dt_s
+    if dv > lim:
+        dv = lim
+    elif dv < -lim:
+        dv = -lim
+    vz = vz_m_s + dv
+    new_alt = alt_m + vz * dt_s
+    if (target_alt_m - new_alt) * dz <= 0.0:  # reached or passed: stop on the target
+        return target_alt_m, 0.0
+    return new_alt, vz
+
+
+def step_to_position(
+    state: KinematicState,
+    target_xy_m: tuple[float, float],
+    target_alt_m: float | None,
+    dt_s: float,
+    limits: KinematicLimits,
+    speed_m_s: float | None = None,
+) -> KinematicState:
+    """One step of ``dt_s`` toward a position target, stopping on it without overshoot.
+
+    The wanted velocity points at the target with magnitude min(cruise, braking speed); the
+    velocity moves toward it by at most ``accel * dt`` and never exceeds the speed limit.
+    ``speed_m_s`` is the commanded cruise speed (clipped to the limit); ``target_alt_m`` None
+    keeps the altitude.
+    """
+    cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
+    ex = target_xy_m[0] - state.x_m
+    ey = target_xy_m[1] - state.y_m
+    dist = math.hypot(ex, ey)
+    alt, vz = _vertical(state.alt_m, state.vz_m_s, target_alt_m, dt_s, limits)
+    if dist <= _EPS_M:
+        # On the target: brake to a stop in place (the braking curve makes this rare).
+        return KinematicState(x_m=target_xy_m[0], y_m=target_xy_m[1], alt_m=alt,
+                              vx_m_s=0.0, vy_m_s=0.0, vz_m_s=vz)
+    want = min(cruise, braking_speed_m_s(dist, limits.accel_m_s2, dt_s), dist / dt_s)
+    wx = ex / dist * want
+    wy = ey / dist * want
+    dvx = wx - state.vx_m_s
+    dvy = wy - state.vy_m_s
+    dv = math.hypot(dvx, dvy)
+    lim = limits.accel_m_s2 * dt_s
+    if dv > lim:
+        dvx *= lim / dv
+        dvy *= lim / dv
+    vx = state.vx_m_s + dvx
+    vy = state.vy_m_s + dvy
+    sp = math.hypot(vx, vy)
+    if sp > limits.speed_m_s:
+        vx *= limits.speed_m_s / sp
+        vy *= limits.speed_m_s / sp
+    nx = state.x_m + vx * dt_s
+    ny = state.y_m + vy * dt_s
+    # Past the target (projection beyond it) or within a rounding error: stop on it.
+    if (target_xy_m[0] - nx) * ex + (target_xy_m[1] - ny) * ey <= 0.0 and math.hypot(
+        target_xy_m[0] - nx, target_xy_m[1] - ny
+    ) <= max(sp * dt_s, 1e-6):
+        return KinematicState(x_m=target_xy_m[0], y_m=target_xy_m[1], alt_m=alt,
+                              vx_m_s=0.0, vy_m_s=0.0, vz_m_s=vz)
+    return KinematicState(x_m=nx, y_m=ny, alt_m=alt, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz)
+
+
+def advance_to_position(
+    state: KinematicState,
+    target_xy_m: tuple[float, float],
+    target_alt_m: float | None,
+    duration_s: float,
+    dt_s: float,
+    limits: KinematicLimits,
+    speed_m_s: float | None = None,
+) -> KinematicState:
+    """:func:`step_to_position` repeated over ``duration_s`` in steps of ``dt_s``.
+
+    Cruise fast path: when the vehicle already flies straight at the target at the cruise speed,
+    at the wanted altitude, and stays outside braking distance for the whole duration, fine steps
+    would each add exactly ``v * dt``; the motion is then taken in one step. The result is the
+    same as the fine integration (to rounding), at a fraction of the cost.
+    """
+    cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
+    ex = target_xy_m[0] - state.x_m
+    ey = target_xy_m[1] - state.y_m
+    dist = math.hypot(ex, ey)
+    if dist > _EPS_M and (target_alt_m is None or abs(target_alt_m - state.alt_m) <= _EPS_M):
+        ux = ex / dist
+        uy = ey / dist
+        travel = cruise * duration_s
+        if (
+            abs(state.vx_m_s - ux * cruise) < 1e-9
+            and abs(state.vy_m_s - uy * cruise) < 1e-9
+            and braking_speed_m_s(dist - travel - cruise * dt_s, limits.accel_m_s2, dt_s)
+            >= cruise
+        ):
+            return KinematicState(
+                x_m=state.x_m + ux * travel, y_m=state.y_m + uy * travel,
+                alt_m=state.alt_m if target_alt_m is None else target_alt_m,
+                vx_m_s=ux * cruise, vy_m_s=uy * cruise, vz_m_s=0.0,
+            )
+    steps = max(1, round(duration_s / dt_s))
+    h = duration_s / steps
+    for _ in range(steps):
+        state = step_to_position(state, target_xy_m, target_alt_m, h, limits, speed_m_s)
+    return state
+
+
+def step_velocity(
+    state: KinematicState,
+    v_cmd_xy: tuple[float, float],
+    dt_s: float,
+    limits: KinematicLimits,
+    vz_cmd_m_s: float = 0.0,
+) -> KinematicState:
+    """One step of ``dt_s`` toward a commanded velocity (GUIDED velocity target).
+
+    The horizontal velocity changes by at most ``accel * dt`` and is clipped to the speed limit;
+    the vertical velocity command is clipped to the climb / descent limits.
+    """
+    cx, cy = v_cmd_xy
+    sp = math.hypot(cx, cy)
+    if sp > limits.speed_m_s:
+        cx *= limits.speed_m_s / sp
+        cy *= limits.speed_m_s / sp
+    dvx = cx - state.vx_m_s
+    dvy = cy - state.vy_m_s
+    dv = math.hypot(dvx, dvy)
+    lim = limits.accel_m_s2 * dt_s
+    if dv > lim:
+        dvx *= lim / dv
+        dvy *= lim / dv
+    vx = state.vx_m_s + dvx
+    vy = state.vy_m_s + dvy
+    vz_want = min(max(vz_cmd_m_s, -limits.descent_m_s), limits.climb_m_s)
+    dvz = min(max(vz_want - state.vz_m_s, -lim), lim)
+    vz = state.vz_m_s + dvz
+    return KinematicState(x_m=state.x_m + vx * dt_s, y_m=state.y_m + vy * dt_s,
+                          alt_m=state.alt_m + vz * dt_s, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz)
+
+
+def arrived(
+    state: KinematicState,
+    target: tuple[float, float] | tuple[float, float, float],
+    acceptance_m: float,
+) -> bool:
+    """True when the vehicle is within ``acceptance_m`` of the target.
+
+    A 2-tuple target is checked horizontally; a 3-tuple ``(x, y, alt)`` in 3-D.
+    """
+    dx = target[0] - state.x_m
+    dy = target[1] - state.y_m
+    if len(target) == 3:
+        dz = target[2] - state.alt_m  # type: ignore[misc]
+        return dx * dx + dy * dy + dz * dz <= acceptance_m * acceptance_m
+    return dx * dx + dy * dy <= acceptance_m * acceptance_m
