@@ -1,0 +1,141 @@
+"""gcs.config_io: config files, the embedded default, and flags applied over a config."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pytest
+
+from gcs.config_io import (
+    add_common_flags,
+    default_config_text,
+    default_scenario,
+    load_scenario,
+    parse_latlon,
+    read_geojson,
+    scenario_from_args,
+)
+from mission.config import ScenarioConfig
+from mission.errors import InvalidArea, InvalidConfig, SweepSearchError
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_common_flags(parser)
+    return parser.parse_args(list(argv))
+
+
+def test_embedded_default_is_an_exact_copy_of_configs_demo() -> None:
+    assert default_config_text() == (ROOT / "configs" / "demo.toml").read_text(encoding="utf-8")
+    assert default_scenario().name == "demo"
+
+
+def test_no_config_gives_table_2() -> None:
+    assert load_scenario(None) == ScenarioConfig()
+    assert scenario_from_args(_args()) == ScenarioConfig()
+
+
+def test_files_named_in_a_config_resolve_against_its_folder(tmp_path: Path) -> None:
+    sub = tmp_path / "field"
+    sub.mkdir()
+    (sub / "c.toml").write_text('[area]\nfile = "areas/a.geojson"\n[users]\nfile = "u.csv"\n')
+    c = load_scenario(sub / "c.toml")
+    assert c.area.file == str(sub / "areas" / "a.geojson")
+    assert c.users.file == str(sub / "u.csv")
+
+
+def test_missing_or_bad_config_names_the_flag_or_key(tmp_path: Path) -> None:
+    with pytest.raises(InvalidConfig) as err:
+        load_scenario(tmp_path / "nope.toml")
+    assert err.value.field == "--config"
+    (tmp_path / "bad.toml").write_text("[fleet]\ndrones = -2\n")
+    with pytest.raises(InvalidConfig) as err:
+        load_scenario(tmp_path / "bad.toml")
+    assert "fleet.drones" in err.value.field and "bad.toml" in err.value.field
+
+
+def test_flags_override_the_config() -> None:
+    args = _args("--config", str(ROOT / "configs" / "demo.toml"), "--coverage-radius", "300",
+                 "--speed", "8.5", "--sample-period", "0.25", "--threshold", "20",
+                 "--drones", "2", "--proportions", "0.6,0.4", "--launch=-33.91,151.23")
+    c = scenario_from_args(args)
+    assert c.name == "demo"
+    assert c.radio.coverage_radius_m == 300.0
+    assert c.fleet.speed_m_s == 8.5
+    assert c.search.sample_period_s == 0.25
+    assert c.search.threshold_users == 20.0
+    assert c.fleet.drones == 2
+    assert c.fleet.proportions == (0.6, 0.4)
+    assert c.fleet.launch_deg == (-33.91, 151.23)
+
+
+def test_drones_flag_drops_config_proportions_of_another_count() -> None:
+    args = _args("--config", str(ROOT / "configs" / "field-template.toml"), "--drones", "4")
+    c = scenario_from_args(args)
+    assert c.fleet.drones == 4 and c.fleet.proportions is None
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--drones", "0"], "--drones"),
+        (["--drones", "-3"], "--drones"),
+        (["--drones", "two"], "--drones"),
+        (["--drones", "3", "--proportions", "0.5,0.5"], "--proportions"),
+        (["--drones", "2", "--proportions", "1.2,-0.2"], "--proportions"),
+        (["--drones", "2", "--proportions", "0.5,0.4"], "--proportions"),
+        (["--drones", "2", "--proportions", "a,b"], "--proportions"),
+        (["--coverage-radius", "0"], "--coverage-radius"),
+        (["--coverage-radius", "-5"], "--coverage-radius"),
+        (["--coverage-radius", "nan"], "--coverage-radius"),
+        (["--speed", "0"], "--speed"),
+        (["--sample-period", "x"], "--sample-period"),
+        (["--threshold", "-1"], "--threshold"),
+        (["--launch=151.23,-33.91"], "--launch"),
+        (["--launch=-33.91"], "--launch"),
+        (["--launch=-95,10"], "--launch"),
+        (["--launch=10,200"], "--launch"),
+    ],
+)
+def test_bad_flags_name_the_flag_and_the_fix(argv: list[str], flag: str) -> None:
+    with pytest.raises(SweepSearchError) as err:
+        scenario_from_args(_args(*argv))
+    assert err.value.field == flag
+    assert err.value.fix
+
+
+def test_threshold_zero_is_allowed() -> None:
+    assert scenario_from_args(_args("--threshold", "0")).search.threshold_users == 0.0
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("-33.91,151.23", (-33.91, 151.23)),
+        (" 40.7 , -74.0 ", (40.7, -74.0)),
+        ("-90,-180", (-90.0, -180.0)),
+        ("90,180", (90.0, 180.0)),
+    ],
+)
+def test_parse_latlon_accepts_signed_degrees(text: str, expected: tuple[float, float]) -> None:
+    assert parse_latlon(text, "--launch") == expected
+
+
+def test_parse_latlon_reports_a_swap() -> None:
+    with pytest.raises(SweepSearchError) as err:
+        parse_latlon("151.23,-33.91", "--launch")
+    assert err.value.field == "--launch" and "swapped" in err.value.problem
+
+
+def test_read_geojson_names_the_file_on_bad_json(tmp_path: Path) -> None:
+    bad = tmp_path / "area.geojson"
+    bad.write_text('{"type": "Polygon", "coordinates": [[[0, 0], [1, 0]]')
+    with pytest.raises(InvalidArea) as err:
+        read_geojson(bad)
+    assert err.value.field == "--area" and "area.geojson" in err.value.problem
+    with pytest.raises(InvalidArea) as err:
+        read_geojson(tmp_path / "missing.geojson")
+    assert "missing.geojson" in err.value.problem
