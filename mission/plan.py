@@ -1,16 +1,28 @@
 """A fleet's plan: every drone's sub-area, zigzag and route, in the local frame and in degrees.
 
 :func:`plan_fleet` is the pipeline of seed section 3.1: decompose the area by the given
-proportions along the minimum-width direction, lay a zigzag in each sub-area, and route each
-drone from its launch point to the start of its zigzag.
+proportions along the minimum-width direction (eq. 10, Table 1), lay a zigzag in each sub-area
+(Fig. 4), and route each drone from its launch point to the start of its zigzag.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from mission.area import OperatingArea
-from mission.decomposition import SubArea
+from mission.config import check_proportions
+from mission.decomposition import SubArea, decompose, optimal_sweep_direction
+from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
+from mission.zigzag import lane_groups, path_length_m, zigzag
+
+# Time a multirotor loses at a waypoint where it stops and turns: it brakes and accelerates
+# again, losing v / a against cruising (10 m/s at 2.5 m/s^2 in Table 2 / FleetConfig).
+DEFAULT_TURN_TIME_S = 4.0
+_TURN_EPS_RAD = 1e-6
+
+Point = tuple[float, float]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -18,12 +30,14 @@ class DronePlan:
     drone: int  # 0-based drone index
     sub_area: SubArea
     launch_m: tuple[float, float]  # launch point in the area's local frame
-    route_m: tuple[tuple[float, float], ...]  # launch -> first zigzag point (excl. launch)
+    # Waypoints between the launch and the zigzag's first point, excluding both; the transit
+    # inside a convex area is a straight line, so plan_fleet leaves this empty.
+    route_m: tuple[tuple[float, float], ...]
     zigzag_m: tuple[tuple[float, float], ...]  # the sweep path, lane ends in order
     lanes: int
     path_length_m: float  # launch -> end of zigzag
-    turns: int
-    estimated_time_s: float  # path_length / speed plus a per-turn allowance
+    turns: int  # waypoints where the heading changes (launch and last point excluded)
+    estimated_time_s: float  # path_length / speed plus turn_time_s per turn
 
     @property
     def path_m(self) -> tuple[tuple[float, float], ...]:
@@ -42,7 +56,116 @@ class FleetPlan:
     altitude_m: float
     speed_m_s: float
 
+    @property
+    def sweep_direction_rad(self) -> float:
+        """Lane direction in the local frame (math angle from east, [0, pi))."""
+        return self.drones[0].sub_area.direction.direction_rad
+
     def path_deg(self, drone: int) -> list[tuple[float, float]]:
         """(lat, lon) of every waypoint of one drone's path."""
         frame = self.area.frame
         return [frame.point_to_geodetic(x, y) for x, y in self.drones[drone].path_m]
+
+
+def count_turns(path: Sequence[Point]) -> int:
+    """Interior vertices of a polyline where the heading changes."""
+    turns = 0
+    for a, b, c in zip(path, path[1:], path[2:], strict=False):
+        h1 = math.atan2(b[1] - a[1], b[0] - a[0])
+        h2 = math.atan2(c[1] - b[1], c[0] - b[0])
+        if abs(math.remainder(h2 - h1, 2 * math.pi)) > _TURN_EPS_RAD:
+            turns += 1
+    return turns
+
+
+def default_launch_m(area: OperatingArea) -> Point:
+    """The area's vertex nearest to the south-west corner of its bounding box."""
+    minx, miny, _, _ = area.polygon_m.bounds
+    coords = list(area.polygon_m.exterior.coords)[:-1]
+    x, y = min(coords, key=lambda p: math.hypot(p[0] - minx, p[1] - miny))
+    return float(x), float(y)
+
+
+def _positive(field: str, value: float) -> None:
+    if not math.isfinite(value) or value <= 0:
+        raise InvalidConfig(field, f"must be a positive number, got {value!r}", "give a value > 0")
+
+
+def plan_fleet(
+    area: OperatingArea,
+    *,
+    drones: int,
+    proportions: Sequence[float] | None = None,
+    launch_deg: tuple[float, float] | None = None,
+    coverage_radius_m: float,
+    lane_spacing_m: float | None = None,
+    altitude_m: float,
+    speed_m_s: float,
+    turn_time_s: float = DEFAULT_TURN_TIME_S,
+    drones_field: str = "fleet.drones",
+    proportions_field: str = "fleet.proportions",
+) -> FleetPlan:
+    """Decompose, zigzag and route: the whole of seed section 3.1 for ``drones`` drones.
+
+    ``proportions`` default to equal shares; ``launch_deg`` (lat, lon) defaults to
+    :func:`default_launch_m`. Lanes are ``lane_spacing_m`` (default 2 R_d) apart, the outer ones
+    R_d inside each sub-area. Drone K sweeps sub-area K, starting at the zigzag corner nearest
+    its launch point. ``drones_field`` / ``proportions_field`` name the inputs in errors.
+    """
+    if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
+        raise InvalidFleet(drones_field, f"must be at least 1, got {drones!r}", "give >= 1 drone")
+    if proportions is None:
+        props = tuple(1.0 / drones for _ in range(drones))
+    else:
+        props = tuple(proportions)
+        try:
+            check_proportions(props, drones, key=proportions_field)
+        except InvalidConfig as exc:
+            raise InvalidFleet(exc.field, exc.problem, exc.fix) from exc
+    _positive("radio.coverage_radius_m", coverage_radius_m)
+    _positive("fleet.altitude_m", altitude_m)
+    _positive("fleet.speed_m_s", speed_m_s)
+    if not math.isfinite(turn_time_s) or turn_time_s < 0:
+        raise InvalidConfig("turn_time_s", f"must be >= 0, got {turn_time_s!r}", "give >= 0")
+    spacing = 2.0 * coverage_radius_m if lane_spacing_m is None else lane_spacing_m
+    _positive("search.lane_spacing_m", spacing)
+    if spacing > 2.0 * coverage_radius_m * (1 + 1e-9):
+        raise InvalidConfig(
+            "search.lane_spacing_m",
+            f"{spacing:g} m leaves gaps between coverage disks of radius {coverage_radius_m:g} m",
+            "give at most 2 * coverage radius, or leave it unset",
+        )
+    disk_m2 = math.pi * coverage_radius_m**2
+    if area.area_m2 < disk_m2:
+        raise InvalidArea(
+            "area",
+            f"{area.area_m2:.0f} m^2 is smaller than one coverage disk "
+            f"(pi * {coverage_radius_m:g}^2 = {disk_m2:.0f} m^2)",
+            "hover one drone over it, or give a larger area or a smaller coverage radius",
+        )
+    if launch_deg is None:
+        launch = default_launch_m(area)
+    else:
+        launch = area.frame.point_to_local(float(launch_deg[0]), float(launch_deg[1]))
+    direction = optimal_sweep_direction(area.polygon_m)
+    subs = decompose(area.polygon_m, props, direction=direction)
+    plans: list[DronePlan] = []
+    for k, sub in enumerate(subs):
+        zz = zigzag(sub.polygon_m, direction.direction_rad, spacing, coverage_radius_m,
+                    start_near_m=launch)
+        route: tuple[Point, ...] = ()
+        full = (launch, *route, *zz)
+        length = path_length_m(full)
+        turns = count_turns(full)
+        n_lanes = len(lane_groups(zz, direction.direction_rad))
+        plans.append(DronePlan(
+            drone=k, sub_area=sub, launch_m=launch, route_m=route, zigzag_m=zz, lanes=n_lanes,
+            path_length_m=length, turns=turns,
+            estimated_time_s=length / speed_m_s + turns * turn_time_s,
+        ))
+    return FleetPlan(
+        area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,
+        min_width_m=direction.min_width_m, lane_spacing_m=spacing,
+        coverage_radius_m=coverage_radius_m, altitude_m=altitude_m, speed_m_s=speed_m_s,
+    )
+

@@ -1,0 +1,300 @@
+"""The operating area: a convex polygon in WGS84, held in its own local metric frame.
+
+Seed section 3.1 starts from "a convex polygon P with an area of A_P". This module turns what a
+user gives (GeoJSON, a list of (lat, lon) vertices, or a rectangle) into an
+:class:`OperatingArea`, checking one rule per function. Each rule raises :class:`InvalidArea`
+naming the field and saying how to fix it; nothing is signalled with ``None``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import LinearRing, MultiPoint, Polygon, box
+from shapely.geometry.polygon import orient
+
+from mission.config import AreaConfig
+from mission.errors import InvalidArea
+from mission.frame import LocalFrame
+
+MIN_VERTICES = 3
+MIN_AREA_M2 = 1.0  # a polygon whose convex hull is smaller than this has zero area
+# A vertex may lie this far inside the convex hull, as a fraction of the hull's bounding-box
+# diagonal, and still count as convex: straight edges in degrees are slightly curved in metres
+# (a vertex on a 10 km edge along a parallel at 60 deg lies ~3 m inside the hull).
+CONVEX_DEPTH_FRACTION = 1e-3
+# Where the seed's Table 2 square goes when a config gives no area at all (the configs/ scenarios).
+DEFAULT_CENTRE_DEG = (-33.75, 150.70)
+
+_SWAP_HINT = "GeoJSON order is [lon, lat]"
+
+
+@dataclass(frozen=True, kw_only=True)
+class OperatingArea:
+    """A convex operating area: its frame, its polygon in that frame and its vertices in degrees.
+
+    ``polygon_m`` is counter-clockwise, in metres east/north of the frame's origin;
+    ``vertices_deg`` are the same vertices as (lat, lon), in the same order, not closed.
+    """
+
+    frame: LocalFrame
+    polygon_m: Polygon
+    vertices_deg: tuple[tuple[float, float], ...]
+
+    @property
+    def area_m2(self) -> float:
+        """A_P of seed eq. 8-9."""
+        return float(self.polygon_m.area)
+
+
+# --- the rules: one function each -------------------------------------------------------------
+
+
+def check_vertex_count(vertices_deg: Sequence[tuple[float, float]], *, field: str) -> None:
+    """At least three distinct vertices."""
+    distinct = {(float(a), float(b)) for a, b in vertices_deg}
+    if len(distinct) < MIN_VERTICES:
+        raise InvalidArea(
+            field,
+            f"has {len(distinct)} distinct vertices, a polygon needs at least {MIN_VERTICES}",
+            "give at least three different corners",
+        )
+
+
+def check_finite(vertices_deg: Sequence[tuple[float, float]], *, field: str) -> None:
+    """Every coordinate is a finite number."""
+    for i, (lat, lon) in enumerate(vertices_deg):
+        if not (math.isfinite(lat) and math.isfinite(lon)):
+            raise InvalidArea(
+                field, f"vertex {i} ({lat}, {lon}) is not a finite number",
+                "give numbers in degrees",
+            )
+
+
+def check_not_swapped(vertices_deg: Sequence[tuple[float, float]], *, field: str) -> None:
+    """Latitudes beyond +-90 while every longitude would be a valid latitude: swapped order."""
+    lats = [abs(lat) for lat, _ in vertices_deg]
+    lons = [abs(lon) for _, lon in vertices_deg]
+    if max(lats) > 90.0 and max(lons) <= 90.0:
+        raise InvalidArea(
+            field,
+            f"latitude {max(lats):g} is beyond 90 degrees; latitude and longitude look swapped",
+            f"{_SWAP_HINT}; vertices_deg and --launch are (lat, lon)",
+        )
+
+
+def check_range(vertices_deg: Sequence[tuple[float, float]], *, field: str) -> None:
+    """Latitude in [-90, 90], longitude in [-180, 180]."""
+    for i, (lat, lon) in enumerate(vertices_deg):
+        if not -90.0 <= lat <= 90.0 or not -180.0 <= lon <= 180.0:
+            raise InvalidArea(
+                field,
+                f"vertex {i} (lat {lat:g}, lon {lon:g}) is out of range",
+                f"latitude in [-90, 90], longitude in [-180, 180] ({_SWAP_HINT})",
+            )
+
+
+def check_nonzero_area(xy_m: np.ndarray, *, field: str) -> None:
+    """The vertices span more than :data:`MIN_AREA_M2` (not all on one line or point)."""
+    hull_area = MultiPoint([tuple(p) for p in xy_m]).convex_hull.area
+    if hull_area <= MIN_AREA_M2:
+        raise InvalidArea(
+            field,
+            f"encloses {hull_area:.3g} m^2, effectively zero area (vertices on one line?)",
+            "give corners that enclose the area",
+        )
+
+
+def check_simple(xy_m: np.ndarray, *, field: str) -> None:
+    """The boundary does not cross or touch itself."""
+    if not LinearRing([tuple(p) for p in xy_m]).is_simple:
+        raise InvalidArea(
+            field,
+            "the boundary crosses itself (self-intersecting polygon)",
+            "list the corners in order around the area, clockwise or counter-clockwise",
+        )
+
+
+def check_no_holes(rings: Sequence[Any], *, field: str) -> None:
+    """A GeoJSON polygon with one ring only: the area must not have holes."""
+    if len(rings) > 1:
+        raise InvalidArea(
+            field,
+            f"the polygon has {len(rings) - 1} hole(s); a sweep area must be one solid polygon",
+            "remove the inner rings (holes) from the polygon",
+        )
+
+
+def convex_depth_m(xy_m: np.ndarray) -> float:
+    """How far the deepest vertex lies inside the convex hull of all vertices, in metres."""
+    hull = MultiPoint([tuple(p) for p in xy_m]).convex_hull
+    depths = shapely.distance(shapely.points(xy_m), hull.exterior)
+    return float(np.max(depths))
+
+
+def check_convex(xy_m: np.ndarray, *, allow_convex_hull: bool, field: str) -> None:
+    """Convex within :data:`CONVEX_DEPTH_FRACTION`, unless the caller accepts the hull."""
+    if allow_convex_hull:
+        return
+    minx, miny = xy_m.min(axis=0)
+    maxx, maxy = xy_m.max(axis=0)
+    limit_m = CONVEX_DEPTH_FRACTION * math.hypot(maxx - minx, maxy - miny)
+    depth_m = convex_depth_m(xy_m)
+    if depth_m > limit_m:
+        raise InvalidArea(
+            field,
+            f"is not convex (a vertex lies {depth_m:.1f} m inside the convex hull)",
+            "pass --convex-hull (or set area.allow_convex_hull = true) to sweep its convex hull",
+        )
+
+
+# --- constructors -----------------------------------------------------------------------------
+
+
+def _drop_closing(vertices: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    for v in vertices:
+        if not out or v != out[-1]:
+            out.append(v)
+    while len(out) > 1 and out[-1] == out[0]:
+        out.pop()
+    return out
+
+
+def area_from_latlon(
+    vertices_deg: Sequence[tuple[float, float]],
+    *,
+    allow_convex_hull: bool = False,
+    field: str = "area",
+) -> OperatingArea:
+    """An operating area from (lat, lon) vertices in order around the polygon (closed or not).
+
+    Longitudes may jump across the antimeridian (179.9 -> -179.9). With ``allow_convex_hull`` a
+    non-convex polygon is replaced by its convex hull; otherwise it is refused.
+    """
+    try:
+        verts = _drop_closing([(float(lat), float(lon)) for lat, lon in vertices_deg])
+    except (TypeError, ValueError) as exc:
+        raise InvalidArea(field, f"cannot read vertices ({exc})", "give (lat, lon) pairs") from exc
+    check_vertex_count(verts, field=field)
+    check_finite(verts, field=field)
+    check_not_swapped(verts, field=field)
+    check_range(verts, field=field)
+    lats = [v[0] for v in verts]
+    lons = [v[1] for v in verts]
+    frame = LocalFrame.centred_on(lats, lons)
+    x, y = frame.to_local(lats, lons)
+    xy = np.column_stack([x, y])
+    check_nonzero_area(xy, field=field)
+    check_simple(xy, field=field)
+    check_convex(xy, allow_convex_hull=allow_convex_hull, field=field)
+    hull = orient(MultiPoint([tuple(p) for p in xy]).convex_hull, sign=1.0)
+    index = {(float(px), float(py)): i for i, (px, py) in enumerate(xy)}
+    hull_xy = list(hull.exterior.coords)[:-1]
+    chosen: list[tuple[float, float]] = []
+    for px, py in hull_xy:
+        i = index.get((float(px), float(py)))
+        chosen.append(verts[i] if i is not None else frame.point_to_geodetic(px, py))
+    return OperatingArea(frame=frame, polygon_m=hull, vertices_deg=tuple(chosen))
+
+
+def _polygon_geometry(obj: Any, field: str) -> Mapping[str, Any]:
+    """The one Polygon geometry inside a GeoJSON Polygon, Feature or FeatureCollection."""
+    if not isinstance(obj, Mapping):
+        raise InvalidArea(field, "is not a GeoJSON object", "give a GeoJSON Polygon or Feature")
+    kind = obj.get("type")
+    if kind == "FeatureCollection":
+        features = obj.get("features")
+        if not isinstance(features, list):
+            raise InvalidArea(field, "FeatureCollection has no features list", "add the polygon")
+        polys = [
+            f for f in features
+            if isinstance(f, Mapping) and isinstance(f.get("geometry"), Mapping)
+            and f["geometry"].get("type") in ("Polygon", "MultiPolygon")
+        ]
+        if len(polys) != 1:
+            raise InvalidArea(
+                field,
+                f"FeatureCollection holds {len(polys)} polygons, expected exactly one",
+                "keep only the operating area's polygon in the file",
+            )
+        return _polygon_geometry(polys[0]["geometry"], field)
+    if kind == "Feature":
+        return _polygon_geometry(obj.get("geometry"), field)
+    if kind == "MultiPolygon":
+        coords = obj.get("coordinates")
+        if isinstance(coords, list) and len(coords) == 1:
+            return {"type": "Polygon", "coordinates": coords[0]}
+        n = len(coords) if isinstance(coords, list) else 0
+        raise InvalidArea(field, f"MultiPolygon with {n} parts", "give one polygon")
+    if kind == "Polygon":
+        return obj
+    raise InvalidArea(field, f"GeoJSON type {kind!r} is not a polygon", "give a Polygon")
+
+
+def area_from_geojson(
+    obj: Mapping[str, Any], *, allow_convex_hull: bool = False, field: str = "area"
+) -> OperatingArea:
+    """An operating area from a GeoJSON Polygon, a Feature, or a FeatureCollection with one.
+
+    Positions are [lon, lat] (RFC 7946), an optional altitude is ignored.
+    """
+    geom = _polygon_geometry(obj, field)
+    rings = geom.get("coordinates")
+    if not isinstance(rings, list) or not rings or not isinstance(rings[0], list):
+        raise InvalidArea(field, "polygon has no coordinates", "give [[[lon, lat], ...]]")
+    check_no_holes(rings, field=field)
+    vertices: list[tuple[float, float]] = []
+    for i, pos in enumerate(rings[0]):
+        if (
+            not isinstance(pos, list | tuple) or len(pos) < 2
+            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in pos[:2])
+        ):
+            raise InvalidArea(field, f"position {i} ({pos!r}) is not [lon, lat]", _SWAP_HINT)
+        vertices.append((float(pos[1]), float(pos[0])))
+    return area_from_latlon(vertices, allow_convex_hull=allow_convex_hull, field=field)
+
+
+def rectangle_area(
+    centre_deg: tuple[float, float], width_m: float, height_m: float, *, field: str = "area"
+) -> OperatingArea:
+    """A width_m (east-west) by height_m (north-south) rectangle centred on (lat, lon)."""
+    lat, lon = centre_deg
+    check_finite([(lat, lon)], field=f"{field}.centre_deg")
+    check_range([(lat, lon)], field=f"{field}.centre_deg")
+    for key, value in (("width_m", width_m), ("height_m", height_m)):
+        if not math.isfinite(value) or value <= 0:
+            raise InvalidArea(f"{field}.{key}", f"must be > 0, got {value!r}", "give metres > 0")
+    frame = LocalFrame(lat0_deg=float(lat), lon0_deg=float(lon))
+    poly = orient(box(-width_m / 2, -height_m / 2, width_m / 2, height_m / 2), sign=1.0)
+    xy = np.asarray(poly.exterior.coords)[:-1]
+    lats, lons = frame.to_geodetic(xy[:, 0], xy[:, 1])
+    vertices = tuple((float(a), float(b)) for a, b in zip(lats, lons, strict=True))
+    return OperatingArea(frame=frame, polygon_m=poly, vertices_deg=vertices)
+
+
+def area_from_config(cfg: AreaConfig, geojson: Mapping[str, Any] | None = None) -> OperatingArea:
+    """The area a config describes: parsed GeoJSON of ``area.file``, vertices, or a rectangle.
+
+    With nothing given, the seed's Table 2 square (``width_m`` x ``height_m``, 10 km by default)
+    centred on :data:`DEFAULT_CENTRE_DEG`.
+    """
+    if geojson is not None:
+        return area_from_geojson(
+            geojson, allow_convex_hull=cfg.allow_convex_hull, field="area.file"
+        )
+    if cfg.file is not None:
+        raise InvalidArea(
+            "area.file", f"{cfg.file} was not loaded", "read the file and pass its GeoJSON"
+        )
+    if cfg.vertices_deg is not None:
+        return area_from_latlon(
+            cfg.vertices_deg, allow_convex_hull=cfg.allow_convex_hull, field="area.vertices_deg"
+        )
+    centre = cfg.centre_deg if cfg.centre_deg is not None else DEFAULT_CENTRE_DEG
+    return rectangle_area(centre, cfg.width_m, cfg.height_m, field="area")

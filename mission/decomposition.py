@@ -1,0 +1,252 @@
+"""Area decomposition of seed section 3.1 (Table 1): minimum-width sweep direction, then slices.
+
+Everything here works on a convex shapely polygon in a local metric frame. A direction
+``theta`` (radians, math angle from +x/east, counter-clockwise) defines the rotated frame
+``u = x cos(theta) + y sin(theta)`` (along the lanes) and ``v = -x sin(theta) + y cos(theta)``
+(along the normal). A convex polygon is monotone in ``v``: its boundary splits into a left and
+a right chain, which gives the chord length at every height in O(log n).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
+
+from mission.errors import InvalidArea, InvalidFleet
+
+FloatArray = npt.NDArray[np.float64]
+_DEDUPE_M = 1e-9
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepDirection:
+    """Lane direction (radians in [0, pi), math angle from east) and the width across it."""
+
+    direction_rad: float
+    min_width_m: float
+
+    @property
+    def normal_rad(self) -> float:
+        """The direction across the lanes, in which the decomposition orders its cuts."""
+        return self.direction_rad + math.pi / 2
+
+    @property
+    def bearing_deg(self) -> float:
+        """Compass bearing of the lanes (clockwise from north), in [0, 180)."""
+        return (90.0 - math.degrees(self.direction_rad)) % 180.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class SubArea:
+    """Sub-area S_i of seed eq. 8: ``area_m2`` = p_i * A_P."""
+
+    index: int
+    polygon_m: Polygon
+    proportion: float
+    direction: SweepDirection
+    area_m2: float
+
+
+# --- the rotated frame and the monotone chains ------------------------------------------------
+
+
+def exterior_xy(polygon_m: Polygon) -> FloatArray:
+    """Counter-clockwise exterior vertices, not closed."""
+    ring = orient(polygon_m, sign=1.0).exterior
+    return np.asarray(ring.coords, dtype=float)[:-1]
+
+
+def to_uv(xy: FloatArray, direction_rad: float) -> tuple[FloatArray, FloatArray]:
+    c, s = math.cos(direction_rad), math.sin(direction_rad)
+    return xy[:, 0] * c + xy[:, 1] * s, -xy[:, 0] * s + xy[:, 1] * c
+
+
+def from_uv(u: FloatArray, v: FloatArray, direction_rad: float) -> FloatArray:
+    c, s = math.cos(direction_rad), math.sin(direction_rad)
+    return np.column_stack([u * c - v * s, u * s + v * c])
+
+
+@dataclass(frozen=True, kw_only=True)
+class Chains:
+    """A convex polygon seen across ``direction_rad``: left and right chains, v increasing."""
+
+    direction_rad: float
+    left_u: FloatArray
+    left_v: FloatArray
+    right_u: FloatArray
+    right_v: FloatArray
+
+    @property
+    def v_min(self) -> float:
+        return float(self.right_v[0])
+
+    @property
+    def v_max(self) -> float:
+        return float(self.right_v[-1])
+
+    def right_at(self, v: npt.ArrayLike) -> FloatArray:
+        return np.interp(v, self.right_v, self.right_u)
+
+    def left_at(self, v: npt.ArrayLike) -> FloatArray:
+        return np.interp(v, self.left_v, self.left_u)
+
+    def chord_m(self, v: npt.ArrayLike) -> FloatArray:
+        """Length of the polygon's chord along the lanes at height v (0 outside)."""
+        return np.maximum(self.right_at(v) - self.left_at(v), 0.0)
+
+
+def chains(polygon_m: Polygon, direction_rad: float) -> Chains:
+    """Split a convex polygon into its left and right chains across ``direction_rad``."""
+    u, v = to_uv(exterior_xy(polygon_m), direction_rad)
+    n = len(u)
+    scale = max(float(np.ptp(u)), float(np.ptp(v)), 1.0)
+    tol = 1e-12 * scale
+    v_lo, v_hi = float(v.min()), float(v.max())
+    bottom = np.flatnonzero(v <= v_lo + tol)
+    top = np.flatnonzero(v >= v_hi - tol)
+    b_right = int(bottom[np.argmax(u[bottom])])
+    b_left = int(bottom[np.argmin(u[bottom])])
+    t_right = int(top[np.argmax(u[top])])
+    t_left = int(top[np.argmin(u[top])])
+    # Counter-clockwise: bottom-right -> up the right side -> top-right.
+    right = [(b_right + k) % n for k in range((t_right - b_right) % n + 1)]
+    # Counter-clockwise: top-left -> down the left side -> bottom-left; reverse to go up.
+    left = [(t_left + k) % n for k in range((b_left - t_left) % n + 1)][::-1]
+    rv = np.maximum.accumulate(v[right])
+    lv = np.maximum.accumulate(v[left])
+    rv[0] = lv[0] = v_lo
+    rv[-1] = lv[-1] = v_hi
+    return Chains(direction_rad=direction_rad, left_u=u[left], left_v=lv, right_u=u[right],
+                  right_v=rv)
+
+
+# --- seed eq. 10: the diameter function and its minimum -----------------------------------------
+
+
+def width_m(polygon_m: Polygon, normal_rad: float) -> float:
+    """The seed's diameter function d(theta) (Fig. 2): the polygon's extent along ``normal_rad``.
+
+    The extent of the projection of the vertices on the unit vector at ``normal_rad``; sweeping
+    lanes perpendicular to that normal need about d / (2 R_d) lanes.
+    """
+    xy = exterior_xy(polygon_m)
+    proj = xy[:, 0] * math.cos(normal_rad) + xy[:, 1] * math.sin(normal_rad)
+    return float(proj.max() - proj.min())
+
+
+def optimal_sweep_direction(polygon_m: Polygon) -> SweepDirection:
+    """theta_opt of seed eq. 10: the lane direction across which the width is smallest.
+
+    For a convex polygon the minimum width is attained with an edge flush against one of the
+    two supporting lines, so only the edge normals are tested (Fig. 2; the paper's [27]). Lanes
+    run along that edge.
+    """
+    xy = exterior_xy(polygon_m)
+    edges = np.roll(xy, -1, axis=0) - xy
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    keep = lengths > 1e-12 * max(float(lengths.max()), 1.0)
+    if not keep.any():
+        raise InvalidArea("area", "the polygon has no edges", "give a polygon with area")
+    angles = np.arctan2(edges[keep, 1], edges[keep, 0])
+    best_w = math.inf
+    best_angle = 0.0
+    chunk = max(1, 2_000_000 // max(len(xy), 1))
+    for start in range(0, len(angles), chunk):
+        a = angles[start:start + chunk]
+        normals = np.vstack([-np.sin(a), np.cos(a)])  # left normals, (2, m)
+        proj = xy @ normals  # (n, m)
+        widths = proj.max(axis=0) - proj.min(axis=0)
+        k = int(np.argmin(widths))
+        if widths[k] < best_w - 1e-12 * max(best_w, 1.0) or not math.isfinite(best_w):
+            best_w = float(widths[k])
+            best_angle = float(a[k])
+    direction = best_angle % math.pi
+    if direction >= math.pi:  # float rounding of the modulo
+        direction = 0.0
+    return SweepDirection(direction_rad=direction, min_width_m=best_w)
+
+
+# --- Table 1 step 3: slices parallel to the sweep direction -----------------------------------
+
+
+def _cut_levels(ch: Chains, targets_m2: FloatArray) -> FloatArray:
+    """Heights v at which the area below equals each target (the 1-D root find of Table 1).
+
+    The chord length is piecewise linear in v between vertex heights, so the area below a line
+    is piecewise quadratic and monotone; each root is found exactly by locating its interval
+    and solving the quadratic there.
+    """
+    levels = np.unique(np.concatenate([ch.left_v, ch.right_v]))
+    w = ch.chord_m(levels)
+    dh = np.diff(levels)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (w[:-1] + w[1:]) * dh)])
+    k = np.clip(np.searchsorted(cum, targets_m2, side="right") - 1, 0, len(levels) - 2)
+    d = targets_m2 - cum[k]
+    slope = (w[k + 1] - w[k]) / np.where(dh[k] > 0, dh[k], 1.0)
+    disc = np.sqrt(np.maximum(w[k] ** 2 + 2.0 * slope * d, 0.0))
+    denom = w[k] + disc
+    t = np.where(denom > 0, 2.0 * d / np.where(denom > 0, denom, 1.0), 0.0)
+    return np.clip(levels[k] + np.clip(t, 0.0, dh[k]), ch.v_min, ch.v_max)
+
+
+def _dedupe(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    for p in points:
+        if not out or math.hypot(p[0] - out[-1][0], p[1] - out[-1][1]) > _DEDUPE_M:
+            out.append(p)
+    while len(out) > 1 and math.hypot(out[-1][0] - out[0][0], out[-1][1] - out[0][1]) <= _DEDUPE_M:
+        out.pop()
+    return out
+
+
+def slab(ch: Chains, v_lo: float, v_hi: float) -> Polygon:
+    """The part of the polygon between heights v_lo and v_hi, in the x/y frame (convex)."""
+    r_mid = (ch.right_v > v_lo) & (ch.right_v < v_hi)
+    l_mid = (ch.left_v > v_lo) & (ch.left_v < v_hi)
+    u = np.concatenate([
+        [ch.right_at(v_lo)], ch.right_u[r_mid], [ch.right_at(v_hi)],
+        [ch.left_at(v_hi)], ch.left_u[l_mid][::-1], [ch.left_at(v_lo)],
+    ])
+    v = np.concatenate([
+        [v_lo], ch.right_v[r_mid], [v_hi], [v_hi], ch.left_v[l_mid][::-1], [v_lo],
+    ])
+    xy = from_uv(u.astype(float), v.astype(float), ch.direction_rad)
+    return Polygon(_dedupe([(float(a), float(b)) for a, b in xy]))
+
+
+def decompose(
+    polygon_m: Polygon,
+    proportions: Sequence[float],
+    *,
+    direction: SweepDirection | None = None,
+) -> tuple[SubArea, ...]:
+    """Seed Table 1: slice the polygon into sub-areas with A_i = p_i * A_P (eq. 8-9).
+
+    Cuts run parallel to the sweep direction (``direction``, by default
+    :func:`optimal_sweep_direction`), so every slice keeps the same minimum-width direction.
+    Sub-area 0 lies lowest along the normal (``direction.normal_rad``), the others follow in
+    order. Proportions must be positive; they are normalised by their sum.
+    """
+    props = [float(p) for p in proportions]
+    if not props or any(not math.isfinite(p) or p <= 0 for p in props):
+        raise InvalidFleet("proportions", f"{props} is empty or has a value <= 0",
+                           "give one share > 0 per drone")
+    if direction is None:
+        direction = optimal_sweep_direction(polygon_m)
+    ch = chains(polygon_m, direction.direction_rad)
+    total = float(polygon_m.area)
+    fractions = np.cumsum(props) / math.fsum(props)
+    cuts = _cut_levels(ch, fractions[:-1] * total) if len(props) > 1 else np.empty(0)
+    bounds = [ch.v_min, *[float(c) for c in cuts], ch.v_max]
+    out: list[SubArea] = []
+    for i, p in enumerate(props):
+        piece = slab(ch, bounds[i], bounds[i + 1])
+        out.append(SubArea(index=i, polygon_m=piece, proportion=p / math.fsum(props),
+                           direction=direction, area_m2=float(piece.area)))
+    return tuple(out)

@@ -1,0 +1,152 @@
+"""Takeover after a drone fails (seed section 3.2, after [27]): move the dividing line.
+
+"Once a drone-BS stopped working ..., the drone-BS that next to it should take over the
+operating area of the failing drone-BS, by simply moving the dividing line to cover the
+remaining undetected area." The failed drone's sub-area is cut parallel to the lanes just past
+its last completed lane: the strip it had already swept stays behind, the unswept remainder is
+convex and gets its own zigzag, which the successor flies after finishing its own path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from shapely.geometry import Polygon
+
+from mission.decomposition import chains, slab, to_uv
+from mission.errors import InvalidFleet
+from mission.plan import DronePlan, FleetPlan
+from mission.zigzag import lane_groups, zigzag
+
+Point = tuple[float, float]
+# The autopilot may still report the lane-end waypoint as current when the drone is on it.
+REACHED_TOLERANCE_M = 1.0
+_MIN_REMAINDER_M2 = 1e-6
+
+
+def completed_lanes(plan: DronePlan, reached_index: int, position_m: Point) -> int:
+    """How many of the plan's lanes were flown to their end.
+
+    ``reached_index`` is the index in ``plan.path_m`` of the last waypoint the drone reached
+    (-1 before the first). A lane whose end waypoint is the next one counts as completed when
+    ``position_m`` is within :data:`REACHED_TOLERANCE_M` of it.
+    """
+    direction = plan.sub_area.direction.direction_rad
+    groups = lane_groups(plan.zigzag_m, direction)
+    reached = reached_index - len(plan.route_m)
+    nxt = reached + 1
+    if 0 <= nxt < len(plan.zigzag_m):
+        px, py = plan.zigzag_m[nxt]
+        if math.hypot(px - position_m[0], py - position_m[1]) <= REACHED_TOLERANCE_M:
+            reached = nxt
+    return sum(1 for g in groups if g[-1] <= reached)
+
+
+def unswept_remainder(
+    plan: DronePlan, reached_index: int, position_m: Point, coverage_radius_m: float
+) -> Polygon | None:
+    """The part of a failed drone's sub-area its flown path has not yet covered, or None.
+
+    Cut at the last completed lane (see :func:`completed_lanes`): each lane covers the band of
+    heights halfway to its neighbours (:func:`mission.zigzag.lanes`), so everything on the swept
+    side of the line halfway past the last completed lane is within R_d of the flown path. The
+    remainder beyond it is convex. A partly flown lane is swept again. ``coverage_radius_m`` is
+    the R_d the plan was made with; it is checked against the lane spacing.
+    """
+    direction = plan.sub_area.direction.direction_rad
+    groups = lane_groups(plan.zigzag_m, direction)
+    done = completed_lanes(plan, reached_index, position_m)
+    if done == 0:
+        return plan.sub_area.polygon_m
+    if done >= len(groups):
+        return None
+    heights = [float(to_uv_point(plan.zigzag_m[g[0]], direction)[1]) for g in groups]
+    v_last, v_next = heights[done - 1], heights[done]
+    if abs(v_next - v_last) > 2.0 * coverage_radius_m * (1 + 1e-9):
+        raise InvalidFleet(
+            "coverage_radius_m",
+            f"lanes are {abs(v_next - v_last):.1f} m apart, more than 2 * {coverage_radius_m:g} m",
+            "give the coverage radius the plan was made with",
+        )
+    cut = 0.5 * (v_last + v_next)
+    ch = chains(plan.sub_area.polygon_m, direction)
+    piece = slab(ch, cut, ch.v_max) if v_next > v_last else slab(ch, ch.v_min, cut)
+    if piece.is_empty or piece.area <= _MIN_REMAINDER_M2:
+        return None
+    return piece
+
+
+def to_uv_point(p: Point, direction_rad: float) -> tuple[float, float]:
+    import numpy as np
+
+    u, v = to_uv(np.array([p], dtype=float), direction_rad)
+    return float(u[0]), float(v[0])
+
+
+def choose_successor(failed: int, alive: Sequence[int], fleet: FleetPlan) -> int:
+    """The drone that takes over ``failed``'s sub-area.
+
+    An adjacent neighbour (sub-area index +-1, sharing a dividing line) when one is alive, the
+    less loaded of the two (smaller estimated time, then lower index); otherwise the alive drone
+    whose sub-area is nearest to the failed one's (then the closer index).
+    """
+    candidates = sorted({a for a in alive if a != failed})
+    if not candidates:
+        raise InvalidFleet("alive", f"no drone is left to take over drone {failed}",
+                           "the remaining area cannot be swept; land and relaunch")
+    adjacent = [a for a in candidates if abs(a - failed) == 1]
+    if adjacent:
+        return min(adjacent, key=lambda a: (fleet.drones[a].estimated_time_s, a))
+    target = fleet.drones[failed].sub_area.polygon_m
+    return min(candidates, key=lambda a: (
+        round(fleet.drones[a].sub_area.polygon_m.distance(target), 6), abs(a - failed), a))
+
+
+def takeover_path(
+    remainder_m: Polygon, direction_rad: float, spacing_m: float, inset_m: float, start_m: Point
+) -> tuple[Point, ...]:
+    """The zigzag of the remainder, starting at the corner nearest ``start_m``.
+
+    ``start_m`` is where the successor will be when it starts the extension: the end of its own
+    remaining path. The result is appended after that path.
+    """
+    return zigzag(remainder_m, direction_rad, spacing_m, inset_m, start_near_m=start_m)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Takeover:
+    failed: int
+    successor: int
+    remainder_m: Polygon | None
+    extension_m: tuple[Point, ...]  # the remainder's zigzag
+    path_m: tuple[Point, ...]  # successor's remaining own waypoints, then the extension
+
+
+def plan_takeover(
+    fleet: FleetPlan,
+    *,
+    failed: int,
+    alive: Sequence[int],
+    reached_index: int,
+    position_m: Point,
+    successor_reached_index: int,
+) -> Takeover:
+    """Everything a control center needs after drone ``failed`` stops: who, where, which path.
+
+    ``reached_index`` / ``successor_reached_index`` index the drones' ``path_m`` (last waypoint
+    reached, -1 before the first).
+    """
+    successor = choose_successor(failed, alive, fleet)
+    remainder = unswept_remainder(fleet.drones[failed], reached_index, position_m,
+                                  fleet.coverage_radius_m)
+    own = fleet.drones[successor].path_m[successor_reached_index + 1:]
+    if remainder is None:
+        return Takeover(failed=failed, successor=successor, remainder_m=None, extension_m=(),
+                        path_m=own)
+    start = own[-1] if own else fleet.drones[successor].path_m[-1]
+    ext = takeover_path(remainder, fleet.sweep_direction_rad, fleet.lane_spacing_m,
+                        fleet.coverage_radius_m, start)
+    return Takeover(failed=failed, successor=successor, remainder_m=remainder, extension_m=ext,
+                    path_m=own + ext)
