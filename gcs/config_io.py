@@ -248,13 +248,11 @@ def load_area(args: argparse.Namespace | None, config: ScenarioConfig) -> Operat
     from mission.area import area_from_config, area_from_geojson
 
     allow_hull = bool(_flag(args, "convex_hull")) or config.area.allow_convex_hull
-    area_path = _flag(args, "area")
-    if area_path is None and config.area.file is not None:
-        area_path, field = config.area.file, "area.file"
-    else:
-        field = "--area"
-    if area_path is not None:
-        data = read_geojson(area_path, field)
-        return area_from_geojson(data, allow_convex_hull=allow_hull)
     area_config = replace(config.area, allow_convex_hull=allow_hull)
+    area_path = _flag(args, "area")
+    if area_path is not None:
+        data = read_geojson(area_path, "--area")
+        return area_from_geojson(data, allow_convex_hull=allow_hull, field="--area")
+    if config.area.file is not None:
+        return area_from_config(area_config, read_geojson(config.area.file, "area.file"))
     return area_from_config(area_config)

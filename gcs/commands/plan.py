@@ -1,0 +1,84 @@
+"""``sweepsearch plan``: split an area among drones, lay the sweeps, write every export.
+
+    sweepsearch plan --area A.geojson --drones N [--proportions p1,..] [--launch=LAT,LON]
+                     [--convex-hull] [--config C.toml] [--autopilot ardupilot|px4] --out DIR
+
+Without ``--area`` the config's ``[area]`` is used. Everything is checked before anything is
+written, and the outputs land in ``DIR`` together or not at all (:mod:`gcs.output_dir`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from gcs.config_io import add_common_flags, load_area, scenario_from_args
+from gcs.exports import FIRMWARE_TYPES, write_plan_outputs
+from gcs.output_dir import check_target, staged_output
+from mission.channel import radius_and_altitude
+from mission.plan import FleetPlan, plan_fleet
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "plan",
+        help="split an area among drones and write QGC/WPL/KML/GeoJSON plans",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--area", metavar="A.geojson",
+                   help="operating area: a GeoJSON Polygon or a FeatureCollection with one "
+                        "(default: the config's [area])")
+    p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
+                   help="sweep the convex hull of a non-convex area instead of refusing it")
+    p.add_argument("--autopilot", choices=sorted(FIRMWARE_TYPES), default="ardupilot",
+                   help="firmwareType written into the .plan files (default: ardupilot)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created if missing; existing files of other names stay)")
+    add_common_flags(p)
+    p.set_defaults(run=run)
+
+
+def build_plan(args: argparse.Namespace) -> tuple[FleetPlan, str]:
+    """The fleet plan the flags and config describe, and the scenario's name."""
+    config = scenario_from_args(args)
+    area = load_area(args, config)
+    radius_m, altitude_m = radius_and_altitude(config.radio, config.fleet.altitude_m)
+    plan = plan_fleet(
+        area,
+        drones=config.fleet.drones,
+        proportions=config.fleet.proportions,
+        launch_deg=config.fleet.launch_deg,
+        coverage_radius_m=radius_m,
+        lane_spacing_m=config.search.lane_spacing_m,
+        altitude_m=altitude_m,
+        speed_m_s=config.fleet.speed_m_s,
+        drones_field="--drones" if args.drones is not None else "fleet.drones",
+        proportions_field="--proportions" if args.proportions is not None
+        else "fleet.proportions",
+    )
+    return plan, config.name
+
+
+def _summary(plan: FleetPlan, out: Path) -> Table:
+    table = Table(title=f"plan -> {out}", caption=(
+        f"lanes at {plan.sweep_direction_deg:.1f} deg, spacing {plan.lane_spacing_m:.0f} m, "
+        f"R_d {plan.coverage_radius_m:.0f} m, altitude {plan.altitude_m:.0f} m"))
+    for heading in ("drone", "share", "area km2", "lanes", "turns", "path km", "time min"):
+        table.add_column(heading, justify="right")
+    for d in plan.drones:
+        table.add_row(str(d.drone + 1), f"{d.sub_area.proportion:.3f}",
+                      f"{d.sub_area.area_m2 / 1e6:.3f}", str(d.lanes), str(d.turns),
+                      f"{d.path_length_m / 1000:.2f}", f"{d.estimated_time_s / 60:.1f}")
+    return table
+
+
+def run(args: argparse.Namespace) -> int:
+    out = check_target(Path(args.out))
+    plan, name = build_plan(args)
+    with staged_output(out) as staging:
+        write_plan_outputs(plan, staging, name=name, firmware_type=FIRMWARE_TYPES[args.autopilot])
+    Console().print(_summary(plan, out))
+    return 0

@@ -1,0 +1,59 @@
+"""Everything ``sweepsearch plan`` writes, from one :class:`~mission.plan.FleetPlan`.
+
+:func:`write_plan_outputs` writes into a folder: ``areas.geojson``, per drone ``drone-K.plan``
+(QGroundControl) and ``drone-K.waypoints`` (QGC WPL 110) with K = 1..N, ``plan.kml``,
+``plan.json`` and ``map.png``. Drone numbers in file names and in the files' ``drone`` fields
+are 1-based; :class:`~mission.plan.DronePlan.drone` is 0-based.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gcs.exports.geojson_out import areas_text
+from gcs.exports.kml import kml_text
+from gcs.exports.map_figure import save_map
+from gcs.exports.plan_json import plan_json_text
+from gcs.exports.qgc_plan import FIRMWARE_ARDUPILOT, FIRMWARE_TYPES, plan_text
+from gcs.exports.wpl import wpl_text
+from mission.mission_items import MissionItem, sweep_mission
+from mission.plan import FleetPlan
+
+__all__ = ["FIRMWARE_TYPES", "drone_mission_items", "launch_deg", "write_plan_outputs"]
+
+
+def launch_deg(plan: FleetPlan, drone: int) -> tuple[float, float]:
+    """(lat, lon) of a drone's launch point (0-based ``drone``)."""
+    return plan.area.frame.point_to_geodetic(*plan.drones[drone].launch_m)
+
+
+def drone_mission_items(plan: FleetPlan, drone: int) -> list[MissionItem]:
+    """The mission a drone flies: take-off at launch, cruise speed, route and zigzag."""
+    return sweep_mission(plan.path_deg(drone), alt_m=plan.altitude_m,
+                         speed_m_s=plan.speed_m_s, launch_deg=launch_deg(plan, drone))
+
+
+def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
+                       firmware_type: int = FIRMWARE_ARDUPILOT) -> list[Path]:
+    """Write every plan output into ``folder`` (which must exist); return the files written."""
+    folder = Path(folder)
+    written: list[Path] = []
+
+    def put(filename: str, text: str) -> None:
+        path = folder / filename
+        path.write_text(text, encoding="utf-8")
+        written.append(path)
+
+    put("areas.geojson", areas_text(plan))
+    for d in plan.drones:
+        k = d.drone + 1
+        items = drone_mission_items(plan, d.drone)
+        home = launch_deg(plan, d.drone)
+        put(f"drone-{k}.plan", plan_text(items, home_deg=home, cruise_speed_m_s=plan.speed_m_s,
+                                         firmware_type=firmware_type))
+        put(f"drone-{k}.waypoints", wpl_text(items, home_deg=home))
+    put("plan.kml", kml_text(plan))
+    put("plan.json", plan_json_text(plan, name=name))
+    save_map(plan, folder / "map.png")
+    written.append(folder / "map.png")
+    return written
