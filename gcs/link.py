@@ -1,0 +1,408 @@
+"""MAVLink links from pymavlink connection strings, behind one small typed interface.
+
+``udpin:0.0.0.0:14550`` (listen, answer every peer heard), ``udpout:127.0.0.1:14540`` (send
+to one address), ``tcp:127.0.0.1:5760`` (connect), ``/dev/ttyUSB0,57600`` (serial, through
+pymavlink's mavutil, wrapped here once). :func:`memory_pair` gives two connected in-memory
+transports for unit tests.
+
+A :class:`MavLink` owns one transport: it parses packets in a background task, appends every
+packet seen and sent to a tlog, hands each message to the listeners registered for its system
+id (so one link can carry many vehicles), and sends a GCS HEARTBEAT at a fixed period.
+The dialect is fixed (ardupilotmega, MAVLink 2), never chosen by an environment variable.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs.tlog import TlogWriter
+from mission.errors import LinkError
+
+log = logging.getLogger(__name__)
+
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+DEFAULT_HEARTBEAT_PERIOD_S = 1.0
+_UDP_MAX_BYTES = 65535
+
+Message = Any  # a pymavlink MAVLink_message; pymavlink ships no type stubs
+Listener = Callable[[Message], None]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConnectionSpec:
+    """A parsed pymavlink connection string."""
+
+    kind: str  # "udpin" | "udpout" | "tcp" | "serial"
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 57600
+    text: str = ""
+
+
+def parse_connection(text: str) -> ConnectionSpec:
+    """Read a pymavlink connection string; raise :class:`LinkError` naming what is wrong."""
+    s = text.strip()
+    fix = "write udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/ttyX,BAUD"
+    if not s:
+        raise LinkError("connect", "empty connection string", fix)
+    for kind in ("udpin", "udpout", "udp", "tcp"):
+        if s.startswith(kind + ":"):
+            rest = s[len(kind) + 1:]
+            host, sep, port_text = rest.rpartition(":")
+            if not sep or not host:
+                raise LinkError("connect", f"{text!r} has no HOST:PORT", fix)
+            try:
+                port = int(port_text)
+            except ValueError:
+                raise LinkError("connect", f"{text!r}: port {port_text!r} is not a number",
+                                fix) from None
+            if not 0 < port < 65536:
+                raise LinkError("connect", f"{text!r}: port {port} out of range", "use 1-65535")
+            # pymavlink's bare "udp:" listens, like udpin
+            return ConnectionSpec(kind="udpin" if kind == "udp" else kind, host=host, port=port,
+                                  text=s)
+    if "," in s or s.startswith(("/dev/", "COM")):
+        device, _, baud_text = s.partition(",")
+        try:
+            baud = int(baud_text) if baud_text else 57600
+        except ValueError:
+            raise LinkError("connect", f"{text!r}: baud {baud_text!r} is not a number",
+                            fix) from None
+        return ConnectionSpec(kind="serial", device=device, baud=baud, text=s)
+    raise LinkError("connect", f"cannot read connection string {text!r}", fix)
+
+
+class Transport(Protocol):
+    """Bytes in, bytes out; :meth:`recv` raises :class:`LinkError` when the transport is gone."""
+
+    name: str
+
+    async def recv(self) -> bytes: ...
+
+    def send(self, data: bytes) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class _Closed(Exception):
+    pass
+
+
+class MemoryTransport:
+    """One end of an in-memory pair; ``loss`` drops outgoing packets for fault tests."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.peer: MemoryTransport | None = None
+        self._inbox: asyncio.Queue[bytes | None] = asyncio.Queue()
+        self.drop: Callable[[bytes], bool] | None = None
+        self.closed = False
+
+    async def recv(self) -> bytes:
+        data = await self._inbox.get()
+        if data is None:
+            raise LinkError(self.name, "transport closed", "reopen the link")
+        return data
+
+    def send(self, data: bytes) -> None:
+        if self.closed or self.peer is None or self.peer.closed:
+            return
+        if self.drop is not None and self.drop(data):
+            return
+        self.peer._inbox.put_nowait(data)
+
+    def close(self) -> None:
+        self.closed = True
+        self._inbox.put_nowait(None)
+
+
+def memory_pair(name: str = "memory") -> tuple[MemoryTransport, MemoryTransport]:
+    a, b = MemoryTransport(f"{name}:a"), MemoryTransport(f"{name}:b")
+    a.peer, b.peer = b, a
+    return a, b
+
+
+class _Datagrams(asyncio.DatagramProtocol):
+    def __init__(self) -> None:
+        self.inbox: asyncio.Queue[tuple[bytes, tuple[str, int]] | None] = asyncio.Queue()
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.inbox.put_nowait((data, addr))
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.
+        log.debug("udp error: %s", exc)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.inbox.put_nowait(None)
+
+
+class UdpTransport:
+    """``udpin`` answers every peer it has heard; ``udpout`` sends to one fixed address."""
+
+    def __init__(self, name: str, transport: asyncio.DatagramTransport, protocol: _Datagrams,
+                 remote: tuple[str, int] | None) -> None:
+        self.name = name
+        self._transport = transport
+        self._protocol = protocol
+        self._remote = remote
+        self.peers: list[tuple[str, int]] = []
+
+    @classmethod
+    async def open(cls, spec: ConnectionSpec) -> UdpTransport:
+        loop = asyncio.get_running_loop()
+        try:
+            if spec.kind == "udpin":
+                transport, protocol = await loop.create_datagram_endpoint(
+                    _Datagrams, local_addr=(spec.host, spec.port))
+                return cls(spec.text, transport, protocol, None)
+            transport, protocol = await loop.create_datagram_endpoint(
+                _Datagrams, remote_addr=(spec.host, spec.port))
+            return cls(spec.text, transport, protocol, (spec.host, spec.port))
+        except OSError as exc:
+            raise LinkError(spec.text, f"cannot open UDP socket ({exc.strerror or exc})",
+                            "check the address and that the port is free") from exc
+
+    @property
+    def local_port(self) -> int:
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    async def recv(self) -> bytes:
+        item = await self._protocol.inbox.get()
+        if item is None:
+            raise LinkError(self.name, "UDP socket closed", "reopen the link")
+        data, addr = item
+        if self._remote is None and addr not in self.peers:
+            self.peers.append(addr)
+        return data
+
+    def send(self, data: bytes) -> None:
+        if self._transport.is_closing():
+            return
+        if self._remote is not None:
+            self._transport.sendto(data)
+        else:
+            for addr in self.peers:
+                self._transport.sendto(data, addr)
+
+    def close(self) -> None:
+        self._transport.close()
+
+
+class TcpTransport:
+    def __init__(self, name: str, reader: asyncio.StreamReader,
+                 writer: asyncio.StreamWriter) -> None:
+        self.name = name
+        self._reader = reader
+        self._writer = writer
+
+    @classmethod
+    async def open(cls, spec: ConnectionSpec, *, timeout_s: float = 5.0) -> TcpTransport:
+        try:
+            reader, writer = await asyncio.wait_for(
+                asyncio.open_connection(spec.host, spec.port), timeout_s)
+        except (OSError, TimeoutError) as exc:
+            why = getattr(exc, "strerror", None) or "timed out"
+            raise LinkError(spec.text, f"cannot connect ({why})",
+                            "start the autopilot or check the address") from exc
+        return cls(spec.text, reader, writer)
+
+    async def recv(self) -> bytes:
+        try:
+            data = await self._reader.read(4096)
+        except OSError as exc:
+            raise LinkError(self.name, f"TCP connection failed ({exc})", "reconnect") from exc
+        if not data:
+            raise LinkError(self.name, "TCP connection closed by the peer", "reconnect")
+        return data
+
+    def send(self, data: bytes) -> None:
+        if not self._writer.is_closing():
+            self._writer.write(data)
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+class SerialTransport:
+    """A serial port through pymavlink's mavutil (the only place it is used), read in a thread."""
+
+    def __init__(self, name: str, conn: Any) -> None:
+        self.name = name
+        self._conn = conn
+        self._closed = False
+
+    @classmethod
+    async def open(cls, spec: ConnectionSpec) -> SerialTransport:
+        from pymavlink import mavutil
+
+        try:
+            conn = await asyncio.to_thread(mavutil.mavlink_connection, spec.device,
+                                           baud=spec.baud, autoreconnect=False)
+        except Exception as exc:  # mavutil raises bare SerialException/OSError/others
+            raise LinkError(spec.text, f"cannot open serial port ({exc})",
+                            "check the device name and permissions") from exc
+        return cls(spec.text, conn)
+
+    async def recv(self) -> bytes:
+        while not self._closed:
+            try:
+                data = await asyncio.to_thread(self._conn.recv, 1024)
+            except Exception as exc:
+                raise LinkError(self.name, f"serial read failed ({exc})", "reconnect") from exc
+            if data:
+                return bytes(data)
+            await asyncio.sleep(0.005)
+        raise LinkError(self.name, "serial port closed", "reopen the link")
+
+    def send(self, data: bytes) -> None:
+        if not self._closed:
+            self._conn.write(data)
+
+    def close(self) -> None:
+        self._closed = True
+        self._conn.close()
+
+
+async def open_transport(spec: ConnectionSpec) -> Transport:
+    if spec.kind in ("udpin", "udpout"):
+        return await UdpTransport.open(spec)
+    if spec.kind == "tcp":
+        return await TcpTransport.open(spec)
+    return await SerialTransport.open(spec)
+
+
+class MavLink:
+    """One MAVLink connection: parse, log, route by system id, send heartbeats."""
+
+    def __init__(self, transport: Transport, *, tlog: TlogWriter | None = None,
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+                 heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S) -> None:
+        self.transport = transport
+        self.name = transport.name
+        self.tlog = tlog
+        self.source_system = source_system
+        self.source_component = source_component
+        self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._mav.robust_parsing = True
+        self._listeners: dict[int | None, list[Listener]] = {}
+        self._heartbeat_period_s = heartbeat_period_s
+        self._tasks: list[asyncio.Task[None]] = []
+        self.error: LinkError | None = None
+        self.systems_seen: dict[int, Message] = {}  # sysid -> its latest autopilot HEARTBEAT
+        self._heard = asyncio.Event()
+        self.sent = 0
+        self.received = 0
+
+    def start(self) -> MavLink:
+        if not self._tasks:
+            self._tasks.append(asyncio.create_task(self._receive(), name=f"rx {self.name}"))
+            if self._heartbeat_period_s:
+                self._tasks.append(asyncio.create_task(self._heartbeats(),
+                                                       name=f"hb {self.name}"))
+        return self
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, LinkError):
+                await task
+        self._tasks.clear()
+        self.transport.close()
+
+    async def __aenter__(self) -> MavLink:
+        return self.start()
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    def add_listener(self, listener: Listener, *, sysid: int | None = None) -> None:
+        """Call ``listener(msg)`` for every message from ``sysid`` (every message if None)."""
+        self._listeners.setdefault(sysid, []).append(listener)
+
+    def remove_listener(self, listener: Listener, *, sysid: int | None = None) -> None:
+        with contextlib.suppress(KeyError, ValueError):
+            self._listeners[sysid].remove(listener)
+
+    def send(self, msg: Message) -> None:
+        """Pack with this link's source ids and sequence number, log and send."""
+        if self.error is not None:
+            raise self.error
+        buf = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        self.transport.send(buf)
+        if self.tlog is not None:
+            self.tlog.write(buf)
+        self.sent += 1
+
+    def heartbeat_message(self) -> Message:
+        return mavlink.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 MAV_STATE_ACTIVE, 3)
+
+    async def wait_for_system(self, *, timeout_s: float) -> int:
+        """Block until any autopilot heartbeat arrives; its system id."""
+        try:
+            await asyncio.wait_for(self._heard.wait(), timeout_s)
+        except TimeoutError:
+            raise LinkError(self.name, f"no autopilot heartbeat within {timeout_s:g} s",
+                            "check the connection string and that the autopilot runs") from None
+        return next(iter(self.systems_seen))
+
+    def dispatch(self, msg: Message) -> None:
+        """Route one parsed message (public so tests and replays can inject)."""
+        sysid = msg.get_srcSystem()
+        if msg.get_type() == "HEARTBEAT" and msg.type != MAV_TYPE_GCS \
+                and msg.autopilot != MAV_AUTOPILOT_INVALID:
+            self.systems_seen[sysid] = msg
+            self._heard.set()
+        for key in (sysid, None):
+            for listener in list(self._listeners.get(key, ())):
+                try:
+                    listener(msg)
+                except Exception:  # one bad listener must not stop the link
+                    log.exception("%s: listener failed on %s", self.name, msg.get_type())
+
+    async def _receive(self) -> None:
+        try:
+            while True:
+                data = await self.transport.recv()
+                for msg in self._mav.parse_buffer(data) or ():
+                    if msg.get_type() == "BAD_DATA":
+                        continue
+                    self.received += 1
+                    if self.tlog is not None:
+                        self.tlog.write(bytes(msg.get_msgbuf()))
+                    self.dispatch(msg)
+        except LinkError as exc:
+            self.error = exc
+            log.warning("%s", exc)
+
+    async def _heartbeats(self) -> None:
+        assert self._heartbeat_period_s
+        while self.error is None:
+            with contextlib.suppress(LinkError):
+                self.send(self.heartbeat_message())
+            await asyncio.sleep(self._heartbeat_period_s)
+
+
+async def open_link(connection: str, *, tlog: TlogWriter | None = None,
+                    source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+                    heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S) -> MavLink:
+    """Open and start a link; raise :class:`LinkError` if the connection cannot be opened."""
+    spec = parse_connection(connection)
+    transport = await open_transport(spec)
+    link = MavLink(transport, tlog=tlog, source_system=source_system,
+                   source_component=source_component, heartbeat_period_s=heartbeat_period_s)
+    return link.start()
