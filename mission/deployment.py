@@ -14,13 +14,16 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy import fft as sp_fft
 from scipy.optimize import linear_sum_assignment
-from scipy.signal import fftconvolve
 from scipy.spatial import cKDTree
 
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
+
+MAX_GRID_CELLS = 1024
+"""Largest oracle grid side; wider user spreads get coarser cells (the refinement is exact)."""
 
 UNASSIGNED = -1
 """:func:`assign_drones` value for a drone left without a target."""
@@ -79,6 +82,14 @@ def assign_drones(
 def _covered_mask(users: FloatArray, positions: FloatArray, radius_m: float) -> npt.NDArray:
     if len(users) == 0 or len(positions) == 0:
         return np.zeros(len(users), dtype=bool)
+    if len(positions) <= 8:  # a handful of disks: direct distances beat building a tree
+        r2 = radius_m * radius_m
+        out = np.zeros(len(users), dtype=bool)
+        for p in positions:
+            dx = users[:, 0] - p[0]
+            dy = users[:, 1] - p[1]
+            out |= dx * dx + dy * dy <= r2
+        return out
     tree = cKDTree(positions)
     # A hair beyond R so that users exactly on the edge count (distance <= R).
     bound = radius_m * (1 + 1e-12) + 1e-9
@@ -93,10 +104,36 @@ def served_users(users_m: npt.ArrayLike, positions_m: npt.ArrayLike, radius_m: f
     return int(np.count_nonzero(_covered_mask(users, positions, radius_m)))
 
 
-def _disk_kernel(radius_cells: float) -> FloatArray:
-    k = math.ceil(radius_cells)
-    ii, jj = np.mgrid[-k : k + 1, -k : k + 1]
-    return (ii * ii + jj * jj <= radius_cells * radius_cells).astype(float)
+class _CountGrid:
+    """Users within R of every cell centre of a fixed grid: histogram (*) disk, by FFT."""
+
+    def __init__(self, lo: FloatArray, hi: FloatArray, cell_m: float, radius_m: float) -> None:
+        self.lo = lo
+        self.cell_m = cell_m
+        self.shape = (
+            max(math.ceil((hi[0] - lo[0]) / cell_m), 1),
+            max(math.ceil((hi[1] - lo[1]) / cell_m), 1),
+        )
+        self.range = [
+            [lo[0], lo[0] + self.shape[0] * cell_m],
+            [lo[1], lo[1] + self.shape[1] * cell_m],
+        ]
+        rc = radius_m / cell_m
+        self.k = math.ceil(rc)
+        ii, jj = np.mgrid[-self.k : self.k + 1, -self.k : self.k + 1]
+        kernel = (ii * ii + jj * jj <= rc * rc).astype(float)
+        self.fft_shape = tuple(
+            sp_fft.next_fast_len(s + 2 * self.k, real=True) for s in self.shape
+        )
+        self.kernel_fft = sp_fft.rfft2(kernel, s=self.fft_shape)
+
+    def best_cell_centre(self, points: FloatArray) -> FloatArray:
+        hist, _, _ = np.histogram2d(points[:, 0], points[:, 1], bins=self.shape, range=self.range)
+        full = sp_fft.irfft2(sp_fft.rfft2(hist, s=self.fft_shape) * self.kernel_fft,
+                             s=self.fft_shape)
+        counts = full[self.k : self.k + self.shape[0], self.k : self.k + self.shape[1]]
+        i, j = np.unravel_index(int(np.argmax(counts)), counts.shape)
+        return self.lo + (np.array([i, j]) + 0.5) * self.cell_m
 
 
 def _count_at(tree: cKDTree, point: FloatArray, radius_m: float) -> int:
@@ -107,7 +144,7 @@ def _refine(
     tree: cKDTree, start: FloatArray, radius_m: float, step_m: float, min_step_m: float
 ) -> tuple[FloatArray, int]:
     """Pattern (compass) search for the centre covering most of the users in ``tree``."""
-    best = start.copy()
+    best = np.array(start, dtype=float)
     best_n = _count_at(tree, best, radius_m)
     dirs = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [1, -1], [-1, 1], [-1, -1]])
     step = step_m
@@ -123,58 +160,73 @@ def _refine(
     return best, best_n
 
 
+def _place_one(
+    grid: _CountGrid, free: FloatArray, radius_m: float, start: FloatArray | None = None
+) -> tuple[FloatArray, int]:
+    """Best disk for the ``free`` users: the better of refining ``start`` (if given) and
+    refining the grid's best cell."""
+    tree = cKDTree(free)
+    step, min_step = grid.cell_m, grid.cell_m / 64
+    best = _refine(tree, grid.best_cell_centre(free), radius_m, step, min_step)
+    if start is not None:
+        kept = _refine(tree, start, radius_m, step, min_step)
+        if kept[1] >= best[1]:
+            best = kept
+    return best
+
+
 def best_placement(
-    users_m: npt.ArrayLike, n: int, radius_m: float, *, cell_m: float | None = None
+    users_m: npt.ArrayLike,
+    n: int,
+    radius_m: float,
+    *,
+    cell_m: float | None = None,
+    rounds: int = 3,
 ) -> FloatArray:
     """Full-knowledge reference: up to ``n`` disk centres (k, 2) that serve the most users.
 
-    Greedy maximum coverage with marginal gains: user counts of every candidate centre on a grid
-    of ``cell_m`` (default R/20) come from one FFT convolution of the user histogram with a disk;
-    the best candidate is refined exactly (pattern search on a k-d tree of the users not yet
-    served), its users are removed, and the next disk is placed. A final pass re-optimises each
-    disk against the users the others leave. Stops early when a disk would add no user, so
-    k <= n. The seed's eq. 7 clusters (diameter <= R_d) are each served whole.
+    Greedy maximum coverage with marginal gains: the user count at every centre of a grid of
+    ``cell_m`` (default R/10, coarser if the users span more than :data:`MAX_GRID_CELLS` cells)
+    comes from one FFT convolution of the histogram of the users not yet served with a disk;
+    the best cell is refined exactly (pattern search on a k-d tree of those users) and its users
+    are removed before the next disk is placed. Then up to ``rounds`` passes of local search:
+    each disk in turn is re-placed against the users the others leave (refined where it is, or
+    moved to the best free cell, whichever serves more), until a pass gains nothing. Stops early
+    when a disk would add no user, so k <= n. Disjoint clusters that each fit in a disk (seed
+    eq. 7) are each served whole when n >= their number.
     """
     users = np.asarray(users_m, dtype=float).reshape(-1, 2)
     if n < 1 or len(users) == 0:
         return np.zeros((0, 2))
     if not radius_m > 0:
         raise ValueError(f"radius_m must be > 0, got {radius_m}")
-    cell = radius_m / 20 if cell_m is None else cell_m
     lo = users.min(axis=0) - radius_m
     hi = users.max(axis=0) + radius_m
-    shape = np.maximum(np.ceil((hi - lo) / cell).astype(int), 1)
-    kernel = _disk_kernel(radius_m / cell)
+    cell = radius_m / 10 if cell_m is None else cell_m
+    cell = max(cell, float((hi - lo).max()) / MAX_GRID_CELLS)
+    grid = _CountGrid(lo, hi, cell, radius_m)
 
     remaining = np.ones(len(users), dtype=bool)
     centres: list[FloatArray] = []
     for _ in range(n):
-        left = users[remaining]
-        if len(left) == 0:
+        if not remaining.any():
             break
-        hist, _, _ = np.histogram2d(
-            left[:, 0], left[:, 1], bins=shape, range=[[lo[0], lo[0] + shape[0] * cell],
-                                                        [lo[1], lo[1] + shape[1] * cell]]
-        )
-        counts = fftconvolve(hist, kernel, mode="same")
-        i, j = np.unravel_index(int(np.argmax(counts)), counts.shape)
-        start = lo + (np.array([i, j]) + 0.5) * cell
-        tree = cKDTree(left)
-        centre, gain = _refine(tree, start, radius_m, step_m=cell, min_step_m=cell / 64)
+        centre, gain = _place_one(grid, users[remaining], radius_m)
         if gain == 0:
             break
         centres.append(centre)
         remaining &= ~_covered_mask(users, centre[None, :], radius_m)
 
-    # Local refinement: move each disk to its best spot given the others (never worse).
-    for k in range(len(centres)):
-        others = np.array([c for m, c in enumerate(centres) if m != k]).reshape(-1, 2)
-        free = users[~_covered_mask(users, others, radius_m)]
-        if len(free) == 0:
-            continue
-        centres[k], _ = _refine(
-            cKDTree(free), centres[k], radius_m, step_m=cell, min_step_m=cell / 64
-        )
+    total = served_users(users, np.array(centres).reshape(-1, 2), radius_m)
+    for _ in range(rounds if len(centres) > 1 else 0):
+        before = total
+        for k in range(len(centres)):
+            others = np.array([c for m, c in enumerate(centres) if m != k]).reshape(-1, 2)
+            free = users[~_covered_mask(users, others, radius_m)]
+            centres[k], _ = _place_one(grid, free, radius_m, start=centres[k])
+        total = served_users(users, np.array(centres), radius_m)
+        if total <= before:
+            break
     out = np.array(centres).reshape(-1, 2)
-    logger.debug("oracle: %d disks serve %d users", len(out), served_users(users, out, radius_m))
+    logger.debug("oracle: %d disks serve %d users", len(out), total)
     return out
