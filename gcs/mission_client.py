@@ -298,6 +298,12 @@ class MissionUpload(_Transaction):
             return self._fail(UploadRejected(
                 "mission upload", f"{self.vehicle} accepted after only {len(self.requested)} "
                 f"of {len(self.wire)} items", "upload again; check the autopilot's logs"))
+        if self._phase == "ack" and self._tries > 0:
+            # an error after we resent the last item: the vehicle may have committed the
+            # upload and lost its first ACK, then refused the stray repeat; a download decides
+            log.info("%s answered %s to a resent last item", self.vehicle,
+                     mission_result_name(code))
+            return self._finish(UploadStatus.ACK_LOST)
         if code == MAV_MISSION_NO_SPACE and self._phase == "count":
             self.no_space_answers += 1
             if not self._retry(now_s, self.config.mission_timeout_s):
@@ -330,8 +336,8 @@ class MissionUpload(_Transaction):
             if self._phase == "ack":
                 return self._finish(UploadStatus.ACK_LOST)
             return self._fail(UploadTimeout(
-                "mission upload", f"{self.vehicle} stopped requesting items after "
-                f"{len(self.requested)} of {len(self.wire)}", "check the link and retry"))
+                "mission upload", f"{self.vehicle} stopped answering after requesting "
+                f"{len(self.requested)} of {len(self.wire)} items", "check the link and retry"))
         assert self._last_sent is not None
         return [self._item(self._last_sent)]
 
