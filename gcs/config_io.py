@@ -12,6 +12,7 @@ import argparse
 import json
 import logging
 import math
+import re
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
@@ -26,6 +27,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 DEFAULT_CONFIG_NAME = "demo.toml"
+# What argparse may take as a value although it starts with '-': -5, -0.5, -33.91,151.23
+_NEGATIVE_VALUES = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-]*)*$")
 
 # config key -> the flag that overrides it, so an error found by validation names the flag.
 FLAG_OF_KEY = {
@@ -86,8 +89,12 @@ def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> 
     """The flags DESIGN.md lists; each overrides its config key wherever it applies.
 
     Values are kept as text here and checked by :func:`scenario_from_args`, so a bad value
-    gives one error line naming the flag and the fix.
+    gives one error line naming the flag and the fix. ``--launch -33.91,151.23`` (with a
+    space) is accepted too: argparse would take the value for an unknown option, so the
+    parser's negative-number pattern is widened to comma-separated numbers.
     """
+    if hasattr(parser, "_negative_number_matcher"):
+        parser._negative_number_matcher = _NEGATIVE_VALUES
     parser.add_argument("--config", metavar="C.toml",
                         help="scenario TOML (default: the seed's Table 2 values)")
     parser.add_argument("--coverage-radius", metavar="M", dest="coverage_radius",

@@ -18,7 +18,10 @@ from rich.table import Table
 from gcs.config_io import add_common_flags, load_area, scenario_from_args
 from gcs.exports import FIRMWARE_TYPES, write_plan_outputs
 from gcs.output_dir import check_target, staged_output
+from mission.area import OperatingArea
 from mission.channel import radius_and_altitude
+from mission.config import ScenarioConfig
+from mission.errors import InvalidArea
 from mission.plan import FleetPlan, plan_fleet
 
 
@@ -46,7 +49,19 @@ def build_plan(args: argparse.Namespace) -> tuple[FleetPlan, str]:
     config = scenario_from_args(args)
     area = load_area(args, config)
     radius_m, altitude_m = radius_and_altitude(config.radio, config.fleet.altitude_m)
-    plan = plan_fleet(
+    try:
+        plan = _plan_fleet(args, config, area, radius_m, altitude_m)
+    except InvalidArea as exc:
+        if exc.field != "area":
+            raise
+        field = "--area" if args.area is not None else "area"
+        raise InvalidArea(field, exc.problem, exc.fix) from exc
+    return plan, config.name
+
+
+def _plan_fleet(args: argparse.Namespace, config: ScenarioConfig, area: OperatingArea,
+                radius_m: float, altitude_m: float) -> FleetPlan:
+    return plan_fleet(
         area,
         drones=config.fleet.drones,
         proportions=config.fleet.proportions,
@@ -59,7 +74,6 @@ def build_plan(args: argparse.Namespace) -> tuple[FleetPlan, str]:
         proportions_field="--proportions" if args.proportions is not None
         else "fleet.proportions",
     )
-    return plan, config.name
 
 
 def _summary(plan: FleetPlan, out: Path) -> Table:

@@ -139,3 +139,11 @@ def test_read_geojson_names_the_file_on_bad_json(tmp_path: Path) -> None:
     with pytest.raises(InvalidArea) as err:
         read_geojson(tmp_path / "missing.geojson")
     assert "missing.geojson" in err.value.problem
+
+
+def test_negative_values_may_follow_a_space() -> None:
+    c = scenario_from_args(_args("--launch", "-33.91,-151.23", "--threshold", "0"))
+    assert c.fleet.launch_deg == (-33.91, -151.23)
+    with pytest.raises(SweepSearchError) as err:
+        scenario_from_args(_args("--coverage-radius", "-5"))
+    assert err.value.field == "--coverage-radius"

@@ -1,0 +1,184 @@
+"""`sweepsearch plan` through the real command line.
+
+Bad input of every kind gives one line on stderr naming the flag or field and the fix, exit
+code 2, no traceback, and no output folder content. Every shipped config plans.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs.cli import main
+from tests.shapes import BOWTIE_LATLON, L_SHAPE_LATLON, TABLE2_LATLON, geojson_polygon
+
+ROOT = Path(__file__).resolve().parents[3]
+CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
+SWEEPSEARCH = Path(sys.executable).with_name("sweepsearch")
+SMALL_LATLON = [(-33.90, 151.20), (-33.90, 151.22), (-33.89, 151.22), (-33.89, 151.20)]
+
+
+def _write(tmp_path: Path, name: str, obj: Any) -> Path:
+    path = tmp_path / name
+    path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return path
+
+
+def _plan(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    rc = main(["plan", *argv])
+    captured = capsys.readouterr()
+    return rc, captured.out, captured.err
+
+
+def _assert_nothing_written(out: Path) -> None:
+    assert not out.exists()
+    leftovers = [p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+    assert leftovers == []
+
+
+# --- success ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[c.stem for c in CONFIGS])
+def test_every_shipped_config_plans(config: Path, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    rc, stdout, err = _plan(capsys, "--config", str(config), "--out", str(out))
+    assert rc == 0, err
+    summary = json.loads((out / "plan.json").read_text())
+    n = len(summary["drones"])
+    expected = {"areas.geojson", "plan.kml", "plan.json", "map.png"}
+    expected |= {f"drone-{k}.{ext}" for k in range(1, n + 1) for ext in ("plan", "waypoints")}
+    assert {p.name for p in out.iterdir()} == expected
+    assert "drone" in stdout  # the summary table
+
+
+def test_area_file_drones_proportions_launch(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "a.geojson", geojson_polygon(TABLE2_LATLON))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    rc, _, err = _plan(capsys, "--area", str(area), "--drones", "2", "--proportions", "0.7,0.3",
+                       "--launch=-33.80,150.64", "--coverage-radius", "400", "--out", str(out))
+    assert rc == 0, err
+    assert (out / "keep.txt").read_text() == "mine"
+    summary = json.loads((out / "plan.json").read_text())
+    assert [d["proportion"] for d in summary["drones"]] == pytest.approx([0.7, 0.3])
+    assert summary["coverage_radius_m"] == 400.0 and summary["lane_spacing_m"] == 800.0
+    assert summary["drones"][0]["launch_deg"] == pytest.approx([-33.80, 150.64], abs=1e-9)
+    assert not (out / "drone-3.plan").exists()
+
+
+def test_convex_hull_flag_accepts_a_non_convex_area(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "l.geojson", geojson_polygon(L_SHAPE_LATLON))
+    rc, _, err = _plan(capsys, "--area", str(area), "--drones", "2", "--coverage-radius", "100",
+                       "--convex-hull", "--out", str(tmp_path / "out"))
+    assert rc == 0, err
+
+
+def test_installed_console_script_plans(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.run([str(SWEEPSEARCH), "plan", "--config", str(ROOT / "configs/demo.toml"),
+                           "--autopilot", "px4", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((out / "drone-1.plan").read_text())
+    assert doc["mission"]["firmwareType"] == 12
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+RING = [[151.20, -33.90], [151.22, -33.90], [151.22, -33.89], [151.20, -33.89], [151.20, -33.90]]
+HOLE = [[151.205, -33.898], [151.21, -33.898], [151.21, -33.895], [151.205, -33.898]]
+
+BAD_AREAS: dict[str, tuple[Any, str]] = {
+    "non-convex": (geojson_polygon(L_SHAPE_LATLON), "--convex-hull"),
+    "self-intersecting": (geojson_polygon(BOWTIE_LATLON), "crosses itself"),
+    "with a hole": ({"type": "Polygon", "coordinates": [RING, HOLE]}, "hole"),
+    "lat/lon swapped": ({"type": "Polygon", "coordinates": [[[lat, lon] for lon, lat in RING]]},
+                        "swapped"),
+    "out of range": ({"type": "Polygon", "coordinates": [[[200.0, -33.9], [200.1, -33.9],
+                                                          [200.1, -33.8], [200.0, -33.9]]]},
+                     "out of range"),
+    "two vertices": ({"type": "Polygon", "coordinates": [[[151.2, -33.9], [151.3, -33.9],
+                                                          [151.2, -33.9]]]}, "at least three"),
+    "smaller than one coverage disk": (geojson_polygon([(-33.9, 151.2), (-33.9, 151.201),
+                                                        (-33.899, 151.201), (-33.899, 151.2)]),
+                                       "coverage disk"),
+    "bad JSON": ('{"type": "Polygon", "coordinates": [[[151.2, -33.9]', "not valid JSON"),
+    "not a polygon": ({"type": "Point", "coordinates": [151.2, -33.9]}, "Polygon"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_AREAS))
+def test_bad_area_one_line_exit_2_nothing_written(case: str, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    obj, words = BAD_AREAS[case]
+    area = _write(tmp_path, "a.geojson", obj)
+    out = tmp_path / "out"
+    rc, stdout, err = _plan(capsys, "--area", str(area), "--drones", "3", "--out", str(out))
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("sweepsearch plan: error: --area")
+    assert words in err
+    assert "Traceback" not in err + stdout
+    _assert_nothing_written(out)
+
+
+BAD_FLAGS: dict[str, tuple[list[str], str]] = {
+    "zero drones": (["--drones", "0"], "--drones"),
+    "negative drones": (["--drones=-2"], "--drones"),
+    "proportions wrong count": (["--drones", "3", "--proportions", "0.5,0.5"], "--proportions"),
+    "proportions negative": (["--drones", "2", "--proportions", "1.5,-0.5"], "--proportions"),
+    "proportions not summing to 1": (["--drones", "2", "--proportions", "0.5,0.6"],
+                                     "--proportions"),
+    "coverage radius zero": (["--coverage-radius", "0"], "--coverage-radius"),
+    "coverage radius negative": (["--coverage-radius=-50"], "--coverage-radius"),
+    "launch swapped": (["--launch=151.23,-33.91"], "--launch"),
+    "launch one number": (["--launch=-33.91"], "--launch"),
+    "speed zero": (["--speed", "0"], "--speed"),
+    "missing config": (["--config", "/nonexistent/c.toml"], "--config"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FLAGS))
+def test_bad_flag_one_line_exit_2_nothing_written(case: str, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    flags, field = BAD_FLAGS[case]
+    area = _write(tmp_path, "a.geojson", geojson_polygon(SMALL_LATLON))
+    out = tmp_path / "out"
+    rc, stdout, err = _plan(capsys, "--area", str(area), "--out", str(out), *flags)
+    assert rc == 2
+    assert err.count("\n") == 1
+    assert err.startswith(f"sweepsearch plan: error: {field}"), err
+    assert "; " in err  # problem; fix
+    assert "Traceback" not in err + stdout
+    _assert_nothing_written(out)
+
+
+def test_bad_config_value_names_the_key(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    config = _write(tmp_path, "c.toml", "[fleet]\nproportions = [0.5, 0.5]\ndrones = 3\n")
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--config", str(config), "--out", str(out))
+    assert rc == 2 and err.count("\n") == 1
+    assert "fleet.proportions" in err
+    _assert_nothing_written(out)
+
+
+def test_bad_input_through_the_console_script_has_no_traceback(tmp_path: Path) -> None:
+    area = _write(tmp_path, "a.geojson", geojson_polygon(BOWTIE_LATLON))
+    out = tmp_path / "out"
+    proc = subprocess.run([str(SWEEPSEARCH), "plan", "--area", str(area), "--drones", "2",
+                           "--out", str(out)],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("sweepsearch plan: error: --area")
+    _assert_nothing_written(out)
