@@ -40,9 +40,16 @@ def command_name(command: int) -> str:
     return entry.name if entry is not None else f"MAV_CMD {command}"
 
 
+# newer than the bundled dialect
+_NEWER_RESULTS = {6: "MAV_RESULT_CANCELLED", 7: "MAV_RESULT_COMMAND_LONG_ONLY",
+                  8: "MAV_RESULT_COMMAND_INT_ONLY", 9: "MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME"}
+
+
 def result_name(result: int) -> str:
     entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name if entry is not None else f"MAV_RESULT {result}"
+    if entry is not None and not entry.name.endswith("ENUM_END"):
+        return str(entry.name)
+    return _NEWER_RESULTS.get(result, f"MAV_RESULT {result}")
 
 
 class CommandRefused(CommandRejected):
