@@ -160,11 +160,45 @@ def _refine(
     return best, best_n
 
 
+EXACT_MAX_USERS = 300
+"""Up to this many free users the disk is placed exactly (every two-user boundary circle)."""
+EXACT_MAX_PAIRS = 20_000
+EXACT_NEAR_USERS = 80
+"""Sparse neighbourhoods (up to this many users within 2R) are searched exactly near the disk."""
+
+
+def _pair_centres(points: FloatArray, pairs: npt.NDArray, radius_m: float) -> FloatArray:
+    """Centres of the radius-R circles through each pair of points (both sides), plus the
+    points themselves: a disk serving a maximal set can be moved until two users, or one,
+    sit on its edge, so the best disk is among these. Built with a radius a hair under R so
+    both users count as inside."""
+    r = radius_m * (1 - 1e-9)
+    p, q = points[pairs[:, 0]], points[pairs[:, 1]]
+    d = q - p
+    half = np.linalg.norm(d, axis=1) / 2
+    ok = (half > 0) & (half < r)
+    p, d, half = p[ok], d[ok], half[ok]
+    mid = p + d / 2
+    h = np.sqrt(r * r - half * half)
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / (2 * half)[:, None]
+    return np.concatenate([points, mid + h[:, None] * nrm, mid - h[:, None] * nrm])
+
+
+def _best_of(
+    tree: cKDTree, cands: FloatArray, radius_m: float, best: tuple[FloatArray, int]
+) -> tuple[FloatArray, int]:
+    if len(cands) == 0:
+        return best
+    counts = np.asarray(tree.query_ball_point(cands, radius_m, return_length=True))
+    i = int(np.argmax(counts))
+    return (cands[i].copy(), int(counts[i])) if counts[i] > best[1] else best
+
+
 def _place_one(
     grid: _CountGrid, free: FloatArray, radius_m: float, start: FloatArray | None = None
 ) -> tuple[FloatArray, int]:
     """Best disk for the ``free`` users: the better of refining ``start`` (if given) and
-    refining the grid's best cell."""
+    refining the grid's best cell; exact among boundary circles when the users are sparse."""
     tree = cKDTree(free)
     step, min_step = grid.cell_m, grid.cell_m / 64
     best = _refine(tree, grid.best_cell_centre(free), radius_m, step, min_step)
@@ -172,6 +206,16 @@ def _place_one(
         kept = _refine(tree, start, radius_m, step, min_step)
         if kept[1] >= best[1]:
             best = kept
+    if len(free) <= EXACT_MAX_USERS:
+        pairs = tree.query_pairs(2 * radius_m, output_type="ndarray")
+        if len(pairs) <= EXACT_MAX_PAIRS:
+            return _best_of(tree, _pair_centres(free, pairs, radius_m), radius_m, best)
+    near_idx = tree.query_ball_point(best[0], 2 * radius_m)
+    if 1 < len(near_idx) <= EXACT_NEAR_USERS:
+        near = free[near_idx]
+        i, j = np.triu_indices(len(near), k=1)
+        pairs = np.stack([i, j], axis=1)
+        best = _best_of(tree, _pair_centres(near, pairs, radius_m), radius_m, best)
     return best
 
 
@@ -191,7 +235,10 @@ def best_placement(
     the best cell is refined exactly (pattern search on a k-d tree of those users) and its users
     are removed before the next disk is placed. Then up to ``rounds`` passes of local search:
     each disk in turn is re-placed against the users the others leave (refined where it is, or
-    moved to the best free cell, whichever serves more), until a pass gains nothing. Stops early
+    moved to the best free cell, whichever serves more), until a pass gains nothing. Where the
+    free users are few (:data:`EXACT_MAX_USERS`) or sparse around the disk
+    (:data:`EXACT_NEAR_USERS` within 2R), each placement is exact: the best of the circles of
+    radius R through two users. Stops early
     when a disk would add no user, so k <= n. Disjoint clusters that each fit in a disk (seed
     eq. 7) are each served whole when n >= their number.
     """

@@ -108,9 +108,9 @@ def search_arc(
     waypoints = _point_at(way_s, e, heading_rad, r)
 
     count = math.floor(length_m / step_m + 1e-9)
-    sample_s = step_m * np.arange(count + 1)
+    sample_s: FloatArray = step_m * np.arange(count + 1, dtype=float)
     if length_m - sample_s[-1] > 1e-9:
-        sample_s = np.append(sample_s, length_m)
+        sample_s = np.append(sample_s, length_m).astype(float)
     samples = _point_at(sample_s, e, heading_rad, r)
 
     return SearchArc(

@@ -158,3 +158,19 @@ def test_oracle_stops_when_no_user_is_left():
     assert len(placed) == 1
     assert served_users(users, placed, R_M) == 2
     assert best_placement(np.zeros((0, 2)), 3, R_M).shape == (0, 2)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 100_000), st.integers(3, 40), st.floats(150.0, 800.0))
+def test_oracle_single_disk_is_optimal_on_sparse_users(seed, m, spread_m):
+    # No centre on a fine grid (R/25) serves more users than the oracle's disk: an independent
+    # brute force, in the sparse regime where a coarse local search alone gets stuck.
+    r = 100.0
+    rng = np.random.default_rng(seed)
+    users = rng.uniform(0.0, spread_m, (m, 2))
+    got = served_users(users, best_placement(users, 1, r), r)
+    g = np.arange(-r, spread_m + r, r / 25)
+    gx, gy = np.meshgrid(g, g)
+    grid = np.c_[gx.ravel(), gy.ravel()]
+    d2 = ((grid[:, None, :] - users[None]) ** 2).sum(axis=-1)
+    assert got >= (d2 <= r * r).sum(axis=1).max()
