@@ -58,6 +58,7 @@ def staged_output(target: Path, field: str = "--out") -> Iterator[Path]:
     """
     target = check_target(target, field)
     parent = target.parent
+    created = [p for p in (parent, *parent.parents) if not p.exists()]
     try:
         parent.mkdir(parents=True, exist_ok=True)
         staging = parent / f".{target.name}.partial-{secrets.token_hex(4)}"
@@ -69,6 +70,11 @@ def staged_output(target: Path, field: str = "--out") -> Iterator[Path]:
         yield staging
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        for folder in created:  # innermost first; only the empty ones this call made
+            try:
+                folder.rmdir()
+            except OSError:
+                break
         raise
     try:
         if not target.exists():

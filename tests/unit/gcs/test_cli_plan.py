@@ -15,7 +15,13 @@ from typing import Any
 import pytest
 
 from gcs.cli import main
-from tests.shapes import BOWTIE_LATLON, L_SHAPE_LATLON, TABLE2_LATLON, geojson_polygon
+from tests.shapes import (
+    ANTIMERIDIAN_GEOJSON,
+    BOWTIE_LATLON,
+    L_SHAPE_LATLON,
+    TABLE2_LATLON,
+    geojson_polygon,
+)
 
 ROOT = Path(__file__).resolve().parents[3]
 CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
@@ -182,3 +188,26 @@ def test_bad_input_through_the_console_script_has_no_traceback(tmp_path: Path) -
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert proc.stderr.startswith("sweepsearch plan: error: --area")
     _assert_nothing_written(out)
+
+
+def test_out_that_is_a_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = _write(tmp_path, "out", "not a folder")
+    rc, _, err = _plan(capsys, "--config", str(CONFIGS[0]), "--out", str(out))
+    assert rc == 2 and err.startswith("sweepsearch plan: error: --out")
+    assert out.read_text() == "not a folder"
+
+
+def test_area_across_the_antimeridian_plans(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "fiji.geojson", ANTIMERIDIAN_GEOJSON)
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--area", str(area), "--drones", "2", "--coverage-radius", "500",
+                       "--launch=-17.04,179.96", "--out", str(out))
+    assert rc == 0, err
+    areas = json.loads((out / "areas.geojson").read_text())
+    for feature in areas["features"]:
+        lons = [lon for lon, _ in feature["geometry"]["coordinates"][0]]
+        assert all(-180.0 <= lon <= 180.0 for lon in lons)
+    summary = json.loads((out / "plan.json").read_text())
+    assert sum(d["area_m2"] for d in summary["drones"]) == pytest.approx(summary["area_m2"])
+    assert 1.1e8 < summary["area_m2"] < 1.2e8  # 0.1 deg x 0.1 deg near 17 S

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs.config_io import (
     add_common_flags,
@@ -147,3 +149,10 @@ def test_negative_values_may_follow_a_space() -> None:
     with pytest.raises(SweepSearchError) as err:
         scenario_from_args(_args("--coverage-radius", "-5"))
     assert err.value.field == "--coverage-radius"
+
+
+@settings(max_examples=100, deadline=None)
+@given(lat=st.floats(min_value=-90, max_value=90), lon=st.floats(min_value=-180, max_value=180))
+def test_parse_latlon_round_trips_any_valid_position(lat: float, lon: float) -> None:
+    assert parse_latlon(f"{lat!r},{lon!r}", "--launch") == (lat, lon)
+    assert scenario_from_args(_args(f"--launch={lat!r},{lon!r}")).fleet.launch_deg == (lat, lon)

@@ -307,3 +307,10 @@ def test_staged_output_failure_leaves_nothing(tmp_path: Path) -> None:
     assert [p.name for p in existing.iterdir()] == ["plan.json"]
     assert (existing / "plan.json").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["existing"]
+
+
+def test_staged_output_failure_removes_the_parents_it_created(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError), staged_output(tmp_path / "a" / "b" / "out") as staging:
+        (staging / "x").write_text("half")
+        raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
