@@ -180,7 +180,7 @@ def parse_latlon(text: str, field: str) -> tuple[float, float]:
     return lat, lon
 
 
-def _flag(args: argparse.Namespace, name: str) -> Any:
+def _flag(args: argparse.Namespace | None, name: str) -> Any:
     return getattr(args, name, None)
 
 
