@@ -193,3 +193,22 @@ def test_any_conflict_is_resolved(pa, va, vb, tau, miss, side):
     extra = D_SAFE + MARGIN - app.pass_distance_m
     if speed * tau >= 1.14 * extra:
         assert _min_distance_flying_commands(a, b, av) >= D_SAFE - 1e-6
+
+
+@settings(max_examples=100, deadline=None)
+@given(pa=st.tuples(st.floats(-300, 300), st.floats(-300, 300)), va=vec, vb=vec,
+       tau=st.floats(1.0, 29.0), miss=st.sampled_from([0.0, 3.0, 17.5]))
+def test_each_drone_computing_alone_gets_the_same_plan(pa, va, vb, tau, miss):
+    # Agents decide independently: drone B, swapping the roles, must get the offset that A's
+    # computation assigns to B (so the two moves add up), head-on included.
+    c = np.subtract(va, vb)
+    assume(np.linalg.norm(c) > 0.5)
+    n = np.array([-c[1], c[0]]) / np.linalg.norm(c)
+    pb = np.asarray(pa) - (miss * n - c * tau)
+    a = Track(position_m=pa, velocity_m_s=va)
+    b = Track(position_m=tuple(pb), velocity_m_s=vb)
+    ab, ba = _offsets(a, b), _offsets(b, a)
+    assert ab is not None and ba is not None
+    assert ba.offset_a_m == pytest.approx(ab.offset_b_m, abs=1e-9)
+    assert ba.offset_b_m == pytest.approx(ab.offset_a_m, abs=1e-9)
+    assert ba.tau_s == pytest.approx(ab.tau_s)
