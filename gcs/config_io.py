@@ -109,8 +109,8 @@ def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> 
         parser.add_argument("--proportions", metavar="P1,P2,..",
                             help="share of the area per drone, summing to 1 (default: equal)")
         parser.add_argument("--launch", metavar="LAT,LON",
-                            help="launch point in degrees; write --launch=-33.91,151.23 when "
-                                 "the latitude is negative")
+                            help="launch point in degrees, e.g. --launch=-33.91,151.23 "
+                             "(default: the config's, else the area's south-west corner)")
 
 
 def parse_float(text: str, field: str, *, unit: str, positive: bool = True) -> float:

@@ -29,7 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "plan",
         help="split an area among drones and write QGC/WPL/KML/GeoJSON plans",
-        description=__doc__.splitlines()[0],
+        description="Split an area among drones, lay the sweeps, write every export.",
     )
     p.add_argument("--area", metavar="A.geojson",
                    help="operating area: a GeoJSON Polygon or a FeatureCollection with one "
