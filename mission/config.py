@@ -152,7 +152,7 @@ def _fix_type(key: str, value: Any, default: Any) -> Any:
         return value
     if isinstance(default, str) or default is None:
         if not isinstance(value, str | int | float):
-            raise InvalidConfig(key, f"{value!r} has the wrong type", "see configs/field.toml")
+            raise InvalidConfig(key, f"{value!r} has the wrong type", "see configs/field-template.toml")
         return value
     return value
 
