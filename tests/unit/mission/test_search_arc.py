@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 
 from mission.search_arc import best_spot, search_arc
 
@@ -130,3 +131,22 @@ def test_rejects_non_positive_radius_or_step(bad):
     kwargs = {"encounter_m": (0.0, 0.0), "heading_rad": 0.0, "radius_m": R_M, "step_m": 5.0}
     with pytest.raises(ValueError):
         search_arc(**(kwargs | bad))
+
+
+@settings(max_examples=30, deadline=None)
+@given(bearing_deg=st.floats(-89.0, 89.0), overlap_m=st.floats(1.0, 40.0))
+def test_table2_cluster_is_served_at_least_99_percent_from_the_best_sample(bearing_deg, overlap_m):
+    # Table 2: R_c = 250 m, R_d = 500 m (2 R_c = R_d, zero slack), 3927 users, arc samples every
+    # 5 m (10 m/s x 0.5 s). DESIGN.md erratum 6: expect >= 99 % of the cluster, not 100 %.
+    rng = np.random.default_rng(int(bearing_deg * 1000) % 2**32)
+    rc = 250.0
+    heading = 0.7
+    bearing = heading + math.radians(bearing_deg)
+    centre = (R_M + rc - overlap_m) * np.array([math.cos(bearing), math.sin(bearing)])
+    r = rc * np.sqrt(rng.uniform(size=3927))
+    a = rng.uniform(0, 2 * math.pi, size=3927)
+    users = centre + np.c_[r * np.cos(a), r * np.sin(a)]
+    arc = search_arc((0.0, 0.0), heading, R_M, 5.0)
+    counts = cKDTree(users).query_ball_point(arc.samples_m, R_M, return_length=True)
+    best = best_spot(arc.samples_m, counts)
+    assert best.users >= 0.99 * len(users)
