@@ -211,3 +211,11 @@ def test_area_across_the_antimeridian_plans(tmp_path: Path,
     summary = json.loads((out / "plan.json").read_text())
     assert sum(d["area_m2"] for d in summary["drones"]) == pytest.approx(summary["area_m2"])
     assert 1.1e8 < summary["area_m2"] < 1.2e8  # 0.1 deg x 0.1 deg near 17 S
+
+
+def test_demo_sweeps_in_a_few_minutes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--config", str(ROOT / "configs" / "demo.toml"), "--out", str(out))
+    assert rc == 0, err
+    summary = json.loads((out / "plan.json").read_text())
+    assert summary["estimated_time_s"] < 360.0  # sweep plus transit, before any search
