@@ -1,0 +1,195 @@
+"""The async Vehicle against an in-memory fake autopilot, in both flavours."""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+
+import pytest
+from mavlink_fakes import FakeAutopilot
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs.autopilot import Flavour
+from gcs.link import MavLink, memory_pair
+from gcs.mission_client import UploadStatus, decode_mission, same_mission
+from gcs.vehicle import Vehicle, connect_vehicle
+from mission.config import MavlinkConfig
+from mission.errors import CommandRejected, LinkError, UploadRejected
+from mission.mission_items import sweep_mission
+
+FAST = MavlinkConfig(mission_timeout_s=0.1, mission_item_timeout_s=0.03, command_timeout_s=0.1,
+                     link_lost_after_s=0.5, arm_retry_s=0.01, arm_attempts=4)
+ITEMS = sweep_mission([(-33.91, 151.23), (-33.92, 151.24)], alt_m=60.0, speed_m_s=10.0,
+                      launch_deg=(-33.9, 151.2))
+ARDUPILOT, PX4 = 3, 12
+
+
+async def rig(autopilot=ARDUPILOT, **kw):
+    ours, theirs = memory_pair()
+    ap = FakeAutopilot(theirs, autopilot=autopilot, sysid=5, **kw).start()
+    link = MavLink(ours, heartbeat_period_s=0.1).start()
+    vehicle = Vehicle(link, 5, config=FAST)
+    await vehicle.wait_heartbeat(timeout_s=1.0)
+    return ap, link, vehicle
+
+
+async def teardown(ap, link):
+    await ap.stop()
+    await link.close()
+
+
+@pytest.mark.parametrize("autopilot, flavour", [(ARDUPILOT, Flavour.ARDUPILOT),
+                                                (PX4, Flavour.PX4)])
+async def test_heartbeat_fixes_the_flavour_and_streams_give_position(autopilot, flavour):
+    ap, link, v = await rig(autopilot)
+    assert v.flavour is flavour and not v.is_lost
+    assert v.telemetry.position is None  # nothing until asked
+    await v.request_streams()
+    t = v.telemetry
+    assert t.position.lat_deg == pytest.approx(-33.9) and t.heading_deg == 90.0
+    assert t.velocity.north_m_s == 1.0 and t.velocity.east_m_s == -0.5
+    assert t.time_boot_ms > 0
+    await teardown(ap, link)
+
+
+@pytest.mark.parametrize("autopilot", [ARDUPILOT, PX4])
+async def test_upload_then_download_is_identical_and_home_is_hidden(autopilot):
+    ap, link, v = await rig(autopilot)
+    assert await v.upload_mission(ITEMS) is UploadStatus.ACCEPTED
+    assert same_mission(ITEMS, await v.download_mission())
+    on_vehicle = decode_mission(ap.stored, home_at_zero=False)
+    assert len(on_vehicle) == len(ITEMS) + (1 if autopilot == ARDUPILOT else 0)
+    await v.clear_mission()
+    assert ap.stored == [] and await v.download_mission() == []
+    await teardown(ap, link)
+
+
+async def test_lost_final_ack_is_confirmed_by_download():
+    ap, link, v = await rig(ack_after_done=None)
+    ap.drop_out = lambda m: m.get_type() == "MISSION_ACK"
+    assert await v.upload_mission(ITEMS) is UploadStatus.ACK_LOST
+    assert same_mission(ITEMS, decode_mission(ap.stored, home_at_zero=True))
+    await teardown(ap, link)
+
+
+async def test_rejected_upload_names_the_result():
+    ap, link, v = await rig(reject_with=2)
+    with pytest.raises(UploadRejected, match="MAV_MISSION_UNSUPPORTED_FRAME"):
+        await v.upload_mission(ITEMS)
+    await teardown(ap, link)
+
+
+async def test_arm_retries_while_the_ekf_is_not_ready():
+    ap, link, v = await rig(refuse_arm=2)
+    await v.arm()
+    assert v.telemetry.armed
+    assert [m.command for m in ap.commands_seen] == [400, 400, 400]
+    await teardown(ap, link)
+
+
+async def test_arm_refused_for_ever_says_what_the_vehicle_said():
+    ap, link, v = await rig(refuse_arm=99)
+    with pytest.raises(CommandRejected, match="refused 4 times.*EKF not ready"):
+        await v.arm()
+    await teardown(ap, link)
+
+
+async def test_arm_denied_for_good_reason_is_not_retried():
+    ap, link, v = await rig(command_results={400: deque([3])})  # UNSUPPORTED
+    with pytest.raises(CommandRejected, match="refused 1 times"):
+        await v.arm()
+    await teardown(ap, link)
+
+
+async def test_ardupilot_takeoff_is_guided_arm_takeoff():
+    ap, link, v = await rig(ARDUPILOT)
+    await v.request_streams()
+    await v.takeoff(40.0)
+    cmds = [m for m in ap.commands_seen if m.command != 511]
+    assert [m.command for m in cmds] == [176, 400, 22]
+    assert cmds[0].param2 == 4 and cmds[2].param7 == 40.0
+    await v.wait_until(lambda t: t.mode == "GUIDED" and t.armed, timeout_s=1.0, what="guided")
+    await v.start_mission()
+    await v.wait_until(lambda t: t.mode == "AUTO", timeout_s=1.0, what="AUTO")
+    await teardown(ap, link)
+
+
+async def test_px4_takeoff_is_arm_then_takeoff_at_amsl():
+    ap, link, v = await rig(PX4)
+    await v.request_streams()
+    await v.takeoff(40.0)
+    assert [m.command for m in ap.commands_seen if m.command != 511] == [400, 22]
+    takeoff = [m for m in ap.commands_seen if m.command == 22][0]
+    assert takeoff.param7 == pytest.approx(60.0)  # ground at 20 m AMSL + 40 m
+    await teardown(ap, link)
+
+
+async def test_set_current_counts_without_the_home_item():
+    ap, link, v = await rig(ARDUPILOT)
+    await v.request_streams()
+    await v.upload_mission(ITEMS)
+    await v.set_current(2)
+    assert ap.current_seq == 3
+    await v.wait_until(lambda t: t.mission_current == 2, timeout_s=1.0, what="current 2")
+    await teardown(ap, link)
+
+
+async def test_goto_ardupilot_position_target_in_guided_px4_reposition():
+    ap, link, v = await rig(ARDUPILOT)
+    await v.goto(-33.95, 151.25, 70.0)
+    await asyncio.sleep(0.05)
+    assert ap.custom_mode == 4
+    target = ap.position_targets[-1]
+    assert (target.lat_int, target.lon_int, target.alt) == (-339500000, 1512500000, 70.0)
+    await teardown(ap, link)
+    ap, link, v = await rig(PX4)
+    await v.goto(-33.95, 151.25, 70.0)
+    cmd = ap.commands_seen[-1]
+    assert cmd.get_type() == "COMMAND_INT" and cmd.command == 192
+    assert (cmd.x, cmd.y, cmd.z) == (-339500000, 1512500000, 70.0)
+    await teardown(ap, link)
+
+
+async def test_users_count_from_any_component_of_the_system_with_vehicle_time():
+    ap, link, v = await rig()
+    payload = mavlink.MAVLink(None, srcSystem=5, srcComponent=154)
+    ap.transport.send(mavlink.MAVLink_named_value_int_message(123456, b"USERS", 37)
+                      .pack(payload))
+    await v.wait_until(lambda t: t.users is not None, timeout_s=1.0, what="USERS")
+    assert (v.telemetry.users.users, v.telemetry.users.time_boot_ms) == (37, 123456)
+    await teardown(ap, link)
+
+
+async def test_a_vehicle_that_stops_answering_is_lost_and_its_calls_fail():
+    ap, link, v = await rig()
+    ap.silent = True
+    await asyncio.sleep(FAST.link_lost_after_s + 0.1)
+    assert v.is_lost
+    with pytest.raises(LinkError):
+        await v.upload_mission(ITEMS)
+    with pytest.raises(LinkError):
+        await v.set_mode("AUTO")
+    await teardown(ap, link)
+
+
+async def test_connect_vehicle_finds_the_system_or_fails_clearly():
+    ours, theirs = memory_pair("m")
+    ap = FakeAutopilot(theirs, sysid=8, heartbeat_period_s=0.05).start()
+    link = MavLink(ours, heartbeat_period_s=None).start()
+    v = await connect_vehicle("memory", link=link, config=FAST)
+    assert v.sysid == 8 and v.flavour is Flavour.ARDUPILOT
+    await teardown(ap, link)
+    ours, _ = memory_pair("m2")
+    with pytest.raises(LinkError, match="no autopilot heartbeat"):
+        await connect_vehicle("memory", link=MavLink(ours).start(), config=FAST)
+
+
+async def test_named_values_and_statustext_go_out():
+    ap, link, v = await rig()
+    v.send_named_value("DETECTED", 3)
+    v.statustext("cluster 3 found")
+    await asyncio.sleep(0.05)
+    kinds = {m.get_type(): m for m in ap.received}
+    assert kinds["NAMED_VALUE_INT"].name == "DETECTED" and kinds["NAMED_VALUE_INT"].value == 3
+    assert kinds["STATUSTEXT"].text == "cluster 3 found"
+    await teardown(ap, link)
