@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,7 @@ from gcs.config_io import (
     add_common_flags,
     default_config_text,
     default_scenario,
+    load_area,
     load_scenario,
     parse_latlon,
     read_geojson,
@@ -20,6 +22,7 @@ from gcs.config_io import (
 )
 from mission.config import ScenarioConfig
 from mission.errors import InvalidArea, InvalidConfig, SweepSearchError
+from tests.shapes import L_SHAPE_LATLON, TABLE2_GEOJSON, geojson_polygon
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -156,3 +159,26 @@ def test_negative_values_may_follow_a_space() -> None:
 def test_parse_latlon_round_trips_any_valid_position(lat: float, lon: float) -> None:
     assert parse_latlon(f"{lat!r},{lon!r}", "--launch") == (lat, lon)
     assert scenario_from_args(_args(f"--launch={lat!r},{lon!r}")).fleet.launch_deg == (lat, lon)
+
+
+def test_load_area_reads_the_configs_area_file_next_to_it(tmp_path: Path) -> None:
+    (tmp_path / "areas").mkdir()
+    (tmp_path / "areas" / "t2.geojson").write_text(json.dumps(TABLE2_GEOJSON))
+    (tmp_path / "c.toml").write_text('[area]\nfile = "areas/t2.geojson"\n')
+    area = load_area(None, load_scenario(tmp_path / "c.toml"))
+    assert area.area_m2 == pytest.approx(1.0e8, rel=0.02)  # ~10 km square
+    (tmp_path / "areas" / "t2.geojson").write_text("{not json")
+    with pytest.raises(InvalidArea) as err:
+        load_area(None, load_scenario(tmp_path / "c.toml"))
+    assert err.value.field == "area.file" and "t2.geojson" in err.value.problem
+
+
+def test_load_area_flag_beats_the_config(tmp_path: Path) -> None:
+    (tmp_path / "l.geojson").write_text(json.dumps(geojson_polygon(L_SHAPE_LATLON)))
+    args = argparse.Namespace(area=str(tmp_path / "l.geojson"), convex_hull=False)
+    with pytest.raises(InvalidArea) as err:
+        load_area(args, ScenarioConfig())
+    assert err.value.field == "--area" and "--convex-hull" in err.value.fix
+    args.convex_hull = True
+    hull = load_area(args, ScenarioConfig())
+    assert len(hull.vertices_deg) == 5  # the L's inner corner is gone
