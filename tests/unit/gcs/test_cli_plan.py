@@ -25,7 +25,9 @@ from tests.shapes import (
 
 ROOT = Path(__file__).resolve().parents[3]
 CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
-SWEEPSEARCH = Path(sys.executable).with_name("sweepsearch")
+_SCRIPT = Path(sys.executable).with_name("sweepsearch")
+# The installed console script; `python -m gcs.cli` where the venv has none.
+SWEEPSEARCH = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "gcs.cli"]
 SMALL_LATLON = [(-33.90, 151.20), (-33.90, 151.22), (-33.89, 151.22), (-33.89, 151.20)]
 
 
@@ -91,7 +93,7 @@ def test_convex_hull_flag_accepts_a_non_convex_area(tmp_path: Path,
 
 def test_installed_console_script_plans(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    proc = subprocess.run([str(SWEEPSEARCH), "plan", "--config", str(ROOT / "configs/demo.toml"),
+    proc = subprocess.run([*SWEEPSEARCH, "plan", "--config", str(ROOT / "configs/demo.toml"),
                            "--autopilot", "px4", "--out", str(out)],
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
@@ -181,7 +183,7 @@ def test_bad_config_value_names_the_key(tmp_path: Path,
 def test_bad_input_through_the_console_script_has_no_traceback(tmp_path: Path) -> None:
     area = _write(tmp_path, "a.geojson", geojson_polygon(BOWTIE_LATLON))
     out = tmp_path / "out"
-    proc = subprocess.run([str(SWEEPSEARCH), "plan", "--area", str(area), "--drones", "2",
+    proc = subprocess.run([*SWEEPSEARCH, "plan", "--area", str(area), "--drones", "2",
                            "--out", str(out)],
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 2
