@@ -6,7 +6,6 @@ import math
 from collections import deque
 
 import pytest
-from mavlink_fakes import MissionResponder, drive
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.commands_client import (
@@ -17,6 +16,7 @@ from gcs.commands_client import (
 )
 from mission.config import MavlinkConfig
 from mission.errors import CommandRejected, LinkError
+from tests.unit.gcs.mavlink_fakes import MissionResponder, drive
 
 CFG = MavlinkConfig()
 TARGET = {"target_system": 7, "target_component": 1}

@@ -5,11 +5,11 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from mavlink_fakes import FakeAutopilot
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import MavLink, memory_pair, parse_connection
 from mission.errors import LinkError
+from tests.unit.gcs.mavlink_fakes import FakeAutopilot
 
 
 @pytest.mark.parametrize("text, kind, host, port", [

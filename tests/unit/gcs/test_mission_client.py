@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from mavlink_fakes import MissionResponder, drive
 
 from gcs.mission_client import (
     MissionClear,
@@ -22,6 +21,7 @@ from gcs.mission_client import (
 from mission.config import MavlinkConfig
 from mission.errors import UploadRejected, UploadTimeout
 from mission.mission_items import sweep_mission, waypoint
+from tests.unit.gcs.mavlink_fakes import MissionResponder, drive
 
 CFG = MavlinkConfig()  # spec defaults: 1.5 s, 0.25 s, 5 retries
 TARGET = {"target_system": 1, "target_component": 1}

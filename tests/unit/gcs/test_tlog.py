@@ -5,12 +5,12 @@ from __future__ import annotations
 import asyncio
 import struct
 
-from mavlink_fakes import FakeAutopilot
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import MavLink, memory_pair
 from gcs.tlog import TlogWriter, read_tlog
+from tests.unit.gcs.mavlink_fakes import FakeAutopilot
 
 
 def packet(mav, msg):

@@ -6,7 +6,6 @@ import asyncio
 from collections import deque
 
 import pytest
-from mavlink_fakes import FakeAutopilot
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.autopilot import Flavour
@@ -16,6 +15,7 @@ from gcs.vehicle import Vehicle, connect_vehicle
 from mission.config import MavlinkConfig
 from mission.errors import CommandRejected, LinkError, UploadRejected
 from mission.mission_items import sweep_mission
+from tests.unit.gcs.mavlink_fakes import FakeAutopilot
 
 FAST = MavlinkConfig(mission_timeout_s=0.1, mission_item_timeout_s=0.03, command_timeout_s=0.1,
                      link_lost_after_s=0.5, arm_retry_s=0.01, arm_attempts=4)
