@@ -91,10 +91,10 @@ class Chains:
         return float(self.right_v[-1])
 
     def right_at(self, v: npt.ArrayLike) -> FloatArray:
-        return np.interp(v, self.right_v, self.right_u)
+        return np.interp(np.asarray(v, dtype=float), self.right_v, self.right_u)
 
     def left_at(self, v: npt.ArrayLike) -> FloatArray:
-        return np.interp(v, self.left_v, self.left_u)
+        return np.interp(np.asarray(v, dtype=float), self.left_v, self.left_u)
 
     def chord_m(self, v: npt.ArrayLike) -> FloatArray:
         """Length of the polygon's chord along the lanes at height v (0 outside)."""
@@ -217,7 +217,8 @@ def slab(ch: Chains, v_lo: float, v_hi: float) -> Polygon:
         [v_lo], ch.right_v[r_mid], [v_hi], [v_hi], ch.left_v[l_mid][::-1], [v_lo],
     ])
     xy = from_uv(u.astype(float), v.astype(float), ch.direction_rad)
-    return Polygon(_dedupe([(float(a), float(b)) for a, b in xy]))
+    points = _dedupe([(float(a), float(b)) for a, b in xy])
+    return Polygon(points) if len(points) >= 3 else Polygon()
 
 
 def decompose(
@@ -247,6 +248,11 @@ def decompose(
     out: list[SubArea] = []
     for i, p in enumerate(props):
         piece = slab(ch, bounds[i], bounds[i + 1])
+        if piece.is_empty or piece.area <= 0.0:
+            raise InvalidFleet(
+                "proportions", f"share {p:g} of {total:.0f} m^2 gives an empty sub-area",
+                "give every drone a larger share",
+            )
         out.append(SubArea(index=i, polygon_m=piece, proportion=p / math.fsum(props),
                            direction=direction, area_m2=float(piece.area)))
     return tuple(out)

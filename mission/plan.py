@@ -11,6 +11,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from shapely.geometry import Point as ShapelyPoint
+
 from mission.area import OperatingArea
 from mission.config import check_proportions
 from mission.decomposition import SubArea, decompose, optimal_sweep_direction
@@ -20,6 +22,9 @@ from mission.zigzag import lane_groups, path_length_m, zigzag
 # Time a multirotor loses at a waypoint where it stops and turns: it brakes and accelerates
 # again, losing v / a against cruising (10 m/s at 2.5 m/s^2 in Table 2 / FleetConfig).
 DEFAULT_TURN_TIME_S = 4.0
+# A launch point farther than this from the area is taken for a typo (a lost minus sign puts
+# Sydney in Japan) rather than a transit to fly.
+MAX_LAUNCH_DISTANCE_M = 100_000.0
 _TURN_EPS_RAD = 1e-6
 
 Point = tuple[float, float]
@@ -86,6 +91,21 @@ def default_launch_m(area: OperatingArea) -> Point:
     return float(x), float(y)
 
 
+def _launch_m(area: OperatingArea, launch_deg: tuple[float, float], field: str) -> Point:
+    lat, lon = float(launch_deg[0]), float(launch_deg[1])
+    if not (math.isfinite(lat) and math.isfinite(lon)) or abs(lat) > 90 or abs(lon) > 180:
+        raise InvalidFleet(field, f"({lat:g}, {lon:g}) is not a position",
+                           "give LAT,LON in degrees, latitude first")
+    x, y = area.frame.point_to_local(lat, lon)
+    away_m = area.polygon_m.distance(ShapelyPoint(x, y))
+    if not away_m <= MAX_LAUNCH_DISTANCE_M:
+        raise InvalidFleet(
+            field, f"({lat:g}, {lon:g}) is {away_m / 1000:.0f} km from the area",
+            "check the signs (south and west are negative) and the order (LAT,LON)",
+        )
+    return x, y
+
+
 def _positive(field: str, value: float) -> None:
     if not math.isfinite(value) or value <= 0:
         raise InvalidConfig(field, f"must be a positive number, got {value!r}", "give a value > 0")
@@ -104,13 +124,15 @@ def plan_fleet(
     turn_time_s: float = DEFAULT_TURN_TIME_S,
     drones_field: str = "fleet.drones",
     proportions_field: str = "fleet.proportions",
+    launch_field: str = "fleet.launch_deg",
 ) -> FleetPlan:
     """Decompose, zigzag and route: the whole of seed section 3.1 for ``drones`` drones.
 
     ``proportions`` default to equal shares; ``launch_deg`` (lat, lon) defaults to
     :func:`default_launch_m`. Lanes are ``lane_spacing_m`` (default 2 R_d) apart, the outer ones
     R_d inside each sub-area. Drone K sweeps sub-area K, starting at the zigzag corner nearest
-    its launch point. ``drones_field`` / ``proportions_field`` name the inputs in errors.
+    its launch point, which must lie within :data:`MAX_LAUNCH_DISTANCE_M` of the area.
+    ``drones_field`` / ``proportions_field`` / ``launch_field`` name the inputs in errors.
     """
     if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
         raise InvalidFleet(drones_field, f"must be at least 1, got {drones!r}", "give >= 1 drone")
@@ -146,7 +168,7 @@ def plan_fleet(
     if launch_deg is None:
         launch = default_launch_m(area)
     else:
-        launch = area.frame.point_to_local(float(launch_deg[0]), float(launch_deg[1]))
+        launch = _launch_m(area, launch_deg, launch_field)
     direction = optimal_sweep_direction(area.polygon_m)
     subs = decompose(area.polygon_m, props, direction=direction)
     plans: list[DronePlan] = []

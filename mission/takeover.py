@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from shapely.geometry import Polygon
 
 from mission.decomposition import chains, slab, to_uv
@@ -79,8 +80,7 @@ def unswept_remainder(
 
 
 def to_uv_point(p: Point, direction_rad: float) -> tuple[float, float]:
-    import numpy as np
-
+    """(u along the lanes, v across them) of one point."""
     u, v = to_uv(np.array([p], dtype=float), direction_rad)
     return float(u[0]), float(v[0])
 

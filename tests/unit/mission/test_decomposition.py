@@ -158,3 +158,8 @@ def test_bad_proportions_are_refused(bad: list[float]) -> None:
     with pytest.raises(InvalidFleet) as info:
         decompose(SQUARE_10KM_M, bad)
     assert info.value.field == "proportions"
+
+
+def test_a_share_too_small_for_any_area_is_refused() -> None:
+    with pytest.raises(InvalidFleet, match="empty sub-area"):
+        decompose(SQUARE_10KM_M, [1e-300, 1.0])

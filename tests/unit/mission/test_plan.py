@@ -13,7 +13,7 @@ from shapely.geometry import Point
 from mission.area import OperatingArea, area_from_geojson, rectangle_area
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.frame import LocalFrame
-from mission.plan import DEFAULT_TURN_TIME_S, count_turns, plan_fleet
+from mission.plan import DEFAULT_TURN_TIME_S, MAX_LAUNCH_DISTANCE_M, count_turns, plan_fleet
 from mission.zigzag import path_length_m
 from tests.shapes import (
     ANTIMERIDIAN_GEOJSON,
@@ -162,3 +162,17 @@ def test_the_fleet_covers_the_whole_area(data: st.DataObject) -> None:
     for d in plan.drones:
         assert d.path_m[0] == d.zigzag_m[0]
         assert d.estimated_time_s >= d.path_length_m / 10.0
+
+
+def test_launch_farther_than_the_limit_is_taken_for_a_typo() -> None:
+    area = _table2_area()
+    near = area.frame.point_to_geodetic(5000.0 + 0.99 * MAX_LAUNCH_DISTANCE_M, 0.0)
+    plan_fleet(area, drones=2, launch_deg=near, **TABLE2)
+    far = area.frame.point_to_geodetic(5000.0 + 1.01 * MAX_LAUNCH_DISTANCE_M, 0.0)
+    with pytest.raises(InvalidFleet, match="km from the area") as info:
+        plan_fleet(area, drones=2, launch_deg=far, launch_field="--launch", **TABLE2)
+    assert info.value.field == "--launch"
+    with pytest.raises(InvalidFleet, match="km from the area"):  # lost minus sign
+        plan_fleet(area, drones=2, launch_deg=(33.75, 150.70), **TABLE2)
+    with pytest.raises(InvalidFleet, match="not a position"):
+        plan_fleet(area, drones=2, launch_deg=(150.70, -33.75), **TABLE2)
