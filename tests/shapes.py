@@ -135,3 +135,16 @@ def distance_to_paths(points: np.ndarray, paths: list[Any]) -> np.ndarray:
         geom = Point(path[0]) if len(path) == 1 else LineString(path)
         best = np.minimum(best, shapely.distance(pts, geom))
     return best
+
+
+def ellipse_latlon(n: int, *, centre_deg: tuple[float, float] = TABLE2_CENTRE_DEG,
+                   a_m: float = 5000.0, b_m: float = 3500.0, seed: int = 1
+                   ) -> list[tuple[float, float]]:
+    """n (lat, lon) vertices of an ellipse (semi-axes a_m east, b_m north), random angles."""
+    from mission.frame import LocalFrame
+
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.uniform(0.0, 2 * math.pi, n))
+    frame = LocalFrame(lat0_deg=centre_deg[0], lon0_deg=centre_deg[1])
+    lat, lon = frame.to_geodetic(a_m * np.cos(t), b_m * np.sin(t))
+    return list(zip(lat.tolist(), lon.tolist(), strict=True))

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point
 
-from mission.area import OperatingArea, area_from_geojson, rectangle_area
+from mission.area import OperatingArea, area_from_geojson, area_from_latlon, rectangle_area
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.frame import LocalFrame
 from mission.plan import DEFAULT_TURN_TIME_S, MAX_LAUNCH_DISTANCE_M, count_turns, plan_fleet
@@ -20,6 +20,7 @@ from tests.shapes import (
     TABLE2_CENTRE_DEG,
     convex_polygons,
     distance_to_paths,
+    ellipse_latlon,
     proportion_lists,
     sample_points,
 )
@@ -176,3 +177,13 @@ def test_launch_farther_than_the_limit_is_taken_for_a_typo() -> None:
         plan_fleet(area, drones=2, launch_deg=(33.75, 150.70), **TABLE2)
     with pytest.raises(InvalidFleet, match="not a position"):
         plan_fleet(area, drones=2, launch_deg=(150.70, -33.75), **TABLE2)
+
+
+def test_a_1000_vertex_area_for_50_drones() -> None:
+    area = area_from_latlon(ellipse_latlon(1000))
+    assert len(area.vertices_deg) == 1000
+    plan = plan_fleet(area, drones=50, **TABLE2)
+    assert plan.min_width_m == pytest.approx(7000.0, rel=1e-3)
+    assert sum(d.sub_area.area_m2 for d in plan.drones) == pytest.approx(area.area_m2, rel=1e-9)
+    pts = sample_points(area.polygon_m, n_interior=2000, n_boundary=2000)
+    assert np.max(distance_to_paths(pts, [d.zigzag_m for d in plan.drones])) <= 500.0 + 1e-6
