@@ -1,0 +1,235 @@
+"""The user-field emulator: its own MAVLink node giving each drone its connected-user count.
+
+One link per drone. On each link it waits for the autopilot's HEARTBEAT (component 1), asks for
+GLOBAL_POSITION_INT with SET_MESSAGE_INTERVAL on that same link (ArduPilot sends nothing
+unasked; REQUEST_DATA_STREAM as a fallback), and every ``period_s`` of the drone's own clock
+(``time_boot_ms``, i.e. vehicle time: T_s of seed section 3.2) answers with NAMED_VALUE_INT
+``USERS`` = the users within R_d of the drone (:meth:`UserField.count_within`). Messages carry
+the drone's system id and payload component id 25, so an autopilot that routes MAVLink forwards
+them to its ground station as it would a companion computer's.
+
+:class:`DroneCounter` is the pure per-drone logic; :class:`UserEmulator` runs it over asyncio UDP
+(the mock fleet's payload ports) and :func:`run_mavutil` over pymavlink connection strings
+(``sweepsearch emulate --connect ...``) against any autopilot.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from sitl_mock.mock.transport import UdpTransport
+
+log = logging.getLogger(__name__)
+
+PAYLOAD_COMPID = 25  # MAV_COMP_ID_USER1
+USERS_NAME = b"USERS"
+HEARTBEAT_PERIOD_S = 1.0  # wall seconds: before a drone is heard there is no vehicle clock
+REQUEST_RETRY_S = 2.0
+
+
+def radius_of(config: Any) -> float:
+    """R_d from the scenario: given directly, or from the A2G channel model (seed eq. 1-4)."""
+    r = config.radio.coverage_radius_m
+    if r is not None:
+        return float(r)
+    from mission import channel
+
+    for name in ("coverage_radius_from_config", "coverage_radius_m"):
+        fn = getattr(channel, name, None)
+        if fn is not None:
+            try:
+                return float(fn(config.radio))
+            except TypeError:
+                continue
+    raise ValueError("cannot derive R_d from the radio config")
+
+
+class DroneCounter:
+    """One drone's link: learns its sysid, asks for positions, emits USERS every period."""
+
+    def __init__(self, field: Any, *, radius_m: float, period_s: float,
+                 compid: int = PAYLOAD_COMPID, own_sysid: int = 200) -> None:
+        self.field = field
+        self.radius_m = radius_m
+        self.period_ms = period_s * 1000.0
+        self.compid = compid
+        self.own_sysid = own_sysid  # used only until the drone's sysid is known
+        self.sysid: int | None = None
+        self.next_due_ms: float | None = None
+        self.last_boot_ms = -1
+        self.positions = 0
+        self.sent = 0
+        self.last_count: int | None = None
+        self._last_hb_s = -1e9
+        self._last_request_s = -1e9
+
+    @property
+    def src_sysid(self) -> int:
+        return self.sysid if self.sysid is not None else self.own_sysid
+
+    def interval_us(self) -> float:
+        """GLOBAL_POSITION_INT interval asked for: twice per sample period."""
+        return self.period_ms * 1000.0 / 2.0
+
+    def on_message(self, msg: Any, wall_s: float) -> list[Any]:
+        kind = msg.get_type()
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if kind == "HEARTBEAT":
+            if (self.sysid is None and src_comp == 1
+                    and msg.autopilot != mav.MAV_AUTOPILOT_INVALID
+                    and msg.type != mav.MAV_TYPE_GCS):
+                self.sysid = src_sys
+                log.info("emulator: drone sysid %d heard", src_sys)
+                return self._requests(wall_s)
+            return []
+        if kind != "GLOBAL_POSITION_INT" or src_sys != self.sysid or src_comp != 1:
+            return []
+        self.positions += 1
+        t_ms = int(msg.time_boot_ms)
+        if self.next_due_ms is None or t_ms < self.last_boot_ms:  # first fix, or a reboot
+            self.next_due_ms = float(t_ms)
+        self.last_boot_ms = t_ms
+        if t_ms < self.next_due_ms:
+            return []
+        self.next_due_ms += self.period_ms
+        if self.next_due_ms <= t_ms:
+            self.next_due_ms = t_ms + self.period_ms
+        x, y = self.field.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
+        count = int(self.field.count_within((x, y), self.radius_m))
+        self.last_count = count
+        self.sent += 1
+        return [mav.MAVLink_named_value_int_message(t_ms, USERS_NAME, count)]
+
+    def on_tick(self, wall_s: float) -> list[Any]:
+        out: list[Any] = []
+        if wall_s - self._last_hb_s >= HEARTBEAT_PERIOD_S:
+            self._last_hb_s = wall_s
+            out.append(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                     mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                     mav.MAV_STATE_ACTIVE, 3))
+        if self.sysid is not None and self.positions == 0 and (
+                wall_s - self._last_request_s >= REQUEST_RETRY_S):
+            out.extend(self._requests(wall_s))
+        return out
+
+    def _requests(self, wall_s: float) -> list[Any]:
+        self._last_request_s = wall_s
+        assert self.sysid is not None
+        return [
+            mav.MAVLink_command_long_message(self.sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                             mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                             self.interval_us(), 0, 0, 0, 0, 0),
+            mav.MAVLink_request_data_stream_message(self.sysid, 1, mav.MAV_DATA_STREAM_POSITION,
+                                                    max(1, round(2000.0 / self.period_ms)), 1),
+        ]
+
+
+class _UdpLink:
+    def __init__(self, counter: DroneCounter, transport: UdpTransport, remote: tuple[str, int]
+                 ) -> None:
+        self.counter = counter
+        self.transport = transport
+        self.remote = remote
+        self.mav = mav.MAVLink(None, srcSystem=counter.own_sysid, srcComponent=counter.compid)
+        self.mav.robust_parsing = True
+        transport.set_receiver(self._on_datagram)
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:
+            return
+        now = time.monotonic()
+        for m in msgs:
+            if m.get_type() != "BAD_DATA":
+                self.send(self.counter.on_message(m, now))
+
+    def send(self, msgs: Sequence[Any]) -> None:
+        for m in msgs:
+            self.mav.srcSystem = self.counter.src_sysid
+            buf = m.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            self.transport.send(bytes(buf), self.remote)
+
+
+class UserEmulator:
+    """The emulator over asyncio UDP, one link per drone (the mock fleet's payload ports)."""
+
+    def __init__(self, field: Any, *, radius_m: float, period_s: float) -> None:
+        self.field = field
+        self.radius_m = radius_m
+        self.period_s = period_s
+        self.links: list[_UdpLink] = []
+
+    async def add_udp_link(self, host: str, port: int) -> DroneCounter:
+        counter = DroneCounter(self.field, radius_m=self.radius_m, period_s=self.period_s)
+        transport = await UdpTransport.open("127.0.0.1", 0)
+        link = _UdpLink(counter, transport, (host, port))
+        self.links.append(link)
+        link.send(counter.on_tick(time.monotonic()))
+        return counter
+
+    @property
+    def counters(self) -> list[DroneCounter]:
+        return [k.counter for k in self.links]
+
+    async def run(self, stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            now = time.monotonic()
+            for link in self.links:
+                link.send(link.counter.on_tick(now))
+            try:
+                await asyncio.wait_for(stop.wait(), 0.2)
+            except TimeoutError:
+                pass
+
+    def close(self) -> None:
+        for link in self.links:
+            link.transport.close()
+
+
+def run_mavutil(field: Any, connections: Sequence[str], *, radius_m: float, period_s: float,
+                duration_s: float | None = None, stop: Any = None) -> list[DroneCounter]:
+    """The emulator over pymavlink connection strings (one per drone), until ``stop`` is set."""
+    from pymavlink import mavutil
+
+    conns = []
+    counters = []
+    for text in connections:
+        counter = DroneCounter(field, radius_m=radius_m, period_s=period_s)
+        conn = mavutil.mavlink_connection(text, source_system=counter.own_sysid,
+                                          source_component=PAYLOAD_COMPID, dialect="common")
+        conns.append(conn)
+        counters.append(counter)
+    end = None if duration_s is None else time.monotonic() + duration_s
+    try:
+        while (stop is None or not stop.is_set()) and (end is None or time.monotonic() < end):
+            busy = False
+            now = time.monotonic()
+            for conn, counter in zip(conns, counters, strict=True):
+                outs = counter.on_tick(now)
+                while True:
+                    try:
+                        m = conn.recv_msg()
+                    except Exception:  # a serial hiccup or garbage: keep going
+                        m = None
+                    if m is None:
+                        break
+                    busy = True
+                    if m.get_type() != "BAD_DATA":
+                        outs.extend(counter.on_message(m, now))
+                for out in outs:
+                    conn.mav.srcSystem = counter.src_sysid
+                    conn.mav.send(out)
+            if not busy:
+                time.sleep(0.005)
+    finally:
+        for conn in conns:
+            conn.close()
+    return counters
