@@ -136,6 +136,42 @@ def step_to_position(
     return KinematicState(x_m=nx, y_m=ny, alt_m=alt, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz)
 
 
+def cruise_step(
+    state: KinematicState,
+    target_xy_m: tuple[float, float],
+    target_alt_m: float | None,
+    duration_s: float,
+    dt_s: float,
+    limits: KinematicLimits,
+    speed_m_s: float | None = None,
+) -> KinematicState | None:
+    """The state after ``duration_s`` of uniform cruise, or None if the motion is not uniform.
+
+    Uniform means: flying straight at the target at the cruise speed, at the wanted altitude, and
+    staying outside the braking distance for the whole duration. Fine steps of
+    :func:`step_to_position` would then each add exactly ``v * dt``, so one step is the same
+    result (to rounding) at a fraction of the cost.
+    """
+    cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
+    ex = target_xy_m[0] - state.x_m
+    ey = target_xy_m[1] - state.y_m
+    dist = math.hypot(ex, ey)
+    if dist <= _EPS_M or (target_alt_m is not None and abs(target_alt_m - state.alt_m) > _EPS_M):
+        return None
+    ux = ex / dist
+    uy = ey / dist
+    if abs(state.vx_m_s - ux * cruise) > 1e-6 or abs(state.vy_m_s - uy * cruise) > 1e-6:
+        return None
+    travel = cruise * duration_s
+    if braking_speed_m_s(dist - travel - cruise * dt_s, limits.accel_m_s2, dt_s) < cruise:
+        return None
+    return KinematicState(
+        x_m=state.x_m + ux * travel, y_m=state.y_m + uy * travel,
+        alt_m=state.alt_m if target_alt_m is None else target_alt_m,
+        vx_m_s=ux * cruise, vy_m_s=uy * cruise, vz_m_s=0.0,
+    )
+
+
 def advance_to_position(
     state: KinematicState,
     target_xy_m: tuple[float, float],
@@ -145,32 +181,11 @@ def advance_to_position(
     limits: KinematicLimits,
     speed_m_s: float | None = None,
 ) -> KinematicState:
-    """:func:`step_to_position` repeated over ``duration_s`` in steps of ``dt_s``.
-
-    Cruise fast path: when the vehicle already flies straight at the target at the cruise speed,
-    at the wanted altitude, and stays outside braking distance for the whole duration, fine steps
-    would each add exactly ``v * dt``; the motion is then taken in one step. The result is the
-    same as the fine integration (to rounding), at a fraction of the cost.
-    """
-    cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
-    ex = target_xy_m[0] - state.x_m
-    ey = target_xy_m[1] - state.y_m
-    dist = math.hypot(ex, ey)
-    if dist > _EPS_M and (target_alt_m is None or abs(target_alt_m - state.alt_m) <= _EPS_M):
-        ux = ex / dist
-        uy = ey / dist
-        travel = cruise * duration_s
-        if (
-            abs(state.vx_m_s - ux * cruise) < 1e-9
-            and abs(state.vy_m_s - uy * cruise) < 1e-9
-            and braking_speed_m_s(dist - travel - cruise * dt_s, limits.accel_m_s2, dt_s)
-            >= cruise
-        ):
-            return KinematicState(
-                x_m=state.x_m + ux * travel, y_m=state.y_m + uy * travel,
-                alt_m=state.alt_m if target_alt_m is None else target_alt_m,
-                vx_m_s=ux * cruise, vy_m_s=uy * cruise, vz_m_s=0.0,
-            )
+    """:func:`step_to_position` repeated over ``duration_s`` in steps of ``dt_s``, taking the
+    :func:`cruise_step` shortcut when the motion is uniform."""
+    fast = cruise_step(state, target_xy_m, target_alt_m, duration_s, dt_s, limits, speed_m_s)
+    if fast is not None:
+        return fast
     steps = max(1, round(duration_s / dt_s))
     h = duration_s / steps
     for _ in range(steps):

@@ -1,0 +1,143 @@
+"""``sweepsearch simulate``: one run of the fast simulator, written to result.json and tracks.csv.
+
+    sweepsearch simulate --area A.geojson [--users U.csv] --drones N [--proportions ..]
+        [--launch=LAT,LON] --algorithm sweep-search|random|attractive --seed S
+        --time-limit T --out DIR [--config C.toml] [common flags]
+
+Without ``--users`` the users come from the config's ``users.file`` or, if none, from its
+generator (seed section 4) with the seed; they are written to ``DIR/users.csv`` either way, so
+the run can be repeated. Everything is checked before anything is written, and the outputs land
+in ``DIR`` together or not at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.output_dir import check_target, staged_output
+from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
+from mission.area import OperatingArea
+from mission.config import ScenarioConfig
+from mission.deployment import best_placement, served_users
+from mission.errors import InvalidInput, InvalidUsers
+from mission.strategies import ALGORITHMS
+from sitl_mock.simulator import SimulationResult, simulate
+from sitl_mock.user_field import UserField, generate_user_field, load_users_csv
+
+log = logging.getLogger(__name__)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="run the fast simulator once: result.json and tracks.csv",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--area", metavar="A.geojson",
+                   help="operating area: a GeoJSON Polygon or a FeatureCollection with one "
+                        "(default: the config's [area])")
+    p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
+                   help="sweep the convex hull of a non-convex area instead of refusing it")
+    p.add_argument("--users", metavar="U.csv",
+                   help="users as CSV with a header lat,lon (default: drawn from the config's "
+                        "generator with the seed)")
+    p.add_argument("--algorithm", default="sweep-search", metavar="|".join(ALGORITHMS),
+                   help="search strategy (default: sweep-search)")
+    p.add_argument("--seed", metavar="S", help="random seed (default: the config's seed)")
+    p.add_argument("--time-limit", dest="time_limit", metavar="T",
+                   help="simulated seconds from launch (default: the config's time_limit_s)")
+    p.add_argument("--no-oracle", dest="oracle", action="store_false",
+                   help="skip the full-knowledge reference placement in result.json")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created if missing; existing files of other names stay)")
+    add_common_flags(p)
+    p.set_defaults(run=run)
+
+
+def _seed(text: str | None, default: int) -> int:
+    if text is None:
+        return default
+    try:
+        return int(text)
+    except ValueError:
+        raise InvalidInput("--seed", f"{text!r} is not a whole number",
+                           "give an integer seed, e.g. --seed 7") from None
+
+
+def _algorithm(text: str) -> str:
+    if text not in ALGORITHMS:
+        raise InvalidInput("--algorithm", f"unknown algorithm {text!r}",
+                           f"use one of {', '.join(ALGORITHMS)}")
+    return text
+
+
+def load_users(path: str | None, config: ScenarioConfig, area: OperatingArea, seed: int,
+               *, field: str = "--users") -> UserField:
+    """Users from a CSV (``--users`` or the config's ``users.file``) or drawn with ``seed``."""
+    if path is None and config.users.file is not None:
+        path, field = config.users.file, "users.file"
+    if path is None:
+        return generate_user_field(area, config.users, seed)
+    file = Path(path).expanduser()
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InvalidUsers(field, f"{file} does not exist", "give the path of a lat,lon CSV"
+                           ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidUsers(field, f"cannot read {file} ({exc})", "give a readable UTF-8 CSV"
+                           ) from None
+    return load_users_csv(text, area.frame, area, cluster_radius_m=config.users.cluster_radius_m,
+                          source=f"{field} {file.name}")
+
+
+def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: float) -> Table:
+    table = Table(title=f"simulate {result.algorithm} (seed {result.seed}) -> {out}")
+    table.add_column("")
+    table.add_column("value", justify="right")
+    last = result.timeline[-1] if result.timeline else None
+    table.add_row("users served at the end", str(last.served if last else 0))
+    if oracle is not None:
+        table.add_row("full-knowledge placement", str(oracle))
+    table.add_row("clusters found", str(result.clusters_found))
+    table.add_row("sweep done at", "-" if result.sweep_done_s is None
+                  else f"{result.sweep_done_s:.0f} s")
+    table.add_row("simulated", f"{result.ended_s:.0f} s in {wall_s:.2f} s wall")
+    table.add_row("max speed", f"{result.max_speed_m_s:.2f} m/s")
+    table.add_row("closest two drones", f"{result.min_separation_m:.1f} m")
+    return table
+
+
+def run(args: argparse.Namespace) -> int:
+    out = check_target(Path(args.out))
+    algorithm = _algorithm(args.algorithm)
+    config = scenario_from_args(args)
+    seed = _seed(args.seed, config.seed)
+    if args.time_limit is not None:
+        config = replace(config, time_limit_s=parse_float(args.time_limit, "--time-limit",
+                                                          unit="seconds"))
+    config = replace(config, seed=seed)
+    area = load_area(args, config)
+    users = load_users(args.users, config, area, seed)
+    start = time.perf_counter()
+    result = simulate(config, area, users, algorithm=algorithm, seed=seed)
+    wall_s = time.perf_counter() - start
+    oracle = None
+    if args.oracle:
+        placement = best_placement(users.users_m, result.drones, result.coverage_radius_m)
+        oracle = served_users(users.users_m, placement, result.coverage_radius_m)
+    with staged_output(out) as staging:
+        write_result_json(staging / "result.json", result, area.frame, users=users,
+                          full_knowledge_served=oracle)
+        write_tracks_csv(staging / "tracks.csv", result, area.frame)
+        write_users_csv(staging / "users.csv", users)
+    Console().print(_summary(result, out, oracle, wall_s))
+    return 0

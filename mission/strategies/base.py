@@ -1,0 +1,112 @@
+"""What every strategy shares: PCA collision avoidance on top of the nominal command, and the
+control center's final deployment order.
+
+Avoidance (seed section 3.3, corrected per DESIGN.md errata 1-5, in :mod:`mission.avoidance`):
+when a neighbour's closest approach is predicted within the horizon and closer than d_safe, the
+drone leaves its nominal command for a short GUIDED detour flown at the velocity V + d_VS / tau
+(erratum 4), held until the closest approach (tau) has passed, then resumes. The detour is a
+:class:`GoTo` target a little ahead along that velocity, so an autopilot flies it unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+from mission.avoidance import Track, avoidance_offsets, avoidance_velocity
+from mission.config import AvoidanceConfig
+from mission.deployment import Spot
+from mission.strategies.observation import Command, Decision, GoTo, Observation, Vec
+
+DETOUR_LEAD_S = 5.0
+"""The detour target lies this many seconds of flight ahead along the avoidance velocity."""
+
+
+class StrategyBase:
+    """Deployment order and PCA detours around the nominal command of a concrete strategy."""
+
+    def __init__(self, *, drone: int, speed_m_s: float, avoidance: AvoidanceConfig,
+                 acceptance_m: float = 5.0) -> None:
+        self.drone = drone
+        self.speed_m_s = speed_m_s
+        self.avoidance = avoidance
+        self.acceptance_m = acceptance_m
+        self._deploy_to: Vec | None = None
+        self._deployed = False
+        self._detour_v: Vec | None = None
+        self._detour_until_s = -math.inf
+
+    # --- to be provided by a strategy -----------------------------------------------------------
+
+    @property
+    def search_phase(self) -> str:
+        raise NotImplementedError
+
+    def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        """The nominal command (no avoidance) and the spots to report."""
+        raise NotImplementedError
+
+    def take_candidates(self) -> tuple[Spot, ...]:
+        """Deployment candidates gathered since the last step (none by default)."""
+        return ()
+
+    # --- shared -----------------------------------------------------------------------------------
+
+    @property
+    def phase(self) -> str:
+        if self._deploy_to is not None:
+            return "deployed" if self._deployed else "deploying"
+        return self.search_phase
+
+    @property
+    def avoiding(self) -> bool:
+        return self._detour_v is not None
+
+    def deploy(self, position_m: Vec) -> None:
+        self._deploy_to = (float(position_m[0]), float(position_m[1]))
+        self._deployed = False
+
+    def step(self, obs: Observation) -> Decision:
+        if self._deploy_to is not None:
+            target = self._deploy_to
+            if math.dist(obs.position_m, target) <= self.acceptance_m:
+                self._deployed = True
+            command: Command = GoTo(position_m=target, speed_m_s=self.speed_m_s)
+            reports: tuple[Spot, ...] = ()
+        else:
+            command, reports = self.decide(obs)
+        if obs.neighbours or self._detour_v is not None:
+            command = self._avoid(obs, command)
+        return Decision(command=command, reports=reports, candidates=self.take_candidates())
+
+    def _avoid(self, obs: Observation, command: Command) -> Command:
+        """Replace ``command`` by a detour while a conflict is predicted (eq. 17-23, errata)."""
+        me = Track(position_m=obs.position_m, velocity_m_s=obs.velocity_m_s)
+        cfg = self.avoidance
+        worst = None
+        near_m = cfg.d_safe_m + cfg.margin_m
+        for other in obs.neighbours:
+            # The horizon ignores far-future conflicts; a neighbour already within
+            # d_safe + margin (e.g. converging slowly side by side) is acted on whenever.
+            close = math.dist(obs.position_m, other.position_m) < near_m
+            av = avoidance_offsets(me, other, d_safe_m=cfg.d_safe_m, margin_m=cfg.margin_m,
+                                   horizon_s=math.inf if close else cfg.horizon_s)
+            if av is not None and (worst is None or av.tau_s < worst.tau_s):
+                worst = av
+        if worst is not None:
+            if math.hypot(*worst.offset_a_m) > 1e-9:
+                self._detour_v = avoidance_velocity(obs.velocity_m_s, worst.offset_a_m,
+                                                    worst.tau_s, self.speed_m_s)
+            elif self._detour_v is None:  # my share is nil (I am the fast one): keep my velocity
+                self._detour_v = obs.velocity_m_s
+            self._detour_until_s = obs.t_s + worst.tau_s
+        elif obs.t_s >= self._detour_until_s:
+            self._detour_v = None
+        if self._detour_v is None:
+            return command
+        vx, vy = self._detour_v
+        speed = math.hypot(vx, vy)
+        if speed < 1e-6:
+            return GoTo(position_m=obs.position_m, speed_m_s=self.speed_m_s)
+        lead = DETOUR_LEAD_S * speed
+        return GoTo(position_m=(obs.position_m[0] + vx / speed * lead,
+                                obs.position_m[1] + vy / speed * lead), speed_m_s=speed)

@@ -1,0 +1,197 @@
+"""Sweep and search (seed section 3.2): sweep the own sub-area, search each new cluster met.
+
+States:
+
+- ``sweep``: fly the uploaded zigzag in AUTO (:class:`FollowMission`). Every USERS sample is
+  compared with the one taken T_s before; an increase above eps_th is an encounter (eq. 11).
+  An encounter whose cluster is already detected is ignored (see :func:`explained_by`).
+- ``arc``: remember the breakpoint (position and path index), then fly the search path of Fig. 7
+  (:func:`mission.search_arc.search_arc`: out to the right side of the coverage disk, along its
+  front half boundary, back from the left side to the breakpoint) as GUIDED targets a little
+  ahead along the path, keeping the sample with the most users. At the end the best spot is
+  reported (the control center labels the cluster detected and broadcasts it).
+- ``return``: GUIDED back to the breakpoint, then ``sweep`` again with
+  :class:`FollowMission` from the breakpoint's path index (speed v_0 is the mission's own).
+- ``done``: the last waypoint is reached; the best sample of the whole sweep is offered once
+  as a deployment candidate (for drones that no cluster needs), then hover.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from mission.config import AvoidanceConfig
+from mission.deployment import Spot
+from mission.search_arc import SearchArc, search_arc
+from mission.strategies.base import StrategyBase
+from mission.strategies.observation import (
+    Command,
+    FollowMission,
+    GoTo,
+    Hold,
+    Observation,
+    Vec,
+)
+
+LOOKAHEAD_M = 30.0
+"""GUIDED targets on the arc lie this far ahead of the drone's progress along the path."""
+
+
+def explained_by(spot: Vec, encounter_m: Vec, heading_rad: float, radius_m: float) -> bool:
+    """Could the cluster of a detected ``spot`` be what the drone is entering at an encounter?
+
+    The spot covers its whole cluster, so the cluster lies within R_d of the spot (eq. 7). At an
+    encounter the users come in across the front half of the coverage circle (radius R_d around
+    the drone, Fig. 6). The detected cluster explains the increase iff the disk of radius R_d
+    around the spot reaches that half circle: ahead of the drone, the spot within 2 R_d; behind,
+    within R_d of an end of the half circle. A cluster seen from an adjacent strip (or again from
+    the next lane) is thus never searched twice, while clusters elsewhere still are.
+    """
+    vx = spot[0] - encounter_m[0]
+    vy = spot[1] - encounter_m[1]
+    hx, hy = math.cos(heading_rad), math.sin(heading_rad)
+    if vx * hx + vy * hy >= 0.0:
+        return math.hypot(vx, vy) <= 2.0 * radius_m
+    # Behind: distance to the two ends of the front half circle, at +-90 deg.
+    rx, ry = hy * radius_m, -hx * radius_m
+    return min(math.hypot(vx - rx, vy - ry), math.hypot(vx + rx, vy + ry)) <= radius_m
+
+
+class SweepSearch(StrategyBase):
+    """The proposed algorithm; one instance per drone, fed one observation per sample."""
+
+    def __init__(
+        self,
+        *,
+        drone: int,
+        path_m: Sequence[Vec],
+        coverage_radius_m: float,
+        threshold_users: float,
+        sample_period_s: float,
+        speed_m_s: float,
+        avoidance: AvoidanceConfig,
+        arc_step_m: float | None = None,
+        acceptance_m: float = 5.0,
+    ) -> None:
+        super().__init__(drone=drone, speed_m_s=speed_m_s, avoidance=avoidance,
+                         acceptance_m=acceptance_m)
+        self.path_m = tuple((float(x), float(y)) for x, y in path_m)
+        self.radius_m = coverage_radius_m
+        self.threshold_users = threshold_users
+        self.sample_period_s = sample_period_s
+        self.arc_step_m = speed_m_s * sample_period_s if arc_step_m is None else arc_step_m
+        self._state = "sweep"
+        self._prev_users: int | None = None
+        self._prev_t_s = -math.inf
+        self._own: list[Spot] = []  # spots this drone found, known before the broadcast
+        self._breakpoint: tuple[Vec, int] | None = None
+        self._arc: SearchArc | None = None
+        self._arc_progress_m = 0.0
+        self._last_pos: Vec | None = None
+        self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
+        self._sweep_best: tuple[int, Vec, float] | None = None
+        self._candidates: tuple[Spot, ...] = ()
+        self.encounters = 0
+        self.skipped = 0
+
+    def take_candidates(self) -> tuple[Spot, ...]:
+        out, self._candidates = self._candidates, ()
+        return out
+
+    @property
+    def search_phase(self) -> str:
+        return self._state
+
+    @property
+    def breakpoint(self) -> tuple[Vec, int] | None:
+        """(position, path index) where the sweep was left for the current search."""
+        return self._breakpoint
+
+    @property
+    def arc(self) -> SearchArc | None:
+        return self._arc
+
+    def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        if self._state == "sweep":
+            return self._sweep(obs)
+        if self._state == "arc":
+            return self._fly_arc(obs)
+        if self._state == "return":
+            return self._return(obs)
+        return Hold(), ()
+
+    # --- states ---------------------------------------------------------------------------------
+
+    def _heading(self, obs: Observation) -> float:
+        vx, vy = obs.velocity_m_s
+        if math.hypot(vx, vy) > 0.5:
+            return math.atan2(vy, vx)
+        i = min(obs.path_index, len(self.path_m) - 1)
+        tx, ty = self.path_m[i]
+        return math.atan2(ty - obs.position_m[1], tx - obs.position_m[0])
+
+    def _sweep(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        if obs.path_index >= len(self.path_m):
+            self._state = "done"
+            if self._sweep_best is not None:
+                n, pos, _ = self._sweep_best
+                self._candidates = (Spot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s),)
+            return Hold(), ()
+        users = obs.users
+        if users is not None:
+            if self._sweep_best is None or users > self._sweep_best[0]:
+                self._sweep_best = (users, obs.position_m, obs.t_s)
+            prev = self._prev_users
+            fresh = obs.t_s - self._prev_t_s <= 1.5 * self.sample_period_s
+            self._prev_users, self._prev_t_s = users, obs.t_s
+            if prev is not None and fresh and users - prev > self.threshold_users:  # eq. 11
+                return self._encounter(obs)
+        return FollowMission(from_index=obs.path_index), ()
+
+    def _encounter(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        heading = self._heading(obs)
+        for spot in (*obs.detected, *self._own):
+            if explained_by(spot.position_m, obs.position_m, heading, self.radius_m):
+                self.skipped += 1
+                return FollowMission(from_index=obs.path_index), ()
+        self.encounters += 1
+        self._breakpoint = (obs.position_m, obs.path_index)
+        self._arc = search_arc(obs.position_m, heading, self.radius_m, self.arc_step_m)
+        self._arc_progress_m = 0.0
+        self._last_pos = obs.position_m
+        self._best = (obs.users or 0, obs.position_m, obs.t_s)
+        self._state = "arc"
+        return self._arc_target(), ()
+
+    def _arc_target(self) -> GoTo:
+        assert self._arc is not None
+        s = min(self._arc_progress_m + LOOKAHEAD_M, self._arc.length_m)
+        x, y = self._arc.point_at(s)
+        return GoTo(position_m=(float(x), float(y)), speed_m_s=self.speed_m_s)
+
+    def _fly_arc(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        assert self._arc is not None and self._best is not None and self._last_pos is not None
+        self._arc_progress_m += math.dist(obs.position_m, self._last_pos)
+        self._last_pos = obs.position_m
+        if obs.users is not None and obs.users > self._best[0]:
+            self._best = (obs.users, obs.position_m, obs.t_s)
+        if self._arc_progress_m + LOOKAHEAD_M < self._arc.length_m:
+            return self._arc_target(), ()
+        # The arc is flown: report the best spot, then go back to the breakpoint.
+        n, pos, _ = self._best
+        spot = Spot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s)
+        self._own.append(spot)
+        self._state = "return"
+        cmd, _ = self._return(obs)
+        return cmd, (spot,)
+
+    def _return(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        assert self._breakpoint is not None
+        pos, index = self._breakpoint
+        if math.dist(obs.position_m, pos) > self.acceptance_m:
+            return GoTo(position_m=pos, speed_m_s=self.speed_m_s), ()
+        self._state = "sweep"
+        self._prev_users = None  # compare only samples of the resumed sweep
+        self._arc = None
+        return FollowMission(from_index=index), ()
