@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from mission.errors import InvalidConfig
@@ -170,8 +170,9 @@ def config_from_dict(data: Mapping[str, Any]) -> ScenarioConfig:
             defaults = cls()
             section: dict[str, Any] = {}
             for sub, subval in value.items():
-                if sub not in cls.__dataclass_fields__:
-                    known = ", ".join(cls.__dataclass_fields__)
+                names = [f.name for f in fields(cls)]
+                if sub not in names:
+                    known = ", ".join(names)
                     raise InvalidConfig(f"{key}.{sub}", "unknown key", f"use one of: {known}")
                 section[sub] = _fix_type(f"{key}.{sub}", subval, getattr(defaults, sub))
             kwargs[key] = cls(**section)
