@@ -407,17 +407,30 @@ class Vehicle:
     async def start_mission(self) -> None:
         await self.set_mode("AUTO")
 
-    async def goto(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
-        """Fly to a point (alt above home): GUIDED + position target, or DO_REPOSITION (PX4)."""
+    async def goto(self, lat_deg: float, lon_deg: float, alt_m: float, *,
+                   method: str = "auto", setpoint_repeats: int = 3) -> None:
+        """Fly to a point (alt above home) and hold there.
+
+        ``method`` "setpoint": GUIDED + SET_POSITION_TARGET_GLOBAL_INT (unacknowledged, so sent
+        ``setpoint_repeats`` times 50 ms apart); "reposition": DO_REPOSITION as COMMAND_INT,
+        acknowledged and retried; "auto": setpoint on ArduPilot, reposition on PX4.
+        """
         ap = self._need_autopilot()
-        if ap.goto_uses_reposition():
+        if method not in ("auto", "setpoint", "reposition"):
+            raise ValueError(f"unknown goto method {method!r}")
+        if method == "reposition" or (method == "auto" and ap.goto_uses_reposition()):
             await self.command(ap.reposition_command(lat_deg, lon_deg, alt_m))
             return
         if self.telemetry.custom_mode is None or not ap.is_mode(self.telemetry.custom_mode,
                                                                 "GUIDED"):
             await self.set_mode("GUIDED")
-        self.send(ap.position_target(lat_deg, lon_deg, alt_m, time_boot_ms=0,
-                                     **self._targets()))
+        target = ap.position_target(lat_deg, lon_deg, alt_m,
+                                    time_boot_ms=self.telemetry.time_boot_ms or 0,
+                                    **self._targets())
+        for k in range(max(1, setpoint_repeats)):
+            if k:
+                await asyncio.sleep(0.05)
+            self.send(target)
 
     def send_named_value(self, name: str, value: int | float, *,
                          time_boot_ms: int = 0) -> None:

@@ -152,7 +152,9 @@ def _fix_type(key: str, value: Any, default: Any) -> Any:
         return value
     if isinstance(default, str) or default is None:
         if not isinstance(value, str | int | float):
-            raise InvalidConfig(key, f"{value!r} has the wrong type", "see configs/field-template.toml")
+            raise InvalidConfig(
+                key, f"{value!r} has the wrong type", "see configs/field-template.toml"
+            )
         return value
     return value
 
@@ -238,7 +240,9 @@ def validate(c: ScenarioConfig) -> None:
     _positive("radio.coverage_radius_m", r.coverage_radius_m, allow_none=True)
     if r.environment not in ENVIRONMENTS:
         raise InvalidConfig(
-            "radio.environment", f"unknown {r.environment!r}", f"use one of {', '.join(ENVIRONMENTS)}"
+            "radio.environment",
+            f"unknown {r.environment!r}",
+            f"use one of {', '.join(ENVIRONMENTS)}",
         )
     _positive("radio.frequency_hz", r.frequency_hz)
     _positive("radio.path_loss_threshold_db", r.path_loss_threshold_db)

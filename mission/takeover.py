@@ -22,17 +22,20 @@ from mission.plan import DronePlan, FleetPlan
 from mission.zigzag import lane_groups, zigzag
 
 Point = tuple[float, float]
-# The autopilot may still report the lane-end waypoint as current when the drone is on it.
-REACHED_TOLERANCE_M = 1.0
+# Default distance at which the drone counts as at its next waypoint although the autopilot
+# has not advanced the mission yet. With a tolerance t the takeover covers within R_d + t.
+REACHED_TOLERANCE_M = 1e-6
 _MIN_REMAINDER_M2 = 1e-6
 
 
-def completed_lanes(plan: DronePlan, reached_index: int, position_m: Point) -> int:
+def completed_lanes(plan: DronePlan, reached_index: int, position_m: Point, *,
+                    reached_tolerance_m: float = REACHED_TOLERANCE_M) -> int:
     """How many of the plan's lanes were flown to their end.
 
     ``reached_index`` is the index in ``plan.path_m`` of the last waypoint the drone reached
     (-1 before the first). A lane whose end waypoint is the next one counts as completed when
-    ``position_m`` is within :data:`REACHED_TOLERANCE_M` of it.
+    ``position_m`` is within ``reached_tolerance_m`` of it (the autopilot's acceptance radius,
+    say; coverage of the swept part then holds within R_d + that tolerance).
     """
     direction = plan.sub_area.direction.direction_rad
     groups = lane_groups(plan.zigzag_m, direction)
@@ -40,13 +43,14 @@ def completed_lanes(plan: DronePlan, reached_index: int, position_m: Point) -> i
     nxt = reached + 1
     if 0 <= nxt < len(plan.zigzag_m):
         px, py = plan.zigzag_m[nxt]
-        if math.hypot(px - position_m[0], py - position_m[1]) <= REACHED_TOLERANCE_M:
+        if math.hypot(px - position_m[0], py - position_m[1]) <= reached_tolerance_m:
             reached = nxt
     return sum(1 for g in groups if g[-1] <= reached)
 
 
 def unswept_remainder(
-    plan: DronePlan, reached_index: int, position_m: Point, coverage_radius_m: float
+    plan: DronePlan, reached_index: int, position_m: Point, coverage_radius_m: float, *,
+    reached_tolerance_m: float = REACHED_TOLERANCE_M,
 ) -> Polygon | None:
     """The part of a failed drone's sub-area its flown path has not yet covered, or None.
 
@@ -58,7 +62,8 @@ def unswept_remainder(
     """
     direction = plan.sub_area.direction.direction_rad
     groups = lane_groups(plan.zigzag_m, direction)
-    done = completed_lanes(plan, reached_index, position_m)
+    done = completed_lanes(plan, reached_index, position_m,
+                           reached_tolerance_m=reached_tolerance_m)
     if done == 0:
         return plan.sub_area.polygon_m
     if done >= len(groups):
@@ -85,12 +90,16 @@ def to_uv_point(p: Point, direction_rad: float) -> tuple[float, float]:
     return float(u[0]), float(v[0])
 
 
-def choose_successor(failed: int, alive: Sequence[int], fleet: FleetPlan) -> int:
+def choose_successor(
+    failed: int, alive: Sequence[int], fleet: FleetPlan, *, remainder_m: Polygon | None = None
+) -> int:
     """The drone that takes over ``failed``'s sub-area.
 
-    An adjacent neighbour (sub-area index +-1, sharing a dividing line) when one is alive, the
-    less loaded of the two (smaller estimated time, then lower index); otherwise the alive drone
-    whose sub-area is nearest to the failed one's (then the closer index).
+    An adjacent neighbour (sub-area index +-1, sharing a dividing line) when one is alive; of
+    two, the one whose sub-area lies nearer the ``remainder_m`` (when given: it moves its
+    dividing line onto the unswept part without crossing the swept one), then the less loaded
+    (smaller estimated time), then the lower index. Without an adjacent neighbour, the alive
+    drone whose sub-area is nearest to the failed one's (then the closer index).
     """
     candidates = sorted({a for a in alive if a != failed})
     if not candidates:
@@ -98,7 +107,12 @@ def choose_successor(failed: int, alive: Sequence[int], fleet: FleetPlan) -> int
                            "the remaining area cannot be swept; land and relaunch")
     adjacent = [a for a in candidates if abs(a - failed) == 1]
     if adjacent:
-        return min(adjacent, key=lambda a: (fleet.drones[a].estimated_time_s, a))
+        def gap_m(a: int) -> float:
+            if remainder_m is None or remainder_m.is_empty:
+                return 0.0
+            return round(fleet.drones[a].sub_area.polygon_m.distance(remainder_m), 6)
+
+        return min(adjacent, key=lambda a: (gap_m(a), fleet.drones[a].estimated_time_s, a))
     target = fleet.drones[failed].sub_area.polygon_m
     return min(candidates, key=lambda a: (
         round(fleet.drones[a].sub_area.polygon_m.distance(target), 6), abs(a - failed), a))
@@ -132,15 +146,17 @@ def plan_takeover(
     reached_index: int,
     position_m: Point,
     successor_reached_index: int,
+    reached_tolerance_m: float = REACHED_TOLERANCE_M,
 ) -> Takeover:
     """Everything a control center needs after drone ``failed`` stops: who, where, which path.
 
     ``reached_index`` / ``successor_reached_index`` index the drones' ``path_m`` (last waypoint
     reached, -1 before the first).
     """
-    successor = choose_successor(failed, alive, fleet)
     remainder = unswept_remainder(fleet.drones[failed], reached_index, position_m,
-                                  fleet.coverage_radius_m)
+                                  fleet.coverage_radius_m,
+                                  reached_tolerance_m=reached_tolerance_m)
+    successor = choose_successor(failed, alive, fleet, remainder_m=remainder)
     own = fleet.drones[successor].path_m[successor_reached_index + 1:]
     if remainder is None:
         return Takeover(failed=failed, successor=successor, remainder_m=None, extension_m=(),

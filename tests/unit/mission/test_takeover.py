@@ -70,8 +70,11 @@ def test_lane_end_reached_but_not_yet_reported() -> None:
     plan = _table2_plan()
     d = plan.drones[2]
     near_end = (d.path_m[1][0] + 0.5, d.path_m[1][1])
-    assert completed_lanes(d, 0, near_end) == 1
-    assert completed_lanes(d, 0, (d.path_m[1][0], d.path_m[1][1] - 50.0)) == 0
+    assert completed_lanes(d, 0, d.path_m[1]) == 1  # at the end, not yet reported
+    assert completed_lanes(d, 0, near_end) == 0
+    assert completed_lanes(d, 0, near_end, reached_tolerance_m=1.0) == 1
+    assert completed_lanes(d, 0, (d.path_m[1][0], d.path_m[1][1] - 50.0),
+                           reached_tolerance_m=1.0) == 0
 
 
 def test_remainder_shrinks_as_the_drone_progresses() -> None:
@@ -100,6 +103,20 @@ def test_successor_prefers_the_less_loaded_neighbour() -> None:
     plan = _table2_plan()
     t1, t3 = plan.drones[1].estimated_time_s, plan.drones[3].estimated_time_s
     assert choose_successor(2, [1, 3], plan) == (1 if t1 <= t3 else 3)
+
+
+def test_successor_is_the_neighbour_on_the_unswept_side() -> None:
+    plan = _table2_plan()
+    d = plan.drones[2]
+    remainder = unswept_remainder(d, 1, d.path_m[1], R_M)  # first lane flown
+    assert remainder is not None
+    touching = [k for k in (1, 3)
+                if plan.drones[k].sub_area.polygon_m.distance(remainder) < 1e-6]
+    assert len(touching) == 1
+    assert choose_successor(2, [0, 1, 3, 4], plan, remainder_m=remainder) == touching[0]
+    t = plan_takeover(plan, failed=2, alive=[0, 1, 3, 4], reached_index=1,
+                      position_m=d.path_m[1], successor_reached_index=-1)
+    assert t.successor == touching[0]
 
 
 def test_no_one_left_is_an_error() -> None:
