@@ -7,7 +7,11 @@ import math
 
 import numpy as np
 import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pyproj import Geod
+from shapely.geometry import Polygon
 
 from mission.area import (
     CONVEX_DEPTH_FRACTION,
@@ -33,6 +37,7 @@ from tests.shapes import (
     TABLE2_CENTRE_DEG,
     TABLE2_GEOJSON,
     TABLE2_LATLON,
+    convex_polygons,
     feature_collection,
     geojson_polygon,
 )
@@ -249,3 +254,23 @@ def test_frame_is_centred_on_the_area() -> None:
     cx, cy = area.polygon_m.centroid.coords[0]
     assert math.hypot(cx, cy) < 50.0
     assert isinstance(area.frame, LocalFrame)
+
+
+@settings(max_examples=60, deadline=None)
+@given(polygon=convex_polygons(max_size_m=30_000.0),
+       lat0=st.floats(min_value=-70.0, max_value=70.0),
+       lon0=st.sampled_from([0.0, 6.0, 151.2, 179.99, -179.99, -70.6]))
+def test_any_convex_polygon_anywhere_round_trips(polygon: Polygon, lat0: float,
+                                                 lon0: float) -> None:
+    """A convex polygon laid out in metres anywhere (incl. across the antimeridian) comes back
+    with the same area and no vertex moved by more than 1 cm."""
+    frame = LocalFrame(lat0_deg=lat0, lon0_deg=lon0)
+    xy = np.asarray(polygon.exterior.coords)[:-1]
+    lat, lon = frame.to_geodetic(xy[:, 0], xy[:, 1])
+    verts = list(zip(lat.tolist(), lon.tolist(), strict=True))
+    area = area_from_latlon(verts)
+    assert area.area_m2 == pytest.approx(polygon.area, rel=1e-4)
+    assert area.area_m2 == pytest.approx(_geod_area_m2(verts), rel=1e-4)
+    x2, y2 = frame.to_local([v[0] for v in area.vertices_deg], [v[1] for v in area.vertices_deg])
+    moved = polygon.exterior.distance(shapely.points(np.column_stack([x2, y2])))
+    assert np.max(moved) < 0.01
