@@ -42,6 +42,7 @@ Message = Any  # pymavlink MAVLink_message
 MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_NO_SPACE = 4
+MAV_MISSION_OPERATION_CANCELLED = 15
 # MAV_FRAME *_INT variants, used on the wire with MISSION_ITEM_INT
 FRAME_GLOBAL_INT = 5
 FRAME_GLOBAL_RELATIVE_ALT_INT = 6
@@ -240,9 +241,11 @@ class MissionUpload(_Transaction):
     """MISSION_COUNT -> answer each MISSION_REQUEST_INT / MISSION_REQUEST -> MISSION_ACK.
 
     A NO_SPACE answer to MISSION_COUNT (an autopilot still booting) is retried after the
-    mission timeout. An error ACK ends in :class:`UploadRejected` naming the result; running
-    out of retries before the last item went out ends in :class:`UploadTimeout`; a lost final
-    ACK ends in :attr:`UploadStatus.ACK_LOST` (the caller confirms by download).
+    mission timeout; an OPERATION_CANCELLED mid-transfer (the vehicle's own timeouts ran out)
+    starts the transfer over, at most ``mission_retries`` times. Any other error ACK ends in
+    :class:`UploadRejected` naming the result; running out of retries before the last item
+    went out ends in :class:`UploadTimeout`; a lost final ACK ends in
+    :attr:`UploadStatus.ACK_LOST` (the caller confirms by download).
     """
 
     accepts = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"})
@@ -257,6 +260,7 @@ class MissionUpload(_Transaction):
         self.requested: set[int] = set()
         self.no_space_answers = 0
         self._waiting_out_no_space = False
+        self.restarts = 0
 
     def _count(self) -> Message:
         return mavlink.MAVLink_mission_count_message(self.target_system, self.target_component,
@@ -298,6 +302,18 @@ class MissionUpload(_Transaction):
             return self._fail(UploadRejected(
                 "mission upload", f"{self.vehicle} accepted after only {len(self.requested)} "
                 f"of {len(self.wire)} items", "upload again; check the autopilot's logs"))
+        if code == MAV_MISSION_OPERATION_CANCELLED and self._phase != "count":
+            # the vehicle gave up on the transfer (its own timeouts): start it over
+            self.restarts += 1
+            if self.restarts > self.config.mission_retries:
+                return self._fail(UploadTimeout(
+                    "mission upload", f"{self.vehicle} cancelled the transfer "
+                    f"{self.restarts} times", "check the link quality and retry"))
+            log.info("%s cancelled the upload; starting over", self.vehicle)
+            self._phase, self._last_sent = "count", None
+            self.requested.clear()
+            self._arm(now_s, self.config.mission_timeout_s, fresh=True)
+            return [self._count()]
         if self._phase == "ack" and self._tries > 0:
             # an error after we resent the last item: the vehicle may have committed the
             # upload and lost its first ACK, then refused the stray repeat; a download decides

@@ -103,11 +103,18 @@ class Telemetry:
 
 
 class Vehicle:
-    """One autopilot; create with :func:`connect_vehicle` or on a shared :class:`MavLink`."""
+    """One autopilot; create with :func:`connect_vehicle` or on a shared :class:`MavLink`.
+
+    Timeouts and retries come from ``config`` and run on ``clock`` (the event loop's monotonic
+    clock by default). Against a simulator running ``clock_rate`` times faster than real time,
+    pass its vehicle clock and rate: every protocol timeout then runs in vehicle seconds,
+    as the autopilot's own timers do.
+    """
 
     def __init__(self, link: MavLink, sysid: int, *, config: MavlinkConfig | None = None,
                  compid: int = AUTOPILOT_COMPONENT_ID, flavour: Flavour | None = None,
-                 clock: Callable[[], float] | None = None, name: str | None = None) -> None:
+                 clock: Callable[[], float] | None = None, clock_rate: float = 1.0,
+                 name: str | None = None) -> None:
         self.link = link
         self.sysid = sysid
         self.compid = compid
@@ -115,6 +122,8 @@ class Vehicle:
         self.autopilot: Autopilot | None = Autopilot(flavour) if flavour else None
         self.name = name or f"vehicle {sysid}"
         self._clock = clock or asyncio.get_running_loop().time
+        # seconds of ``clock`` per wall second: a sped-up simulator's vehicle clock runs faster
+        self._clock_rate = clock_rate
         self.telemetry = Telemetry()
         self.home_deg: tuple[float, float, float] | None = None
         self._taps: list[Callable[[Message], None]] = []
@@ -126,6 +135,13 @@ class Vehicle:
     # ---------------------------------------------------------------- telemetry
     def now_s(self) -> float:
         return self._clock()
+
+    def _wall_s(self, clock_s: float) -> float:
+        return max(clock_s, 0.0) / self._clock_rate
+
+    async def sleep(self, clock_s: float) -> None:
+        """Sleep ``clock_s`` seconds of this vehicle's clock."""
+        await asyncio.sleep(self._wall_s(clock_s))
 
     @property
     def flavour(self) -> Flavour | None:
@@ -220,7 +236,7 @@ class Vehicle:
                     raise LinkError(self.name, f"{what} not seen within {timeout_s:g} s",
                                     "check the vehicle and the link")
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(anext(gen), left)
+                    await asyncio.wait_for(anext(gen), self._wall_s(left))
         finally:
             await gen.aclose()
         return self.telemetry
@@ -229,7 +245,7 @@ class Vehicle:
         """The first autopilot heartbeat (it fixes the flavour); :class:`LinkError` if none."""
         timeout = self.config.link_lost_after_s if timeout_s is None else timeout_s
         try:
-            await asyncio.wait_for(self._heartbeat.wait(), timeout)
+            await asyncio.wait_for(self._heartbeat.wait(), self._wall_s(timeout))
         except TimeoutError:
             raise LinkError(self.name, f"no heartbeat on {self.link.name} within {timeout:g} s",
                             "check the connection string, the system id and that the "
@@ -265,7 +281,7 @@ class Vehicle:
                         self.send(out)
                     continue
                 try:
-                    msg = await asyncio.wait_for(queue.get(), tx.deadline_s - now)
+                    msg = await asyncio.wait_for(queue.get(), self._wall_s(tx.deadline_s - now))
                 except TimeoutError:
                     continue
                 for out in tx.on_message(msg, self.now_s()):
@@ -380,7 +396,7 @@ class Vehicle:
                 wait_s = arm_backoff_s(attempt, base_s=self.config.arm_retry_s)
                 log.info("%s refused arming (%s); retrying in %.1f s", self.name,
                          exc.problem, wait_s)
-                await asyncio.sleep(wait_s)
+                await self.sleep(wait_s)
         await self.wait_until(lambda t: t.armed, timeout_s=self.config.link_lost_after_s,
                               what="armed heartbeat")
 
@@ -429,7 +445,7 @@ class Vehicle:
                                     **self._targets())
         for k in range(max(1, setpoint_repeats)):
             if k:
-                await asyncio.sleep(0.05)
+                await self.sleep(0.05)
             self.send(target)
 
     def send_named_value(self, name: str, value: int | float, *,
@@ -447,12 +463,14 @@ class Vehicle:
 
 async def connect_vehicle(connection: str, *, config: MavlinkConfig | None = None,
                           tlog: TlogWriter | None = None, sysid: int | None = None,
-                          timeout_s: float | None = None, link: MavLink | None = None
+                          timeout_s: float | None = None, link: MavLink | None = None,
+                          clock: Callable[[], float] | None = None, clock_rate: float = 1.0
                           ) -> Vehicle:
     """Open ``connection`` (or use ``link``) and return the vehicle once its heartbeat is in.
 
     With ``sysid`` None, the first autopilot heard on the link. :class:`LinkError` for an
-    unreachable connection or a silent vehicle.
+    unreachable connection or a silent vehicle. ``timeout_s`` is wall time; ``clock`` /
+    ``clock_rate`` are handed to the :class:`Vehicle` (see there).
     """
     cfg = config or MavlinkConfig()
     timeout = cfg.link_lost_after_s if timeout_s is None else timeout_s
@@ -461,10 +479,11 @@ async def connect_vehicle(connection: str, *, config: MavlinkConfig | None = Non
     try:
         if sysid is None:
             sysid = await link.wait_for_system(timeout_s=timeout)
-        vehicle = Vehicle(link, sysid, config=cfg, name=f"vehicle {sysid} ({connection})")
+        vehicle = Vehicle(link, sysid, config=cfg, name=f"vehicle {sysid} ({connection})",
+                          clock=clock, clock_rate=clock_rate)
         if sysid in link.systems_seen:
             vehicle._on_message(link.systems_seen[sysid])
-        await vehicle.wait_heartbeat(timeout_s=timeout)
+        await vehicle.wait_heartbeat(timeout_s=timeout * clock_rate)
     except LinkError:
         await link.close()
         raise
@@ -472,7 +491,8 @@ async def connect_vehicle(connection: str, *, config: MavlinkConfig | None = Non
 
 
 async def vehicles_on_link(link: MavLink, count: int, *, config: MavlinkConfig | None = None,
-                           timeout_s: float = 10.0) -> list[Vehicle]:
+                           timeout_s: float = 10.0, clock: Callable[[], float] | None = None,
+                           clock_rate: float = 1.0) -> list[Vehicle]:
     """The first ``count`` autopilots heard on a shared link, in system-id order."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
@@ -483,7 +503,7 @@ async def vehicles_on_link(link: MavLink, count: int, *, config: MavlinkConfig |
         await asyncio.sleep(0.05)
     vehicles = []
     for sysid in sorted(link.systems_seen)[:count]:
-        v = Vehicle(link, sysid, config=config)
+        v = Vehicle(link, sysid, config=config, clock=clock, clock_rate=clock_rate)
         v._on_message(link.systems_seen[sysid])
         vehicles.append(v)
     return vehicles

@@ -358,3 +358,40 @@ def test_set_current_to_missing_item_times_out():
 def test_wire_item_reads_both_item_kinds():
     w = WireItem(seq=1, frame=6, command=16, x=-339100000, y=1512300000, z=50.0)
     assert WireItem.from_message(w.to_message(1, 1)) == w
+
+
+def test_vehicle_cancelling_mid_transfer_makes_the_upload_start_over():
+    v = MissionResponder()
+    cancelled = []
+    plain = v._handle
+
+    def cancel_once_at_item_2(msg):
+        if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 2 and not cancelled:
+            cancelled.append(msg)
+            v._receiving = False
+            return [v._ack(15)]  # MAV_MISSION_OPERATION_CANCELLED
+        return plain(msg)
+
+    v._handle = cancel_once_at_item_2  # type: ignore[method-assign]
+    tx = upload()
+    drive(tx, v)
+    assert tx.result() is UploadStatus.ACCEPTED and tx.restarts == 1
+    assert kinds(v.received).count("MISSION_COUNT") == 2
+    assert same_mission(ITEMS, decode_mission(v.stored, home_at_zero=False))
+
+
+def test_vehicle_cancelling_every_time_ends_in_timeout():
+    v = MissionResponder()
+    plain = v._handle
+
+    def always_cancel(msg):
+        if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 1:
+            v._receiving = False
+            return [v._ack(15)]
+        return plain(msg)
+
+    v._handle = always_cancel  # type: ignore[method-assign]
+    tx = upload()
+    drive(tx, v)
+    with pytest.raises(UploadTimeout, match="cancelled the transfer 6 times"):
+        tx.result()
