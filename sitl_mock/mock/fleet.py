@@ -133,3 +133,93 @@ def fleet_configs(*, drones: int, flavour, launch_deg: tuple[float, float], seed
         raise InvalidFleet("--drones", f"must be at least 1, got {drones}", "give --drones N >= 1")
     return [VehicleConfig(sysid=i + 1, flavour=flavour, home_deg=h, seed=seed, **vehicle_kwargs)
             for i, h in enumerate(homes_deg(launch_deg, drones))]
+
+
+class FleetThread:
+    """A :class:`MockFleet` on its own asyncio loop in a background thread (tests, notebooks).
+
+    ``with FleetThread(configs, ports=..., clock=ScaledClock(10)) as fleet: ...`` starts it and
+    stops it on exit; ``fleet.endpoints`` says where each vehicle listens.
+    """
+
+    def __init__(self, configs: Sequence[VehicleConfig], **kwargs) -> None:  # type: ignore[no-untyped-def]
+        import threading
+
+        self._configs = configs
+        self._kwargs = kwargs
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._main, name="mock-fleet", daemon=True)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.fleet: MockFleet | None = None
+        self.error: BaseException | None = None
+
+    def _main(self) -> None:
+        async def body() -> None:
+            self._loop = asyncio.get_running_loop()
+            self.fleet = MockFleet(self._configs, **self._kwargs)
+            try:
+                await self.fleet.start()
+            except BaseException as exc:
+                self.error = exc
+                self._ready.set()
+                raise
+            self._ready.set()
+            try:
+                await self.fleet.run()
+            finally:
+                self.fleet.close()
+
+        try:
+            asyncio.run(body())
+        except BaseException as exc:  # reported to the caller by __enter__
+            self.error = self.error or exc
+
+    def __enter__(self) -> MockFleet:
+        self._thread.start()
+        self._ready.wait(10.0)
+        if self.error is not None or self.fleet is None:
+            raise RuntimeError(f"mock fleet did not start: {self.error!r}")
+        return self.fleet
+
+    def __exit__(self, *exc: object) -> None:
+        if self._loop is not None and self.fleet is not None:
+            self._loop.call_soon_threadsafe(self.fleet.stop)
+        self._thread.join(10.0)
+
+    def call(self, fn, *args):  # type: ignore[no-untyped-def]
+        """Run ``fn(*args)`` on the fleet's loop thread and return its result."""
+        import concurrent.futures
+
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+
+        def go() -> None:
+            try:
+                fut.set_result(fn(*args))
+            except BaseException as exc:
+                fut.set_exception(exc)
+
+        assert self._loop is not None
+        self._loop.call_soon_threadsafe(go)
+        return fut.result(10.0)
+
+
+def free_udp_ports(n: int, host: str = "127.0.0.1") -> int:
+    """A base port such that base .. base+n-1 are all free for UDP right now (tests)."""
+    import random
+    import socket
+
+    for _ in range(200):
+        base = random.randint(20000, 60000 - n)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise OSError("no free run of UDP ports found")

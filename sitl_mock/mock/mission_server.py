@@ -133,7 +133,7 @@ class MissionServer:
 
     def __init__(self, *, sysid: int, flavour: Flavour, compid: int = 1,
                  timing: MissionTiming | None = None,
-                 home: StoredItem | None = None) -> None:
+                 home: StoredItem | None = None, boot_s: float = 0.0) -> None:
         self.sysid = sysid
         self.compid = compid
         self.flavour = flavour
@@ -144,7 +144,7 @@ class MissionServer:
             self.stored[MISSION] = [self.home]
         self.current_seq = self.first_seq
         self.version = 0  # bumped whenever the stored mission changes
-        self.booted_s: float | None = None
+        self.boot_s = boot_s  # vehicle time of boot (the ArduPilot NO_SPACE quirk)
         self._boot_quirk_used = False
         self._up: _Upload | None = None
         self._done: _Done | None = None
@@ -182,8 +182,6 @@ class MissionServer:
     # ------------------------------------------------------------------ input
     def handle(self, msg: Any, src: Source, now_s: float) -> list[Any]:
         """React to one received message; unrelated messages give []."""
-        if self.booted_s is None:
-            self.booted_s = now_s
         kind = msg.get_type()
         handler = _HANDLERS.get(kind)
         if handler is None:
@@ -269,9 +267,8 @@ class MissionServer:
                 self._clear(mtype)
                 return [self._ack(src, mav.MAV_MISSION_ACCEPTED, mtype)]
             return [self._ack(src, mav.MAV_MISSION_NO_SPACE, mtype)]
-        boot = self.booted_s or 0.0
         if (not self._boot_quirk_used and self.flavour.boot_no_space_s > 0
-                and now_s - boot < self.flavour.boot_no_space_s):
+                and now_s - self.boot_s < self.flavour.boot_no_space_s):
             self._boot_quirk_used = True  # ArduPilot: storage not ready right after boot
             return [self._ack(src, mav.MAV_MISSION_NO_SPACE, mtype)]
         if count > self.flavour.mission_capacity:

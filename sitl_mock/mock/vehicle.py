@@ -238,7 +238,8 @@ class MockVehicle:
         self.cruise_m_s = config.cruise_speed_m_s
         self.speed_m_s = self.cruise_m_s
         self.mission = MissionServer(sysid=self.sysid, flavour=self.flavour, timing=config.timing,
-                                     home=home_item(*self.home_deg, self.home_amsl_m))
+                                     home=home_item(*self.home_deg, self.home_amsl_m),
+                                     boot_s=clock_now_s())
         self.links: list[Link] = []
         self.armed = False
         self.mode = self.flavour.mode_for["HOLD"] if self.flavour.autopilot == MAV_AUTOPILOT_PX4 \
