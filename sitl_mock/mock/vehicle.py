@@ -127,8 +127,9 @@ class Link:
 
     def __init__(self, name: str, transport: Transport, *, sysid: int,
                  default_dests: Iterable[Addr] = (), faults: LinkFaults = NO_FAULTS,
-                 seed: int | str = 0) -> None:
+                 seed: int | str = 0, boot_s: float = 0.0) -> None:
         self.name = name
+        self.boot_s = boot_s  # fault windows are in time since the vehicle's boot
         self.transport = transport
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
         self.mav.robust_parsing = True
@@ -160,7 +161,8 @@ class Link:
         return bytes(buf)
 
     def send_raw(self, data: bytes, now_s: float) -> None:
-        for t in self.out_faults.schedule(now_s):
+        for t in self.out_faults.schedule(now_s - self.boot_s):
+            t += self.boot_s
             if t <= now_s:
                 self._deliver_out(data)
             else:
@@ -174,7 +176,8 @@ class Link:
     def receive(self, data: bytes, addr: Addr, now_s: float) -> list[tuple[bytes, Addr]]:
         """Datagrams to process now (the rest wait in the fault queue)."""
         out = []
-        for t in self.in_faults.schedule(now_s):
+        for t in self.in_faults.schedule(now_s - self.boot_s):
+            t += self.boot_s
             if t <= now_s:
                 out.append((data, addr))
             else:
@@ -198,7 +201,12 @@ class Link:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed frames even when robust
             self.bad_frames += 1
-            return []
+            msgs = []
+        if self.mav.buf_len() > 0:  # a truncated frame: UDP never continues it in the next
+            self.bad_frames += 1  # datagram, so do not let it swallow the next one
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mav.HEADER_LEN_V1 + 2
         good = []
         for m in msgs:
             if m.get_type() == "BAD_DATA":
@@ -274,7 +282,7 @@ class MockVehicle:
     def add_link(self, name: str, transport: Transport, *, default_dests: Iterable[Addr] = (),
                  faults: LinkFaults = NO_FAULTS) -> Link:
         link = Link(name, transport, sysid=self.sysid, default_dests=default_dests, faults=faults,
-                    seed=f"{self.cfg.seed}:{self.sysid}")
+                    seed=f"{self.cfg.seed}:{self.sysid}", boot_s=self.boot_s)
         now = self.now_s()
         if self.flavour.streams_by_default:
             for msg_id, interval in DEFAULT_STREAMS_S.items():
