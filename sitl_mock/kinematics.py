@@ -13,6 +13,7 @@ is exactly uniform.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 _EPS_M = 1e-9
@@ -85,6 +86,40 @@ def _vertical(alt_m: float, vz_m_s: float, target_alt_m: float | None, dt_s: flo
     return new_alt, vz
 
 
+def _step_xy(x: float, y: float, vx: float, vy: float, tx: float, ty: float, dt_s: float,
+             cruise: float, vmax: float, accel: float) -> tuple[float, float, float, float]:
+    """The horizontal part of :func:`step_to_position` on plain floats."""
+    ex = tx - x
+    ey = ty - y
+    dist = math.hypot(ex, ey)
+    if dist <= _EPS_M:
+        return tx, ty, 0.0, 0.0
+    half = 0.5 * accel * dt_s
+    brake = -half + math.sqrt(half * half + 2.0 * accel * dist)
+    want = min(cruise, brake, dist / dt_s)
+    dvx = ex / dist * want - vx
+    dvy = ey / dist * want - vy
+    dv = math.hypot(dvx, dvy)
+    lim = accel * dt_s
+    if dv > lim:
+        dvx *= lim / dv
+        dvy *= lim / dv
+    vx += dvx
+    vy += dvy
+    sp = math.hypot(vx, vy)
+    if sp > vmax:
+        vx *= vmax / sp
+        vy *= vmax / sp
+    nx = x + vx * dt_s
+    ny = y + vy * dt_s
+    # Past the target (projection beyond it) or within a rounding error: stop on it.
+    rx = tx - nx
+    ry = ty - ny
+    if rx * ex + ry * ey <= 0.0 and math.hypot(rx, ry) <= max(sp * dt_s, 1e-6):
+        return tx, ty, 0.0, 0.0
+    return nx, ny, vx, vy
+
+
 def step_to_position(
     state: KinematicState,
     target_xy_m: tuple[float, float],
@@ -101,39 +136,54 @@ def step_to_position(
     keeps the altitude.
     """
     cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
-    ex = target_xy_m[0] - state.x_m
-    ey = target_xy_m[1] - state.y_m
-    dist = math.hypot(ex, ey)
     alt, vz = _vertical(state.alt_m, state.vz_m_s, target_alt_m, dt_s, limits)
-    if dist <= _EPS_M:
-        # On the target: brake to a stop in place (the braking curve makes this rare).
-        return KinematicState(x_m=target_xy_m[0], y_m=target_xy_m[1], alt_m=alt,
-                              vx_m_s=0.0, vy_m_s=0.0, vz_m_s=vz)
-    want = min(cruise, braking_speed_m_s(dist, limits.accel_m_s2, dt_s), dist / dt_s)
-    wx = ex / dist * want
-    wy = ey / dist * want
-    dvx = wx - state.vx_m_s
-    dvy = wy - state.vy_m_s
-    dv = math.hypot(dvx, dvy)
-    lim = limits.accel_m_s2 * dt_s
-    if dv > lim:
-        dvx *= lim / dv
-        dvy *= lim / dv
-    vx = state.vx_m_s + dvx
-    vy = state.vy_m_s + dvy
-    sp = math.hypot(vx, vy)
-    if sp > limits.speed_m_s:
-        vx *= limits.speed_m_s / sp
-        vy *= limits.speed_m_s / sp
-    nx = state.x_m + vx * dt_s
-    ny = state.y_m + vy * dt_s
-    # Past the target (projection beyond it) or within a rounding error: stop on it.
-    if (target_xy_m[0] - nx) * ex + (target_xy_m[1] - ny) * ey <= 0.0 and math.hypot(
-        target_xy_m[0] - nx, target_xy_m[1] - ny
-    ) <= max(sp * dt_s, 1e-6):
-        return KinematicState(x_m=target_xy_m[0], y_m=target_xy_m[1], alt_m=alt,
-                              vx_m_s=0.0, vy_m_s=0.0, vz_m_s=vz)
-    return KinematicState(x_m=nx, y_m=ny, alt_m=alt, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz)
+    x, y, vx, vy = _step_xy(state.x_m, state.y_m, state.vx_m_s, state.vy_m_s, target_xy_m[0],
+                            target_xy_m[1], dt_s, cruise, limits.speed_m_s, limits.accel_m_s2)
+    return KinematicState(x_m=x, y_m=y, alt_m=alt, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz)
+
+
+def fly(
+    state: KinematicState,
+    waypoints_m: Sequence[tuple[float, float]],
+    index: int,
+    target_alt_m: float | None,
+    duration_s: float,
+    dt_s: float,
+    limits: KinematicLimits,
+    speed_m_s: float | None = None,
+    acceptance_m: float | None = None,
+) -> tuple[KinematicState, int]:
+    """Fly toward ``waypoints_m[index]`` for ``duration_s`` in steps of ``dt_s``.
+
+    With ``acceptance_m`` (AUTO) the next waypoint becomes the target as soon as the vehicle is
+    within that distance of the current one; the returned index is then the waypoint being flown
+    to (``len(waypoints_m)`` once the last one is reached, after which the vehicle stops on it).
+    Without (GUIDED) the one target is kept. Same arithmetic as repeated
+    :func:`step_to_position`, on plain floats.
+    """
+    cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
+    vmax = limits.speed_m_s
+    accel = limits.accel_m_s2
+    steps = max(1, round(duration_s / dt_s))
+    h = duration_s / steps
+    x, y, vx, vy = state.x_m, state.y_m, state.vx_m_s, state.vy_m_s
+    alt, vz = state.alt_m, state.vz_m_s
+    level = target_alt_m is None or (alt == target_alt_m and vz == 0.0)
+    n = len(waypoints_m)
+    if index >= n:
+        return state, index
+    tx, ty = waypoints_m[index]
+    acc2 = -1.0 if acceptance_m is None else acceptance_m * acceptance_m
+    for _ in range(steps):
+        if not level:
+            alt, vz = _vertical(alt, vz, target_alt_m, h, limits)
+        x, y, vx, vy = _step_xy(x, y, vx, vy, tx, ty, h, cruise, vmax, accel)
+        if acc2 >= 0.0 and (x - tx) ** 2 + (y - ty) ** 2 <= acc2:
+            index += 1
+            if index >= n:
+                break
+            tx, ty = waypoints_m[index]
+    return KinematicState(x_m=x, y_m=y, alt_m=alt, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz), index
 
 
 def cruise_step(

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,11 +50,12 @@ from mission.strategies import (
     SweepSearch,
 )
 from mission.strategies.base import StrategyBase
+from mission.strategies.variants import SWEEP_VARIANTS
 from sitl_mock.kinematics import (
     KinematicLimits,
     KinematicState,
     cruise_step,
-    step_to_position,
+    fly,
 )
 from sitl_mock.user_field import UserField
 
@@ -147,36 +149,21 @@ class _Vehicle:
                 self.mode = "hold"
                 self.target = self.state.position_m
             else:
-                target = self.path[self.index]
-                fast = cruise_step(self.state, target, alt_m, duration_s, dt_s, limits,
-                                   self.speed)
+                fast = cruise_step(self.state, self.path[self.index], alt_m, duration_s, dt_s,
+                                   limits, self.speed)
                 if fast is not None:
                     self.state = fast
-                    return
-                steps = max(1, round(duration_s / dt_s))
-                h = duration_s / steps
-                s = self.state
-                acc2 = acceptance_m * acceptance_m
-                for _ in range(steps):
-                    s = step_to_position(s, target, alt_m, h, limits, self.speed)
-                    if (s.x_m - target[0]) ** 2 + (s.y_m - target[1]) ** 2 <= acc2:
-                        self.index += 1
-                        if self.index >= len(self.path):
-                            break
-                        target = self.path[self.index]
-                self.state = s
+                else:
+                    self.state, self.index = fly(self.state, self.path, self.index, alt_m,
+                                                 duration_s, dt_s, limits, self.speed,
+                                                 acceptance_m)
                 return
-        target = self.target
-        fast = cruise_step(self.state, target, alt_m, duration_s, dt_s, limits, self.speed)
+        fast = cruise_step(self.state, self.target, alt_m, duration_s, dt_s, limits, self.speed)
         if fast is not None:
             self.state = fast
-            return
-        steps = max(1, round(duration_s / dt_s))
-        h = duration_s / steps
-        s = self.state
-        for _ in range(steps):
-            s = step_to_position(s, target, alt_m, h, limits, self.speed)
-        self.state = s
+        else:
+            self.state, _ = fly(self.state, (self.target,), 0, alt_m, duration_s, dt_s, limits,
+                                self.speed)
 
 
 def _launch_points(plan: FleetPlan) -> list[Vec]:
@@ -201,6 +188,9 @@ def make_strategies(algorithm: str, config: ScenarioConfig, plan: FleetPlan,
         return [SweepSearch(drone=d.drone, path_m=d.path_m, coverage_radius_m=radius,
                             threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
                             **common) for d in plan.drones]
+    variant = SWEEP_VARIANTS.get(algorithm)  # past the paper (mission/strategies/variants.py)
+    if variant is not None:
+        return list(variant(config=config, plan=plan))
     vertices = [(float(x), float(y)) for x, y in plan.area.polygon_m.exterior.coords[:-1]]
     cls = {"random": RandomSearch, "attractive": AttractiveSearch}.get(algorithm)
     if cls is None:
@@ -236,6 +226,42 @@ def _min_separation(tracks: FloatArray) -> float:
     return best
 
 
+def _uniform_samples(veh: _Vehicle, limits: KinematicLimits, period_s: float, dt_s: float,
+                     cap: int) -> int:
+    """How many whole sample periods the vehicle will fly in uniform cruise from now.
+
+    Uniform: flying straight at its cruise speed toward its target, outside braking distance
+    (as :func:`sitl_mock.kinematics.cruise_step` requires). In GUIDED mode the strategy's quiet
+    contract keeps re-issuing targets further along the same line, so only the alignment counts.
+    """
+    s = veh.state
+    cruise = min(veh.speed, limits.speed_m_s)
+    if veh.mode == "auto":
+        if veh.index >= len(veh.path):
+            return 0
+        target = veh.path[veh.index]
+    elif veh.mode == "guided":
+        target = veh.target
+    else:
+        return 0
+    ex, ey = target[0] - s.x_m, target[1] - s.y_m
+    dist = math.hypot(ex, ey)
+    if dist <= 1e-6:
+        return 0
+    if abs(s.vx_m_s - ex / dist * cruise) > 1e-6 or abs(s.vy_m_s - ey / dist * cruise) > 1e-6:
+        return 0
+    if veh.mode == "guided":
+        return cap
+    brake_m = cruise * cruise / (2.0 * limits.accel_m_s2) + cruise * dt_s
+    return max(0, min(cap, int((dist - brake_m - cruise * dt_s) / (cruise * period_s))))
+
+
+QUIET_CAP = 240
+"""Longest quiet stretch looked ahead at once, in samples (2 minutes at T_s = 0.5 s)."""
+QUIET_MIN = 4
+"""Shortest look-ahead; it doubles after each fully quiet stretch."""
+
+
 def simulate(
     config: ScenarioConfig,
     area: OperatingArea,
@@ -247,11 +273,21 @@ def simulate(
     dt_s: float = DT_S,
     timeline_period_s: float = TIMELINE_PERIOD_S,
     plan: FleetPlan | None = None,
+    quiet_stretches: bool = True,
+    start_m: Sequence[Vec] | None = None,
 ) -> SimulationResult:
     """Run one scenario to ``time_limit_s`` (default ``config.time_limit_s``).
 
     Sweep and search ends early once every drone has reached its deployment spot; the timeline
     is then continued to the time limit with the final deployment (nothing changes any more).
+
+    ``quiet_stretches``: while a drone cruises straight with nobody near, its next samples are
+    counted in one k-d tree query and handed to its strategy's ``quiet`` (which consumes them
+    exactly as ``step`` would, up to the first one that changes anything); the vehicle moves in
+    closed form. False steps every sample (the reference the tests compare against).
+
+    ``start_m``: where each drone starts (local metres, one per drone); default the launch
+    point, drones :data:`LAUNCH_SPACING_M` apart toward the area's centre.
     """
     seed = config.seed if seed is None else seed
     limit = config.time_limit_s if time_limit_s is None else time_limit_s
@@ -261,20 +297,24 @@ def simulate(
     strategies = make_strategies(algorithm, config, plan, seed)
     n = len(plan.drones)
     radius = plan.coverage_radius_m
-    t_s_period = config.search.sample_period_s
+    period = config.search.sample_period_s
     f = config.fleet
     limits = KinematicLimits(speed_m_s=f.speed_m_s, accel_m_s2=f.max_accel_m_s2)
     alt = plan.altitude_m
     acceptance = f.acceptance_radius_m
     vehicles = [
         _Vehicle(KinematicState(x_m=x, y_m=y, alt_m=alt), d.path_m, f.speed_m_s)
-        for (x, y), d in zip(_launch_points(plan), plan.drones, strict=True)
+        for (x, y), d in zip(_launch_points(plan) if start_m is None else start_m, plan.drones,
+                             strict=True)
     ]
     av = config.avoidance
     avoid_range = av.d_safe_m + av.margin_m + 2.0 * f.speed_m_s * av.horizon_s
     ranges = [max(avoid_range, getattr(s, "neighbour_range_m", 0.0)) for s in strategies]
-    sweep = algorithm == "sweep-search"
+    max_range = max(ranges)
+    closing_per_sample_m = 2.0 * limits.speed_m_s * period
+    sweep = algorithm == "sweep-search" or algorithm in SWEEP_VARIANTS
     min_sep = radius
+    tree = users.tree
 
     detected: tuple[Spot, ...] = ()
     candidates: list[Spot] = []
@@ -287,33 +327,49 @@ def simulate(
     sweep_done_s: float | None = None
     deployed_all = False
 
-    steps = int(math.floor(limit / t_s_period + 1e-9))
-    track_t: list[float] = []
-    track_xy: list[list[float]] = []
-    track_v: list[list[float]] = []
+    steps = int(math.floor(limit / period + 1e-9))
+    # Per drone: x, y, speed at every sample so far; a quiet stretch fills them ahead.
+    xs: list[list[float]] = [[] for _ in range(n)]
+    ys: list[list[float]] = [[] for _ in range(n)]
+    vs: list[list[float]] = [[] for _ in range(n)]
+    resume = [0] * n  # drone i is in a quiet stretch while k < resume[i]
+    stretch_v: list[Vec] = [(0.0, 0.0)] * n
+    look = [QUIET_MIN] * n
+    vel: list[Vec] = [(0.0, 0.0)] * n
+    others = [[j for j in range(n) if j != i] for i in range(n)]
+    cruise = f.speed_m_s
+    k = 0
     t = 0.0
     for k in range(steps + 1):
-        t = k * t_s_period
-        states = [v.state for v in vehicles]
-        pos = [s.position_m for s in states]
-        counts = users.count_within(np.asarray(pos), radius).tolist()
-        track_t.append(t)
-        track_xy.append([c for p in pos for c in p])
-        track_v.append([s.ground_speed_m_s for s in states])
-
-        # Decisions.
-        for i, (strategy, veh, st) in enumerate(zip(strategies, vehicles, states, strict=True)):
-            neighbours: tuple[Track, ...] = ()
-            px, py = pos[i]
+        t = k * period
+        active = [i for i in range(n) if k >= resume[i]]
+        for i in active:
+            st = vehicles[i].state
+            xs[i].append(st.x_m)
+            ys[i].append(st.y_m)
+            vs[i].append(math.hypot(st.vx_m_s, st.vy_m_s))
+            vel[i] = (st.vx_m_s, st.vy_m_s)
+        if active:
+            for i in range(n):
+                if k < resume[i]:
+                    vel[i] = stretch_v[i]
+            px_all = [xs[i][k] for i in range(n)]
+            py_all = [ys[i][k] for i in range(n)]
+            counts = tree.query_ball_point([(px_all[i], py_all[i]) for i in active], radius,
+                                           return_length=True).tolist()
+        else:
+            counts = []
+        # Decisions of the drones not in a quiet stretch.
+        for i, users_now in zip(active, counts, strict=True):
+            strategy, veh = strategies[i], vehicles[i]
+            px, py = px_all[i], py_all[i]
             r2 = ranges[i] * ranges[i]
-            near = [j for j in range(n) if j != i
-                    and (pos[j][0] - px) ** 2 + (pos[j][1] - py) ** 2 < r2]
-            if near:
-                neighbours = tuple(Track(position_m=pos[j], velocity_m_s=states[j].velocity_m_s)
-                                   for j in near)
-            obs = Observation(t_s=t, position_m=pos[i], velocity_m_s=st.velocity_m_s,
-                              users=counts[i], path_index=veh.index, detected=detected,
-                              neighbours=neighbours)
+            d2 = [(px_all[j] - px) ** 2 + (py_all[j] - py) ** 2 for j in others[i]]
+            near = [j for j, dd in zip(others[i], d2, strict=True) if dd < r2]
+            neighbours = tuple(Track(position_m=(px_all[j], py_all[j]), velocity_m_s=vel[j])
+                               for j in near)
+            obs = Observation(t_s=t, position_m=(px, py), velocity_m_s=vel[i], users=users_now,
+                              path_index=veh.index, detected=detected, neighbours=neighbours)
             decision = strategy.step(obs)
             if decision.reports:
                 detected = detected + decision.reports
@@ -321,11 +377,46 @@ def simulate(
             if decision.candidates:
                 candidates.extend(decision.candidates)
                 spots_version += 1
-            veh.apply(decision.command, f.speed_m_s)
+            veh.apply(decision.command, cruise)
+            if not quiet_stretches or near or k >= steps:
+                continue
+            # Look ahead: samples k+1..k+m flown uniformly, nobody able to come near.
+            far = math.sqrt(min(d2)) if d2 else math.inf
+            m_near = QUIET_CAP if far == math.inf else int(
+                (far - max_range) / closing_per_sample_m) - 1
+            m = min(m_near, look[i], steps - k)
+            if m < 2:
+                continue
+            m = min(m, _uniform_samples(veh, limits, period, dt_s, QUIET_CAP) - 1,
+                    int(min(strategy.quiet_horizon_s(t) / period, QUIET_CAP)))
+            if m < 2:
+                continue
+            st = veh.state
+            x0, y0, dx, dy = st.x_m, st.y_m, st.vx_m_s * period, st.vy_m_s * period
+            ahead = [(x0 + dx * q, y0 + dy * q) for q in range(1, m + 2)]
+            n_ahead = tree.query_ball_point(ahead[:m], radius, return_length=True).tolist()
+            used = strategy.quiet([(k + q) * period for q in range(1, m + 1)], ahead[:m],
+                                  n_ahead, (st.vx_m_s, st.vy_m_s), veh.index, detected)
+            # Look further next time after a fully quiet stretch, less far after a short one.
+            look[i] = min(QUIET_CAP, 2 * look[i]) if used == m else max(QUIET_MIN, used)
+            if used <= 0:
+                continue
+            # Samples k+1..k+used are consumed; the vehicle is at sample k+used+1 next.
+            stretch_v[i] = (st.vx_m_s, st.vy_m_s)
+            resume[i] = k + used + 1
+            xs[i].extend(p[0] for p in ahead[:used])
+            ys[i].extend(p[1] for p in ahead[:used])
+            vs[i].extend([math.hypot(st.vx_m_s, st.vy_m_s)] * used)
+            x, y = ahead[used]
+            veh.state = KinematicState(x_m=x, y_m=y, alt_m=st.alt_m, vx_m_s=st.vx_m_s,
+                                       vy_m_s=st.vy_m_s, vz_m_s=0.0)
 
         # Control center: end of sweep -> rank, assign, deploy.
-        if sweep and sweep_done_s is None and all(s.phase == "done" for s in strategies):
+        if sweep and active and sweep_done_s is None and all(
+            s.phase == "done" for s in strategies
+        ):
             sweep_done_s = t
+            pos = [(xs[i][k], ys[i][k]) for i in range(n)]
             chosen = choose_deployment([*detected, *candidates], n, min_separation_m=min_sep)
             targets = [c.position_m for c in chosen]
             for i, target_index in enumerate(assign_drones(pos, targets)):
@@ -334,7 +425,7 @@ def simulate(
             log.debug("sweep done at %.1f s: deploying to %d spots", t, len(targets))
 
         # Timeline.
-        if t >= next_timeline - 1e-9 or (sweep_done_s == t):
+        if t >= next_timeline - 1e-9 or sweep_done_s == t:
             if deployment_version != spots_version:
                 chosen = choose_deployment([*detected, *candidates], n, min_separation_m=min_sep)
                 new = tuple(c.position_m for c in chosen)
@@ -347,15 +438,16 @@ def simulate(
             if t >= next_timeline - 1e-9:
                 next_timeline += timeline_period_s
 
-        if sweep_done_s is not None and all(
+        if sweep_done_s is not None and active and all(
             s.phase in ("deployed", "done") for s in strategies
         ):
             deployed_all = True
             break
         if k == steps:
             break
-        for veh in vehicles:
-            veh.advance(t_s_period, dt_s, limits, alt, acceptance)
+        for i in active:
+            if resume[i] <= k:
+                vehicles[i].advance(period, dt_s, limits, alt, acceptance)
 
     ended = t
     if deployed_all:  # nothing changes any more: carry the timeline to the limit
@@ -364,14 +456,15 @@ def simulate(
                                           served=served))
             next_timeline += timeline_period_s
 
-    tracks = np.asarray(track_xy, dtype=float).reshape(len(track_t), n, 2)
-    speeds = np.asarray(track_v, dtype=float).reshape(len(track_t), n)
+    tracks = np.stack([np.column_stack([xs[i][: k + 1], ys[i][: k + 1]]) for i in range(n)],
+                      axis=1)
+    speeds = np.column_stack([vs[i][: k + 1] for i in range(n)])
     found = _clusters_found(users, deployment, radius)
     return SimulationResult(
         algorithm=algorithm, seed=seed, drones=n, coverage_radius_m=radius,
-        sample_period_s=t_s_period, time_limit_s=limit, timeline=tuple(timeline),
+        sample_period_s=period, time_limit_s=limit, timeline=tuple(timeline),
         spots=(*detected, *candidates), clusters_found=found, sweep_done_s=sweep_done_s,
-        ended_s=ended, final_deployment_m=deployment, tracks_t_s=np.asarray(track_t),
+        ended_s=ended, final_deployment_m=deployment, tracks_t_s=period * np.arange(k + 1),
         tracks_m=tracks, speeds_m_s=speeds, max_speed_m_s=float(speeds.max()),
         min_separation_m=_min_separation(tracks),
         encounters=sum(getattr(s, "encounters", 0) for s in strategies),

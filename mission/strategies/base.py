@@ -11,6 +11,7 @@ drone leaves its nominal command for a short GUIDED detour flown at the velocity
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from mission.avoidance import Track, avoidance_offsets, avoidance_velocity
 from mission.config import AvoidanceConfig
@@ -44,6 +45,26 @@ class StrategyBase:
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         """The nominal command (no avoidance) and the spots to report."""
         raise NotImplementedError
+
+    def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
+              velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
+        """Consume the leading samples of a stretch on which this drone would keep its course.
+
+        The samples are what :meth:`step` would get next, one observation each, with the vehicle
+        flying uniformly (same velocity, same mission waypoint) and no neighbour near. Returns
+        how many of them (from the first) :meth:`step` would answer with the same course and no
+        report (FollowMission unchanged, or a GoTo further along the same line) and leaves the
+        strategy exactly as those steps would. The fast simulator uses it to skip quiet
+        stretches; the onboard agent never needs it. The default consumes none.
+        """
+        return 0
+
+    def quiet_horizon_s(self, t_s: float) -> float:
+        """No stretch from ``t_s`` can be quiet for longer than this (e.g. a steering time)."""
+        return math.inf
+
+    def _can_be_quiet(self) -> bool:
+        return self._deploy_to is None and self._detour_v is None
 
     def take_candidates(self) -> tuple[Spot, ...]:
         """Deployment candidates gathered since the last step (none by default)."""

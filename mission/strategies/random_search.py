@@ -44,6 +44,14 @@ class PeakReporter:
         self._personal_best = -1  # most users this drone ever reported
         self._next_report_s = REPORT_PERIOD_S
 
+    def snapshot(self) -> tuple[object, ...]:
+        return (self.best, self.overall, self._climbing, self._valley, self._personal_best,
+                self._next_report_s)
+
+    def restore(self, snap: tuple[object, ...]) -> None:
+        (self.best, self.overall, self._climbing, self._valley, self._personal_best,
+         self._next_report_s) = snap  # type: ignore[assignment]
+
     def _spot(self, best: tuple[int, Vec, float], t_s: float) -> Spot:
         self._personal_best = max(self._personal_best, best[0])
         return Spot(position_m=best[1], users=best[0], drone=self.drone, t_s=t_s)
@@ -105,6 +113,7 @@ class HeadingWalker(StrategyBase):
         a = self.rng.uniform(0.0, 2.0 * math.pi)
         self.heading: Vec = (math.cos(a), math.sin(a))
         self.reporter = PeakReporter(drone=drone, threshold_users=threshold_users)
+        self.last_users: int | None = None  # the latest USERS sample
         self.bounces = 0
 
     @property
@@ -115,6 +124,34 @@ class HeadingWalker(StrategyBase):
     @property
     def search_phase(self) -> str:
         return "search"
+
+    def _hits_border(self, position_m: Vec, d: Vec) -> bool:
+        px, py = position_m
+        for (ax, ay), (nx, ny) in self.edges:
+            if (ax - px) * nx + (ay - py) * ny < self.radius_m and d[0] * nx + d[1] * ny > 0.0:
+                return True
+        return False
+
+    def steers_at(self, t_s: float) -> bool:
+        """Whether :meth:`steer` may change the heading at ``t_s`` (never, for random search)."""
+        return False
+
+    def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
+              velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
+        """Samples up to the next bounce, steering time or report."""
+        if not self._can_be_quiet():
+            return 0
+        consumed = 0
+        for t, pos, n in zip(t_s, positions_m, users, strict=False):
+            if self._hits_border(pos, self.heading) or self.steers_at(t):
+                break
+            snap = self.reporter.snapshot()
+            if self.reporter.sample(n, pos, t):
+                self.reporter.restore(snap)
+                break
+            self.last_users = n
+            consumed += 1
+        return consumed
 
     def _bounce(self, obs: Observation, d: Vec) -> Vec:
         px, py = obs.position_m
@@ -143,6 +180,8 @@ class HeadingWalker(StrategyBase):
 
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         reports = self.reporter.sample(obs.users, obs.position_m, obs.t_s)
+        if obs.users is not None:
+            self.last_users = obs.users
         self.heading = self._bounce(obs, self.steer(obs))
         hx, hy = self.heading
         target = (obs.position_m[0] + hx * LEAD_M, obs.position_m[1] + hy * LEAD_M)

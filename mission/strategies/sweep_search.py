@@ -87,6 +87,7 @@ class SweepSearch(StrategyBase):
         self._own: list[Spot] = []  # spots this drone found, known before the broadcast
         self._breakpoint: tuple[Vec, int] | None = None
         self._arc: SearchArc | None = None
+        self._arc_points: list[Vec] = []
         self._arc_progress_m = 0.0
         self._last_pos: Vec | None = None
         self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
@@ -111,6 +112,35 @@ class SweepSearch(StrategyBase):
     @property
     def arc(self) -> SearchArc | None:
         return self._arc
+
+    def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
+              velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
+        """Sweep samples up to (not including) the next encounter that is not skipped."""
+        if self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m):
+            return 0
+        prev, prev_t = self._prev_users, self._prev_t_s
+        best = self._sweep_best
+        fresh_s = 1.5 * self.sample_period_s
+        threshold = self.threshold_users
+        consumed = 0
+        heading = math.atan2(velocity_m_s[1], velocity_m_s[0])
+        skipped = 0
+        for t, pos, n in zip(t_s, positions_m, users, strict=False):
+            if prev is not None and t - prev_t <= fresh_s and n - prev > threshold:
+                if not self._explained(pos, heading, detected):
+                    break
+                skipped += 1
+            if best is None or n > best[0]:
+                best = (n, pos, t)
+            prev, prev_t = n, t
+            consumed += 1
+        self._prev_users, self._prev_t_s, self._sweep_best = prev, prev_t, best
+        self.skipped += skipped
+        return consumed
+
+    def _explained(self, position_m: Vec, heading_rad: float, detected: tuple[Spot, ...]) -> bool:
+        return any(explained_by(s.position_m, position_m, heading_rad, self.radius_m)
+                   for s in (*detected, *self._own))
 
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         if self._state == "sweep":
@@ -140,10 +170,10 @@ class SweepSearch(StrategyBase):
             return Hold(), ()
         users = obs.users
         if users is not None:
-            if self._sweep_best is None or users > self._sweep_best[0]:
-                self._sweep_best = (users, obs.position_m, obs.t_s)
             prev = self._prev_users
             fresh = obs.t_s - self._prev_t_s <= 1.5 * self.sample_period_s
+            if self._sweep_best is None or users > self._sweep_best[0]:
+                self._sweep_best = (users, obs.position_m, obs.t_s)
             self._prev_users, self._prev_t_s = users, obs.t_s
             if prev is not None and fresh and users - prev > self.threshold_users:  # eq. 11
                 return self._encounter(obs)
@@ -151,13 +181,14 @@ class SweepSearch(StrategyBase):
 
     def _encounter(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         heading = self._heading(obs)
-        for spot in (*obs.detected, *self._own):
-            if explained_by(spot.position_m, obs.position_m, heading, self.radius_m):
-                self.skipped += 1
-                return FollowMission(from_index=obs.path_index), ()
+        if self._explained(obs.position_m, heading, obs.detected):
+            self.skipped += 1
+            return FollowMission(from_index=obs.path_index), ()
         self.encounters += 1
         self._breakpoint = (obs.position_m, obs.path_index)
         self._arc = search_arc(obs.position_m, heading, self.radius_m, self.arc_step_m)
+        # The arc's samples (every arc_step_m of path) as plain tuples: the GUIDED targets.
+        self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
         self._arc_progress_m = 0.0
         self._last_pos = obs.position_m
         self._best = (obs.users or 0, obs.position_m, obs.t_s)
@@ -166,9 +197,10 @@ class SweepSearch(StrategyBase):
 
     def _arc_target(self) -> GoTo:
         assert self._arc is not None
-        s = min(self._arc_progress_m + LOOKAHEAD_M, self._arc.length_m)
-        x, y = self._arc.point_at(s)
-        return GoTo(position_m=(float(x), float(y)), speed_m_s=self.speed_m_s)
+        s = self._arc_progress_m + LOOKAHEAD_M
+        pts = self._arc_points
+        i = min(len(pts) - 1, int(s / self._arc.step_m + 0.5))
+        return GoTo(position_m=pts[i], speed_m_s=self.speed_m_s)
 
     def _fly_arc(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         assert self._arc is not None and self._best is not None and self._last_pos is not None
