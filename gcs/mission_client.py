@@ -262,6 +262,11 @@ class MissionUpload(_Transaction):
         self._waiting_out_no_space = False
         self.restarts = 0
 
+    @property
+    def progressed(self) -> bool:
+        """Whether the vehicle requested any item (worth another attempt after a timeout)."""
+        return bool(self.requested)
+
     def _count(self) -> Message:
         return mavlink.MAVLink_mission_count_message(self.target_system, self.target_component,
                                                      len(self.wire), MAV_MISSION_TYPE_MISSION)
@@ -363,12 +368,20 @@ class MissionDownload(_Transaction):
 
     accepts = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"})
 
-    def __init__(self, *, target_system: int, target_component: int,
-                 config: MavlinkConfig) -> None:
+    def __init__(self, *, target_system: int, target_component: int, config: MavlinkConfig,
+                 resume: MissionDownload | None = None) -> None:
         super().__init__(target_system=target_system, target_component=target_component,
                          config=config)
         self.count: int | None = None
         self.items: dict[int, WireItem] = {}
+        # items already fetched by a download that timed out, kept if the count still matches
+        self._resume_count = resume.count if resume is not None else None
+        self._resume_items = dict(resume.items) if resume is not None else {}
+
+    @property
+    def progressed(self) -> bool:
+        """Whether the vehicle answered at all (worth another attempt after a timeout)."""
+        return self.count is not None
 
     def _request_list(self) -> Message:
         return mavlink.MAVLink_mission_request_list_message(
@@ -402,6 +415,8 @@ class MissionDownload(_Transaction):
         if kind == "MISSION_COUNT":
             if self.count is None:
                 self.count = msg.count
+                if msg.count == self._resume_count:
+                    self.items = self._resume_items
                 return self._next(now_s, fresh=True)
             return []  # a duplicate answer to a resent request list
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.count is not None:

@@ -310,7 +310,7 @@ class Vehicle:
         ap = self._need_autopilot()
         wire = encode_mission(items, home_at_zero=ap.home_at_zero, home_deg=self.home_deg)
         async with self._mission_lock:
-            status = await self._run(MissionUpload(wire, config=self.config, **self._targets()))
+            status = await self._upload_locked(wire)
             if not confirm and status is UploadStatus.ACCEPTED:
                 return status
             got = await self._download_locked()
@@ -327,9 +327,36 @@ class Vehicle:
                         self.name)
         return status
 
+    async def _upload_locked(self, wire: Sequence[Any]) -> UploadStatus:
+        """Upload; a transfer that timed out after the vehicle took part is tried again.
+
+        A vehicle that never answers fails at once (after the protocol's own retries).
+        """
+        for attempt in range(self.config.mission_retries + 1):
+            tx = MissionUpload(wire, config=self.config, **self._targets())
+            try:
+                status: UploadStatus = await self._run(tx)
+                return status
+            except UploadTimeout:
+                if not tx.progressed or attempt == self.config.mission_retries:
+                    raise
+                log.info("%s: upload stalled; starting it again", self.name)
+        raise AssertionError("unreachable")
+
     async def _download_locked(self) -> list[MissionItem]:
         ap = self._need_autopilot()
-        wire = await self._run(MissionDownload(config=self.config, **self._targets()))
+        previous: MissionDownload | None = None
+        for attempt in range(self.config.mission_retries + 1):
+            tx = MissionDownload(config=self.config, resume=previous, **self._targets())
+            try:
+                wire = await self._run(tx)
+                break
+            except UploadTimeout:
+                if not tx.progressed or attempt == self.config.mission_retries:
+                    raise
+                log.info("%s: download stalled at item %d; resuming", self.name,
+                         len(tx.items))
+                previous = tx
         if ap.home_at_zero and wire and (wire[0].x or wire[0].y) and self.home_deg is None:
             self.home_deg = (wire[0].x / 1e7, wire[0].y / 1e7, wire[0].z)
         return decode_mission(wire, home_at_zero=ap.home_at_zero)

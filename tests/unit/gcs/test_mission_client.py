@@ -395,3 +395,19 @@ def test_vehicle_cancelling_every_time_ends_in_timeout():
     drive(tx, v)
     with pytest.raises(UploadTimeout, match="cancelled the transfer 6 times"):
         tx.result()
+
+
+def test_a_stalled_download_resumes_with_the_items_it_already_has():
+    v = MissionResponder(stored=stored())
+    v.drop_out = lambda m: m.get_type() == "MISSION_ITEM_INT" and m.seq == 3
+    first = MissionDownload(config=CFG, **TARGET)
+    drive(first, v)
+    with pytest.raises(UploadTimeout, match="after 3 of 5"):
+        first.result()
+    assert first.progressed
+    v.drop_out = lambda m: False
+    v.received.clear()
+    again = MissionDownload(config=CFG, resume=first, **TARGET)
+    drive(again, v)
+    assert same_mission(ITEMS, decode_mission(again.result(), home_at_zero=False))
+    assert [m.seq for m in v.received if m.get_type() == "MISSION_REQUEST_INT"] == [3, 4]

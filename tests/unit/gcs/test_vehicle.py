@@ -13,7 +13,7 @@ from gcs.link import MavLink, memory_pair
 from gcs.mission_client import UploadStatus, decode_mission, same_mission
 from gcs.vehicle import Vehicle, connect_vehicle
 from mission.config import MavlinkConfig
-from mission.errors import CommandRejected, LinkError, UploadRejected
+from mission.errors import CommandRejected, LinkError, UploadRejected, UploadTimeout
 from mission.mission_items import sweep_mission
 from tests.unit.gcs.mavlink_fakes import FakeAutopilot
 
@@ -192,4 +192,30 @@ async def test_named_values_and_statustext_go_out():
     kinds = {m.get_type(): m for m in ap.received}
     assert kinds["NAMED_VALUE_INT"].name == "DETECTED" and kinds["NAMED_VALUE_INT"].value == 3
     assert kinds["STATUSTEXT"].text == "cluster 3 found"
+    await teardown(ap, link)
+
+
+async def test_a_download_stalled_by_a_burst_of_loss_is_resumed():
+    ap, link, v = await rig()
+    await v.upload_mission(ITEMS)
+    lost = []
+
+    def burst(m):  # item 2 lost more times than the protocol retries
+        if m.get_type() == "MISSION_ITEM_INT" and m.seq == 2 and len(lost) < 8:
+            lost.append(m)
+            return True
+        return False
+
+    ap.drop_out = burst
+    assert same_mission(ITEMS, await v.download_mission())
+    assert len(lost) == 8
+    await teardown(ap, link)
+
+
+async def test_a_vehicle_that_never_answers_a_transfer_fails_without_extra_attempts():
+    ap, link, v = await rig()
+    ap.drop_in = lambda m: m.get_type().startswith("MISSION_")
+    with pytest.raises(UploadTimeout, match="never requested"):
+        await v.upload_mission(ITEMS)
+    assert sum(m.get_type() == "MISSION_COUNT" for m in ap.received) == FAST.mission_retries + 1
     await teardown(ap, link)
