@@ -1,0 +1,100 @@
+"""Independent clients (/work/shared/probes) judge ``sweepsearch sitl`` on free ports.
+
+PX4 flavour: the MAVSDK probe (native API, 13 checks), the pymavlink probe (26 checks against
+the mission protocol spec) and the MAVProxy probe (wp load / wp list / modes) must pass every
+check, each against its own drone of one fleet, all at once. ArduPilot flavour: the pymavlink
+probe passes everything except the checks that real ArduPilot fails too (no streams until
+asked, legacy MISSION_REQUEST, non-atomic upload); those must fail, which shows the flavour's
+deviations are real.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sitl_mock.mock.fleet import free_udp_ports
+
+pytestmark = pytest.mark.integration
+
+PROBES = Path(os.environ.get("SWEEPSEARCH_PROBES", "/work/shared/probes"))
+SITL = [sys.executable, "-m", "gcs.cli", "sitl"]
+ARDUPILOT_DEVIATIONS = {"telemetry_streams", "mission_upload", "upload_abandoned_keeps_previous",
+                        "gcs_cancel_upload", "takeoff"}
+
+if not PROBES.is_dir():
+    pytest.skip(f"probes not found in {PROBES}", allow_module_level=True)
+
+
+def start_sitl(drones, autopilot, base):
+    cmd = [*SITL, "--drones", str(drones), "--autopilot", autopilot, "--speedup", "5",
+           "--api-port-base", str(base), "--gcs-port", str(base + drones), "--no-emulator",
+           "--launch=47.397742,8.545594"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    line = proc.stdout.readline()
+    assert "sweepsearch sitl" in line, line
+    return proc
+
+
+def probe(name, *args):
+    return subprocess.Popen([sys.executable, str(PROBES / name), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def verdict(proc, timeout_s=240):
+    out, _ = proc.communicate(timeout=timeout_s)
+    lines = out.strip().splitlines()
+    summary = lines[-1] if lines else ""
+    failed = {m.group(1) for m in (re.match(r"FAIL (\S+)", ln) for ln in lines) if m}
+    passed = {m.group(1) for m in (re.match(r"PASS (\S+)", ln) for ln in lines) if m}
+    return summary, passed, failed, out
+
+
+def stop(proc):
+    proc.terminate()
+    try:
+        out, _ = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == 0, out
+    assert "stopped" in out
+
+
+def test_probes_pass_against_sitl_px4_and_show_the_ardupilot_deviations():
+    base = free_udp_ports(4)
+    apm_base = free_udp_ports(2)
+    px4 = start_sitl(3, "px4", base)
+    apm = start_sitl(1, "ardupilot", apm_base)
+    try:
+        time.sleep(0.5)
+        runs = {
+            "mavsdk": probe("mavsdk_probe.py", "--url", f"udpin://127.0.0.1:{base}",
+                            "--api", "native", "--timeout", "30"),
+            "pymavlink": probe("pymavlink_probe.py", "--url", f"udpin://127.0.0.1:{base + 1}",
+                               "--timeout", "30", "--abandon-wait", "5"),
+            "mavproxy": probe("mavproxy_probe.py", "--master", f"udpin:127.0.0.1:{base + 2}",
+                              "--timeout", "30"),
+            "pymavlink-ardupilot": probe("pymavlink_probe.py", "--url",
+                                         f"udpin://127.0.0.1:{apm_base}", "--timeout", "15",
+                                         "--abandon-wait", "5"),
+        }
+        results = {name: verdict(p) for name, p in runs.items()}
+    finally:
+        stop(px4)
+        stop(apm)
+    for name, (*_, out) in results.items():
+        print(f"--- {name}\n{out}")
+    assert results["mavsdk"][0] == "13 passed, 0 failed", results["mavsdk"][3]
+    assert results["pymavlink"][0] == "26 passed, 0 failed", results["pymavlink"][3]
+    assert results["mavproxy"][0] == "4 passed, 0 failed", results["mavproxy"][3]
+    summary, passed, failed, out = results["pymavlink-ardupilot"]
+    assert failed == ARDUPILOT_DEVIATIONS, out
+    assert {"mission_download_compare", "final_ack_lost_resend", "mission_progress",
+            "out_of_sequence_item", "huge_count"} <= passed
