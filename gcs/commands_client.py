@@ -55,10 +55,14 @@ def result_name(result: int) -> str:
 class CommandRefused(CommandRejected):
     """The vehicle answered with a MAV_RESULT other than ACCEPTED / IN_PROGRESS."""
 
-    def __init__(self, *, command: int, result: int, target_system: int) -> None:
+    def __init__(self, *, command: int, result: int, target_system: int,
+                 resent: bool = False) -> None:
         self.command = command
         self.result = result
         self.target_system = target_system
+        # the refusal answered a resend: the first send may have been accepted, its ACK lost
+        # (a repeated NAV_TAKEOFF is refused by a vehicle that is already climbing)
+        self.resent = resent
         fix = ("try again in a moment" if self.temporary
                else "check the vehicle's state and parameters (see its STATUSTEXT)")
         super().__init__(f"{command_name(command)} on vehicle {target_system}",
@@ -148,7 +152,8 @@ class CommandTransaction:
         else:
             self.done, self.deadline_s = True, math.inf
             self._error = CommandRefused(command=self.spec.command, result=result,
-                                         target_system=self.target_system)
+                                         target_system=self.target_system,
+                                         resent=self.sends > 1)
         return []
 
     def on_tick(self, now_s: float) -> list[Message]:

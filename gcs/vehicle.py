@@ -445,7 +445,23 @@ class Vehicle:
                 await self.start_mission()
             else:
                 assert step.spec is not None
-                await self.command(step.spec)
+                await self._takeoff_command(step.spec)
+
+    async def _takeoff_command(self, spec: CommandSpec) -> None:
+        """NAV_TAKEOFF; a refusal of a resend while the vehicle climbs means the first worked."""
+        try:
+            await self.command(spec)
+        except CommandRefused as exc:
+            if not exc.resent:
+                raise
+            try:
+                await self.wait_until(lambda t: t.position is not None and (
+                    t.position.alt_rel_m > 0.5 or (t.velocity is not None
+                                                   and t.velocity.down_m_s < -0.2)),
+                    timeout_s=2 * self.config.command_timeout_s, what="climb")
+            except LinkError:
+                raise exc from None
+            log.info("%s: take-off ACK was lost; the vehicle is climbing", self.name)
 
     async def start_mission(self) -> None:
         await self.set_mode("AUTO")

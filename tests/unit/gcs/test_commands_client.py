@@ -111,3 +111,18 @@ def test_command_int_carries_lat_lon_as_int_1e7():
     assert (msg.x, msg.y, msg.z, msg.frame) == (-339123456, -705000000, 55.0, 6)
     with pytest.raises(ValueError):
         command(16, *range(8))
+
+
+def test_a_refusal_of_a_resend_is_marked_resent():
+    v = MissionResponder(command_results={22: deque([None, 4])})  # ACK lost, then FAILED
+    t = tx(command(22, 0, 0, 0, 0, 0, 0, 30))
+    drive(t, v)
+    with pytest.raises(CommandRefused) as err:
+        t.result()
+    assert err.value.resent
+    v = MissionResponder(command_results={22: deque([4])})
+    t = tx(command(22, 0, 0, 0, 0, 0, 0, 30))
+    drive(t, v)
+    with pytest.raises(CommandRefused) as err:
+        t.result()
+    assert not err.value.resent

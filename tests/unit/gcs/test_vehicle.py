@@ -219,3 +219,25 @@ async def test_a_vehicle_that_never_answers_a_transfer_fails_without_extra_attem
         await v.upload_mission(ITEMS)
     assert sum(m.get_type() == "MISSION_COUNT" for m in ap.received) == FAST.mission_retries + 1
     await teardown(ap, link)
+
+
+async def test_takeoff_whose_ack_was_lost_is_not_a_failure_when_the_vehicle_climbs():
+    # the first NAV_TAKEOFF is accepted (the fake climbs) but its ACK is lost; the resend is
+    # refused as a real ArduPilot refuses a take-off in the air
+    ap, link, v = await rig(ARDUPILOT, command_results={22: deque([0, 4])})
+    await v.request_streams()
+    lost = []
+    ap.drop_out = lambda m: (m.get_type() == "COMMAND_ACK" and m.command == 22
+                             and not lost and not lost.append(m))
+    await v.takeoff(40.0)
+    assert [m.command for m in ap.commands_seen if m.command == 22] == [22, 22]
+    assert v.telemetry.position.alt_rel_m == 40.0
+    await teardown(ap, link)
+
+
+async def test_takeoff_refused_on_the_ground_is_reported():
+    ap, link, v = await rig(ARDUPILOT, command_results={22: deque([None, 4])})
+    await v.request_streams()
+    with pytest.raises(CommandRejected, match="MAV_CMD_NAV_TAKEOFF.*MAV_RESULT_FAILED"):
+        await v.takeoff(40.0)
+    await teardown(ap, link)
