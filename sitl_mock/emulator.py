@@ -74,8 +74,8 @@ class DroneCounter:
         return self.sysid if self.sysid is not None else self.own_sysid
 
     def interval_us(self) -> float:
-        """GLOBAL_POSITION_INT interval asked for: twice per sample period."""
-        return self.period_ms * 1000.0 / 2.0
+        """GLOBAL_POSITION_INT interval asked for: four per sample period."""
+        return self.period_ms * 1000.0 / 4.0
 
     def on_message(self, msg: Any, wall_s: float) -> list[Any]:
         kind = msg.get_type()
@@ -126,7 +126,7 @@ class DroneCounter:
                                              mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                                              self.interval_us(), 0, 0, 0, 0, 0),
             mav.MAVLink_request_data_stream_message(self.sysid, 1, mav.MAV_DATA_STREAM_POSITION,
-                                                    max(1, round(2000.0 / self.period_ms)), 1),
+                                                    max(1, round(4000.0 / self.period_ms)), 1),
         ]
 
 
@@ -233,3 +233,43 @@ def run_mavutil(field: Any, connections: Sequence[str], *, radius_m: float, peri
         for conn in conns:
             conn.close()
     return counters
+
+
+def users_extent_area(csv_text: str, *, margin_m: float, source: str = "users CSV") -> Any:
+    """An operating area around the users of a ``lat,lon`` CSV: their convex hull + ``margin_m``.
+
+    For ``--users`` without ``--area``: the users' own extent defines the frame and the bounds.
+    Bad lines are left for :func:`sitl_mock.user_field.load_users_csv` to report.
+    """
+    import csv
+    import io
+
+    import numpy as np
+    import shapely
+    from shapely.geometry import MultiPoint
+
+    from mission.area import area_from_latlon
+    from mission.errors import InvalidUsers
+    from mission.frame import LocalFrame
+
+    lats, lons = [], []
+    for row in csv.DictReader(io.StringIO(csv_text)):
+        row = {(k or "").strip().lower(): v for k, v in row.items()}
+        try:
+            lat, lon = float(row["lat"]), float(row["lon"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if -90 <= lat <= 90 and -180 <= lon <= 180:
+            lats.append(lat)
+            lons.append(lon)
+    if not lats:
+        raise InvalidUsers(source, "has no users", "write a header 'lat,lon' and one user a line,"
+                           " or give --area")
+    frame = LocalFrame.centred_on(lats, lons)
+    x, y = frame.to_local(np.asarray(lats), np.asarray(lons))
+    hull = shapely.convex_hull(MultiPoint(np.column_stack([x, y]))).buffer(
+        margin_m, quad_segs=4)
+    xy = np.asarray(hull.exterior.coords)[:-1]
+    hl, hn = frame.to_geodetic(xy[:, 0], xy[:, 1])
+    return area_from_latlon(list(zip(hl.tolist(), hn.tolist(), strict=True)),
+                            allow_convex_hull=True, field=source)

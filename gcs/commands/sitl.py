@@ -32,10 +32,12 @@ def add_parser(subparsers: Any) -> None:
     add_common_flags(p)
     p.add_argument("--autopilot", choices=sorted(FLAVOURS), default="px4",
                    help="which autopilot to imitate (default px4, strict spec)")
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--users", metavar="U.csv", help="users CSV (header lat,lon)")
-    src.add_argument("--area", metavar="A.geojson",
-                     help="operating area; users drawn from the config's generator")
+    p.add_argument("--users", metavar="U.csv",
+                   help="users CSV (header lat,lon); without --area the area is the users' "
+                        "extent")
+    p.add_argument("--area", metavar="A.geojson",
+                   help="operating area; without --users, users are drawn from the config's "
+                        "generator")
     p.add_argument("--speedup", default="1", metavar="S", help="vehicle clock / wall clock")
     p.add_argument("--gcs-port", type=int, default=14550, help="ground-station port (14550)")
     p.add_argument("--api-port-base", type=int, default=14540,
@@ -115,24 +117,43 @@ def _launch(config: Any, area: Any) -> tuple[float, float]:
     return (min(lats), min(lons))  # the area's south-west corner, as the config says
 
 
-def load_field(args: argparse.Namespace, config: Any, area: Any, seed: int) -> Any:
+def load_field(users_text: str | None, config: Any, area: Any, seed: int, *,
+               source: str | None = None) -> Any:
+    """The user field: the CSV's users, or drawn from the config's generator with ``seed``."""
     from sitl_mock.user_field import generate_user_field, load_users_csv
 
-    if getattr(args, "users", None):
-        path = Path(args.users).expanduser()
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise InvalidUsers("--users", f"cannot read {path} ({exc.strerror})",
-                               "give the path of a lat,lon CSV") from exc
-        return load_users_csv(text, area.frame, area, cluster_radius_m=(
-            config.users.cluster_radius_m), source=str(path))
+    if users_text is not None:
+        return load_users_csv(users_text, area.frame, area,
+                              cluster_radius_m=config.users.cluster_radius_m,
+                              source=source or "--users")
     return generate_user_field(area, config.users, seed)
+
+
+def _read_users(args: argparse.Namespace) -> str | None:
+    if not getattr(args, "users", None):
+        return None
+    path = Path(args.users).expanduser()
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InvalidUsers("--users", f"cannot read {path} ({exc.strerror})",
+                           "give the path of a lat,lon CSV") from exc
+
+
+def area_for(args: argparse.Namespace, config: Any, users_text: str | None) -> Any:
+    """--area, else the users' extent (with --users), else the config's area."""
+    if users_text is not None and not getattr(args, "area", None) and config.area.file is None \
+            and config.area.vertices_deg is None and config.area.centre_deg is None:
+        from sitl_mock.emulator import radius_of, users_extent_area
+
+        return users_extent_area(users_text, margin_m=radius_of(config), source="--users")
+    return load_area(args, config)
 
 
 def run(args: argparse.Namespace) -> int:
     config = scenario_from_args(args)
-    area = load_area(args, config)
+    users_text = _read_users(args)
+    area = area_for(args, config, users_text)
     seed = config.seed if args.seed is None else args.seed
     speedup = parse_float(args.speedup, "--speedup", unit="times real time")
     drones = config.fleet.drones
@@ -151,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
     ports = FleetPorts(api_port_base=args.api_port_base, gcs_port=args.gcs_port,
                        payload_port_base=args.payload_port_base,
                        bind_port_base=args.bind_port_base)
-    field = None if args.no_emulator else load_field(args, config, area, seed)
+    field = None if args.no_emulator else load_field(users_text, config, area, seed,
+                                                     source=args.users)
     return asyncio.run(_serve(configs, ports, faults, speedup, field, config))
 
 
