@@ -21,6 +21,7 @@ from gcs.link import open_link  # noqa: E402
 from gcs.mission_client import same_mission  # noqa: E402
 from gcs.vehicle import Vehicle, connect_vehicle, vehicles_on_link  # noqa: E402
 from mission.config import MavlinkConfig  # noqa: E402
+from mission.errors import LinkError  # noqa: E402
 from mission.frame import LocalFrame  # noqa: E402
 from mission.mission_items import sweep_mission  # noqa: E402
 from sitl_mock.mock.clock import ScaledClock  # noqa: E402
@@ -183,6 +184,36 @@ async def test_20_percent_loss_duplicates_and_reordering_on_the_link(flavour):
         assert f.vehicles[0].behaviour in ("GUIDED", "HOLD")
     finally:
         await v.link.close()
+        f.stop()
+        await task
+        f.close()
+
+
+async def test_a_dead_drone_is_a_link_error_for_it_alone():
+    base = free_udp_block(3)
+    f = mock.MockFleet(mock.fleet_configs(drones=2, flavour=FLAVOURS["ardupilot"],
+                                          launch_deg=LAUNCH),
+                       ports=mock.FleetPorts(api_port_base=base, gcs_port=base + 2),
+                       faults=mock.FleetFaults(kill_s={2: 20.0}), clock=ScaledClock(SPEEDUP))
+    await f.start()
+    task = asyncio.create_task(f.run())
+    alive, dead = await asyncio.gather(*(
+        connect_vehicle(f"udpin:127.0.0.1:{base + i}", sysid=i + 1, config=CFG, timeout_s=5.0,
+                        clock=f.clock.now_s, clock_rate=SPEEDUP) for i in range(2)))
+    try:
+        await asyncio.gather(alive.request_streams(), dead.request_streams())
+        while f.clock.now_s() < 20.0 + CFG.link_lost_after_s + 1.0:
+            await asyncio.sleep(0.05)
+        assert dead.is_lost and not alive.is_lost
+        home = (alive.telemetry.position.lat_deg, alive.telemetry.position.lon_deg)
+        items = sweep_mission(path_near(home), alt_m=ALT_M, speed_m_s=10.0, launch_deg=home)
+        results = await asyncio.gather(alive.upload_mission(items), dead.upload_mission(items),
+                                       return_exceptions=True)
+        assert not isinstance(results[0], Exception)
+        assert isinstance(results[1], LinkError) and "vehicle 2" in str(results[1])
+    finally:
+        for v in (alive, dead):
+            await v.link.close()
         f.stop()
         await task
         f.close()
