@@ -31,7 +31,7 @@ from rich.table import Table
 
 from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
 from gcs.output_dir import check_target, staged_output
-from mission.errors import InvalidInput
+from mission.errors import InvalidConfig, InvalidInput
 from sitl_mock.campaign import (
     ALL_ALGORITHMS,
     BAND,
@@ -121,7 +121,13 @@ def _scenarios(args: argparse.Namespace) -> list[CampaignScenario]:
     paths = args.scenario or [args.config]
     out = []
     for path in paths:
-        config = scenario_from_args(argparse.Namespace(**{**vars(args), "config": path}))
+        try:
+            config = scenario_from_args(argparse.Namespace(**{**vars(args), "config": path}))
+        except InvalidConfig as exc:
+            if args.scenario and exc.field.startswith("--config"):
+                raise InvalidConfig("--scenario" + exc.field[len("--config"):], exc.problem,
+                                    exc.fix) from exc
+            raise
         area = load_area(args, config)
         name = config.name if path is None else Path(path).stem
         out.append(CampaignScenario(name=name, config=config, area=area, start=args.start))

@@ -25,12 +25,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+import numpy as np
 
 from mission.config import ScenarioConfig
 from mission.deployment import Spot, choose_deployment
 from mission.plan import FleetPlan
+from mission.search_arc import SearchArc
 from mission.strategies.observation import Command, GoTo, Hold, Observation, Vec
-from mission.strategies.sweep_search import LOOKAHEAD_M, SweepSearch
+from mission.strategies.sweep_search import SweepSearch
 
 REJOIN_AHEAD_R = 1.6
 """Rejoin the lane this many R_d ahead of the breakpoint: inside the sqrt(3) ~ 1.73 R_d that the
@@ -40,7 +44,22 @@ MAX_LANE_ANGLE_DEG = 10.0
 
 
 class SweepSearchShortReturn(SweepSearch):
-    """Sweep and search that rejoins the lane ahead of the breakpoint after each arc."""
+    """Sweep and search that rejoins the lane ahead of the breakpoint after each arc.
+
+    At an encounter the paper's arc is built as usual, then cut at the left side point (its
+    last leg back to E dropped) and the breakpoint moved to the rejoin point; the paper's own
+    arc flying and return then do the rest.
+    """
+
+    def _encounter(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        command, reports = super()._encounter(obs)
+        if self._state == "arc" and self._arc is not None and self._breakpoint is not None:
+            rejoin = self._rejoin_point()
+            if rejoin is not None:
+                self._arc = front_half(self._arc)
+                self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
+                self._breakpoint = (rejoin, self._breakpoint[1])
+        return command, reports
 
     def _rejoin_point(self) -> Vec | None:
         """Where to rejoin the lane after the front half circle, or None to fly back to E."""
@@ -59,25 +78,19 @@ class SweepSearchShortReturn(SweepSearch):
         ahead = min(REJOIN_AHEAD_R * self.radius_m, dist)
         return (bx + (wx - bx) / dist * ahead, by + (wy - by) / dist * ahead)
 
-    def _fly_arc(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        assert self._arc is not None and self._best is not None and self._last_pos is not None
-        rejoin = self._rejoin_point()
-        if rejoin is None:
-            return super()._fly_arc(obs)
-        front_end_m = (1.0 + math.pi) * self.radius_m  # the left side point
-        self._arc_progress_m += math.dist(obs.position_m, self._last_pos)
-        self._last_pos = obs.position_m
-        if obs.users is not None and obs.users > self._best[0]:
-            self._best = (obs.users, obs.position_m, obs.t_s)
-        if self._arc_progress_m + LOOKAHEAD_M < front_end_m:
-            return self._arc_target(), ()
-        n, pos, _ = self._best
-        spot = Spot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s)
-        self._own.append(spot)
-        self._breakpoint = (rejoin, self._breakpoint[1] if self._breakpoint else 0)
-        self._state = "return"
-        cmd, _ = self._return(obs)
-        return cmd, (spot,)
+
+def front_half(arc: SearchArc) -> SearchArc:
+    """The search arc without its last leg: from E out to the right side point and along the
+    front half circle to the left side point (length R_d + pi R_d)."""
+    end_m = (1.0 + math.pi) * arc.radius_m
+    keep = arc.sample_distance_m <= end_m + 1e-9
+    samples = arc.samples_m[keep]
+    dist = arc.sample_distance_m[keep]
+    if dist[-1] < end_m - 1e-9:  # end exactly on the left side point
+        samples = np.vstack([samples, arc.point_at(end_m)[None, :]])
+        dist = np.append(dist, end_m)
+    return replace(arc, length_m=end_m, waypoints_m=arc.waypoints_m[:-1], samples_m=samples,
+                   sample_distance_m=dist)
 
 
 class ServeBoard:
