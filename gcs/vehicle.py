@@ -226,19 +226,28 @@ class Vehicle:
 
     async def wait_until(self, predicate: Callable[[Telemetry], bool], *, timeout_s: float,
                          what: str) -> Telemetry:
-        """Wait until the telemetry satisfies ``predicate``; :class:`LinkError` on timeout."""
+        """Wait until the telemetry satisfies ``predicate``; :class:`LinkError` on timeout.
+
+        ``timeout_s`` is on this vehicle's clock.
+        """
         deadline = self.now_s() + timeout_s
-        gen = self.messages()
+        changed = asyncio.Event()
+
+        def tap(msg: Message) -> None:
+            changed.set()
+
+        self._taps.append(tap)
         try:
             while not predicate(self.telemetry):
                 left = deadline - self.now_s()
                 if left <= 0:
                     raise LinkError(self.name, f"{what} not seen within {timeout_s:g} s",
                                     "check the vehicle and the link")
+                changed.clear()
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(anext(gen), self._wall_s(left))
+                    await asyncio.wait_for(changed.wait(), self._wall_s(left))
         finally:
-            await gen.aclose()
+            self._taps.remove(tap)
         return self.telemetry
 
     async def wait_heartbeat(self, *, timeout_s: float | None = None) -> Telemetry:

@@ -241,3 +241,20 @@ async def test_takeoff_refused_on_the_ground_is_reported():
     with pytest.raises(CommandRejected, match="MAV_CMD_NAV_TAKEOFF.*MAV_RESULT_FAILED"):
         await v.takeoff(40.0)
     await teardown(ap, link)
+
+
+async def test_message_stream_yields_this_vehicles_messages_and_cleans_up():
+    ap, link, v = await rig()
+    taps_before = len(v._taps)
+    got = []
+    async for msg in v.messages("HEARTBEAT"):
+        got.append(msg)
+        if len(got) == 2:
+            break
+    await asyncio.sleep(0)
+    assert [m.get_srcSystem() for m in got] == [5, 5]
+    assert len(v._taps) == taps_before
+    with pytest.raises(LinkError, match="nothing not seen within 0.05 s"):
+        await v.wait_until(lambda t: False, timeout_s=0.05, what="nothing")
+    assert len(v._taps) == taps_before
+    await teardown(ap, link)
