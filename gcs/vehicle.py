@@ -209,7 +209,11 @@ class Vehicle:
             tap(msg)
 
     async def messages(self, *types: str) -> AsyncIterator[Message]:
-        """Every further message of these types from this vehicle (all types if none given)."""
+        """Every further message of these types from this vehicle (all types if none given).
+
+        Use it as ``async with contextlib.aclosing(v.messages("HEARTBEAT")) as stream`` when
+        leaving the loop early, so the subscription ends at once.
+        """
         queue: asyncio.Queue[Message] = asyncio.Queue()
         wanted = frozenset(types)
 

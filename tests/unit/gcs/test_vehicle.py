@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from collections import deque
 
 import pytest
@@ -247,11 +248,11 @@ async def test_message_stream_yields_this_vehicles_messages_and_cleans_up():
     ap, link, v = await rig()
     taps_before = len(v._taps)
     got = []
-    async for msg in v.messages("HEARTBEAT"):
-        got.append(msg)
-        if len(got) == 2:
-            break
-    await asyncio.sleep(0)
+    async with contextlib.aclosing(v.messages("HEARTBEAT")) as stream:
+        async for msg in stream:
+            got.append(msg)
+            if len(got) == 2:
+                break
     assert [m.get_srcSystem() for m in got] == [5, 5]
     assert len(v._taps) == taps_before
     with pytest.raises(LinkError, match="nothing not seen within 0.05 s"):
