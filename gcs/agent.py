@@ -1,0 +1,471 @@
+"""The onboard agent runtime: one per drone, drives a strategy from a vehicle's telemetry.
+
+The agent runs the same strategy objects as the fast simulator (:mod:`mission.strategies`),
+timed by the vehicle's clock (``time_boot_ms``, seed section 3.2: one sample every T_s):
+
+- it builds an :class:`~mission.strategies.Observation` for every USERS sample (the count the
+  payload measured at vehicle time t, with the position reported for that same t), or every
+  1.5 T_s of vehicle time without one (a lost sample: ``users`` is None);
+- ``path_index`` comes from MISSION_CURRENT mapped through the uploaded mission items
+  (:func:`path_index_of_seq`); once the mission is complete it is ``len(path)``;
+- it executes the decision's command on the autopilot (:class:`CommandExecutor`):
+  :class:`~mission.strategies.FollowMission` -> MISSION_SET_CURRENT to the waypoint's item and
+  AUTO, :class:`~mission.strategies.GoTo` -> a GUIDED target (ArduPilot: GUIDED and
+  SET_POSITION_TARGET_GLOBAL_INT; PX4: DO_REPOSITION), :class:`~mission.strategies.Hold` -> a
+  target where the drone is;
+- reports and candidates go to the :class:`FleetBus` (the control center's registry), which
+  labels them detected and shares them with every agent at once, with every drone's track for
+  collision avoidance (seed section 3.3).
+
+The agent runs in the control center's process by default (an asyncio task per drone); the bus
+is the only thing it shares, so it can run on a companion computer with a bus over MAVLink.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from gcs.autopilot import Flavour
+from gcs.commands_client import command
+from gcs.vehicle import Vehicle
+from mission.avoidance import Track
+from mission.deployment import Spot
+from mission.errors import SweepSearchError
+from mission.frame import LocalFrame
+from mission.mission_items import DO_CHANGE_SPEED, NAV_WAYPOINT, MissionItem, nav_index_of_waypoint
+from mission.strategies import Command, Decision, FollowMission, Hold, Observation
+from mission.strategies.base import StrategyBase
+from mission.strategies.sweep_search import SweepSearch
+
+log = logging.getLogger(__name__)
+
+Vec = tuple[float, float]
+MISSION_STATE_COMPLETE = 4
+MISSING_SAMPLE_FACTOR = 1.5
+"""Without a USERS sample for this many T_s of vehicle time, step anyway (users=None)."""
+POSITION_HISTORY = 64
+SPEED_TOLERANCE_M_S = 0.3
+MODE_CONFIRM_S = 3.0
+"""Vehicle seconds a commanded AUTO may take to show in the heartbeat before it is re-sent."""
+GOTO_MOVE_M = 1.0
+"""A GoTo target moved less than this is not sent again (PX4: one acknowledged command)."""
+
+
+def path_index_of_seq(items: Sequence[MissionItem], seq: int) -> int:
+    """The path waypoint a mission's current item ``seq`` flies to (caller's numbering).
+
+    Items before the first waypoint (take-off, speed) map to 0; a waypoint to its index among
+    the NAV_WAYPOINT items; anything past the last waypoint to ``len(path)``.
+    """
+    n = 0
+    for k, item in enumerate(items):
+        if k >= seq and item.command == NAV_WAYPOINT:
+            return n
+        if item.command == NAV_WAYPOINT:
+            n += 1
+    return n
+
+
+@dataclass
+class DroneTrack:
+    """What the bus knows of one drone: its latest position and velocity (local frame).
+
+    ``launching`` is true while the drone is within the launch zone (see :class:`Agent`).
+    """
+
+    position_m: Vec
+    velocity_m_s: Vec
+    t_s: float
+    launching: bool = False
+
+
+class FleetBus:
+    """The shared registry between the control center and the agents.
+
+    ``detected`` is the control center's registry of detected spots (each cluster once);
+    reports are deduplicated: a report within ``dedupe_m`` of a detected spot is the same
+    cluster, and the spot with more users is kept. ``tracks`` are every drone's latest state.
+    ``on_change`` is called after every change of the registry (the control center saves state).
+    """
+
+    def __init__(self, *, dedupe_m: float, detected: Sequence[Spot] = (),
+                 candidates: Sequence[Spot] = ()) -> None:
+        self.dedupe_m = dedupe_m
+        self.detected: tuple[Spot, ...] = tuple(detected)
+        self.candidates: list[Spot] = list(candidates)
+        self.reports: list[Spot] = []  # every report received, in order
+        self.tracks: dict[int, DroneTrack] = {}
+        self.version = 0
+        self.on_change: Callable[[], None] | None = None
+
+    def report(self, drone: int, spots: Sequence[Spot], candidates: Sequence[Spot]) -> None:
+        changed = False
+        for spot in spots:
+            self.reports.append(spot)
+            same = [k for k, d in enumerate(self.detected)
+                    if math.dist(d.position_m, spot.position_m) < self.dedupe_m]
+            if not same:
+                self.detected = (*self.detected, spot)
+                log.info("drone %d: cluster detected at (%.0f, %.0f) m, %d users", drone + 1,
+                         spot.position_m[0], spot.position_m[1], spot.users)
+                changed = True
+            else:
+                k = same[0]
+                if spot.users > self.detected[k].users:
+                    lst = list(self.detected)
+                    lst[k] = spot
+                    self.detected = tuple(lst)
+                    changed = True
+                log.info("drone %d: report at (%.0f, %.0f) m is a cluster already detected",
+                         drone + 1, spot.position_m[0], spot.position_m[1])
+        if candidates:
+            self.candidates.extend(candidates)
+            changed = True
+        if changed:
+            self.version += 1
+            if self.on_change is not None:
+                self.on_change()
+
+    def all_spots(self) -> list[Spot]:
+        return [*self.detected, *self.candidates]
+
+    def neighbours(self, drone: int, position_m: Vec, range_m: float) -> tuple[Track, ...]:
+        """Tracks of the other drones within ``range_m``, except drones still launching."""
+        out = []
+        for other, tr in self.tracks.items():
+            if other != drone and not tr.launching and math.dist(
+                    tr.position_m, position_m) < range_m:
+                out.append(Track(position_m=tr.position_m, velocity_m_s=tr.velocity_m_s))
+        return tuple(out)
+
+
+class CommandExecutor:
+    """Turns strategy commands into autopilot commands, latest command wins.
+
+    Repeated identical commands are not sent again (as the simulator's vehicle ignores them),
+    except ArduPilot position targets, which are unacknowledged and so re-sent every step.
+    A failed command is logged and tried again on the next step.
+    """
+
+    def __init__(self, vehicle: Vehicle, frame: LocalFrame, *, alt_m: float,
+                 cruise_speed_m_s: float) -> None:
+        self.vehicle = vehicle
+        self.frame = frame
+        self.alt_m = alt_m
+        self.cruise_speed_m_s = cruise_speed_m_s
+        self.items: list[MissionItem] = []
+        self.mode: str | None = None  # what we last commanded: "AUTO", "GUIDED"
+        self.auto_index: int | None = None
+        self.speed_m_s: float | None = cruise_speed_m_s
+        self.goto_target: Vec | None = None
+        self._auto_since_s = -math.inf
+        self._want: Command | None = None
+        self._event = asyncio.Event()
+        self.failures = 0
+        self.last_error: str | None = None
+
+    def reset(self) -> None:
+        """Forget what the vehicle is believed to do (after a new upload or a resume)."""
+        self.mode = None
+        self.auto_index = None
+        self.goto_target = None
+
+    def want(self, cmd: Command) -> None:
+        self._want = cmd
+        self._event.set()
+
+    async def run(self) -> None:
+        while True:
+            await self._event.wait()
+            self._event.clear()
+            cmd = self._want
+            if cmd is None:
+                continue
+            try:
+                await self.apply(cmd)
+            except SweepSearchError as exc:
+                self.failures += 1
+                self.last_error = str(exc)
+                log.warning("%s: %s", self.vehicle.name, exc)
+                self.reset()
+
+    def _in_auto(self) -> bool:
+        """AUTO was commanded and the heartbeat agrees (or has not had time to)."""
+        if self.mode != "AUTO":
+            return False
+        if self.vehicle.telemetry.mode == "AUTO":
+            return True
+        return self.vehicle.now_s() - self._auto_since_s < MODE_CONFIRM_S
+
+    async def apply(self, cmd: Command) -> None:
+        v = self.vehicle
+        if isinstance(cmd, FollowMission):
+            if self._in_auto():
+                return  # in AUTO the vehicle continues by itself (as in the simulator)
+            seq = nav_index_of_waypoint(self.items, cmd.from_index) if cmd.from_index < sum(
+                1 for it in self.items if it.command == NAV_WAYPOINT) else len(self.items) - 1
+            await self._speed(self.cruise_speed_m_s)
+            await v.set_current(seq)
+            await v.set_mode("AUTO")
+            self.mode = "AUTO"
+            self._auto_since_s = v.now_s()
+            self.auto_index = cmd.from_index
+            self.goto_target = None
+            return
+        if isinstance(cmd, Hold):
+            pos = v.telemetry.position
+            if self.mode == "GUIDED" and self.goto_target is not None:
+                return
+            if pos is None:
+                return
+            target = self.frame.point_to_local(pos.lat_deg, pos.lon_deg)
+            await self._goto((float(target[0]), float(target[1])), self.cruise_speed_m_s)
+            return
+        await self._goto(cmd.position_m, cmd.speed_m_s)
+
+    async def _speed(self, speed_m_s: float) -> None:
+        if self.speed_m_s is not None and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
+            return
+        await self.vehicle.command(command(DO_CHANGE_SPEED, 1, speed_m_s, -1))
+        self.speed_m_s = speed_m_s
+
+    async def _goto(self, target_m: Vec, speed_m_s: float) -> None:
+        v = self.vehicle
+        lat, lon = self.frame.point_to_geodetic(target_m[0], target_m[1])
+        ap = v.autopilot
+        assert ap is not None
+        moved = self.goto_target is None or math.dist(target_m, self.goto_target) > GOTO_MOVE_M
+        if v.flavour is Flavour.PX4:
+            if not moved and self.mode == "GUIDED" and self.speed_m_s is not None and abs(
+                    self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
+                return
+            await v.command(ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s))
+            self.speed_m_s = speed_m_s
+        else:
+            if self.mode != "GUIDED":
+                await v.set_mode("GUIDED")
+            await self._speed(speed_m_s)
+            v.send(ap.position_target(lat, lon, self.alt_m,
+                                      time_boot_ms=v.telemetry.time_boot_ms or 0,
+                                      target_system=v.sysid, target_component=v.compid))
+        self.mode = "GUIDED"
+        self.auto_index = None
+        self.goto_target = target_m
+
+
+class Agent:
+    """One drone's onboard agent: observation -> strategy -> command, every T_s of vehicle time.
+
+    ``drone`` is 0-based. ``items`` is the uploaded mission (no home item), whose NAV_WAYPOINTs
+    are the strategy's path. :meth:`run` returns when :meth:`stop` is called.
+
+    Collision avoidance is not applied within ``launch_zone_m`` of the drone's own launch
+    point (to it, or to it by others): drones launched together from one point stand a few
+    metres apart, closer than d_safe, and with no relative motion while they climb, PCA would
+    hold them there for ever. They leave the zone on diverging routes to their sub-areas.
+    """
+
+    def __init__(self, *, drone: int, vehicle: Vehicle, strategy: StrategyBase,
+                 frame: LocalFrame, items: Sequence[MissionItem], path_m: Sequence[Vec],
+                 alt_m: float, cruise_speed_m_s: float, sample_period_s: float, bus: FleetBus,
+                 neighbour_range_m: float, launch_zone_m: float = 0.0) -> None:
+        self.drone = drone
+        self.launch_zone_m = launch_zone_m
+        self.launch_m: Vec | None = None
+        self.vehicle = vehicle
+        self.strategy = strategy
+        self.frame = frame
+        self.items = list(items)
+        self.path_m = tuple(path_m)
+        self.sample_period_s = sample_period_s
+        self.bus = bus
+        self.neighbour_range_m = neighbour_range_m
+        self.executor = CommandExecutor(vehicle, frame, alt_m=alt_m,
+                                        cruise_speed_m_s=cruise_speed_m_s)
+        self.executor.items = self.items
+        self._positions: deque[tuple[int, Vec, Vec]] = deque(maxlen=POSITION_HISTORY)
+        self._last_users_ms: int | None = None
+        self._last_step_ms: int | None = None
+        self._raw_current: int | None = None
+        self._complete = False
+        self._await_fresh_current = False
+        self._stop = asyncio.Event()
+        self._wake = asyncio.Event()
+        self._lock = asyncio.Lock()
+        self.steps = 0
+        self.path_index = 0
+        self.last_t_s: float | None = None
+        self.position_m: Vec | None = None
+        self.on_step: Callable[[Agent, Decision], None] | None = None
+
+    # ------------------------------------------------------------------ telemetry
+    def _offset(self) -> int:
+        ap = self.vehicle.autopilot
+        return ap.mission_seq_offset() if ap is not None else 0
+
+    def _on_message(self, msg: object) -> None:
+        kind = msg.get_type()  # type: ignore[attr-defined]
+        if kind == "GLOBAL_POSITION_INT":
+            if msg.get_srcComponent() != self.vehicle.compid:  # type: ignore[attr-defined]
+                return
+            x, y = self.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)  # type: ignore[attr-defined]
+            v = (msg.vy / 100.0, msg.vx / 100.0)  # type: ignore[attr-defined]  (east, north)
+            self._positions.append((int(msg.time_boot_ms),  # type: ignore[attr-defined]
+                                    (float(x), float(y)), v))
+            self._wake.set()
+        elif kind == "NAMED_VALUE_INT":
+            self._wake.set()
+        elif kind == "MISSION_CURRENT":
+            seq = int(msg.seq) - self._offset()  # type: ignore[attr-defined]
+            state = getattr(msg, "mission_state", 0)
+            if self._await_fresh_current:
+                if state == MISSION_STATE_COMPLETE or seq >= len(self.items) - 1:
+                    return  # from before the new upload
+                self._await_fresh_current = False
+            self._raw_current = seq
+            if state == MISSION_STATE_COMPLETE or seq >= len(self.items):
+                self._complete = True
+            elif state and self._complete and seq < len(self.items) - 1:
+                self._complete = False
+        elif kind == "MISSION_ITEM_REACHED":
+            seq = int(msg.seq) - self._offset()  # type: ignore[attr-defined]
+            if not self._await_fresh_current and seq == len(self.items) - 1:
+                self._complete = True
+
+    def current_path_index(self) -> int:
+        if self._complete:
+            return len(self.path_m)
+        if self._raw_current is None:
+            return 0
+        return min(path_index_of_seq(self.items, self._raw_current), len(self.path_m))
+
+    def _position_at(self, t_ms: int) -> tuple[Vec, Vec] | None:
+        if not self._positions:
+            return None
+        best = min(self._positions, key=lambda p: abs(p[0] - t_ms))
+        return best[1], best[2]
+
+    # ------------------------------------------------------------------ loop
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+
+    async def run(self) -> None:
+        """Step the strategy until :meth:`stop`; commands run in a side task."""
+        link = self.vehicle.link
+        link.add_listener(self._on_message, sysid=self.vehicle.sysid)
+        exec_task = asyncio.create_task(self.executor.run(), name=f"exec drone {self.drone + 1}")
+        try:
+            while not self._stop.is_set():
+                await self._wake.wait()
+                self._wake.clear()
+                if self._stop.is_set():
+                    break
+                obs = self._observation()
+                if obs is None:
+                    continue
+                async with self._lock:
+                    self._step(obs)
+        finally:
+            link.remove_listener(self._on_message, sysid=self.vehicle.sysid)
+            exec_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await exec_task
+
+    def _observation(self) -> Observation | None:
+        """The observation due now, or None (no new sample and none missing yet)."""
+        if not self._positions:
+            return None
+        period_ms = self.sample_period_s * 1000.0
+        users = self.vehicle.telemetry.users
+        users_count: int | None = None
+        t_ms: int
+        if users is not None and users.time_boot_ms != self._last_users_ms and (
+                self._last_step_ms is None
+                or users.time_boot_ms >= self._last_step_ms + 0.5 * period_ms
+                or users.time_boot_ms < self._last_step_ms - 10_000):  # a reboot
+            t_ms = users.time_boot_ms
+            self._last_users_ms = users.time_boot_ms
+            users_count = users.users
+        else:
+            latest = self._positions[-1][0]
+            if self._last_step_ms is not None and latest < self._last_step_ms + (
+                    MISSING_SAMPLE_FACTOR * period_ms):
+                return None
+            t_ms = latest
+        at = self._position_at(t_ms)
+        if at is None:
+            return None
+        pos, vel = at
+        self._last_step_ms = t_ms
+        t_s = t_ms / 1000.0
+        self.path_index = self.current_path_index()
+        self.position_m = pos
+        self.last_t_s = t_s
+        if self.launch_m is None:
+            self.launch_m = self._positions[0][1]
+        launching = math.dist(pos, self.launch_m) < self.launch_zone_m
+        self.bus.tracks[self.drone] = DroneTrack(position_m=pos, velocity_m_s=vel, t_s=t_s,
+                                                 launching=launching)
+        neighbours = () if launching else self.bus.neighbours(self.drone, pos,
+                                                               self.neighbour_range_m)
+        return Observation(t_s=t_s, position_m=pos, velocity_m_s=vel, users=users_count,
+                           path_index=self.path_index, detected=self.bus.detected,
+                           neighbours=neighbours)
+
+    def _step(self, obs: Observation) -> None:
+        decision = self.strategy.step(obs)
+        self.steps += 1
+        if decision.reports or decision.candidates:
+            self.bus.report(self.drone, decision.reports, decision.candidates)
+        self.executor.want(decision.command)
+        if self.on_step is not None:
+            self.on_step(self, decision)
+
+    @property
+    def phase(self) -> str:
+        return self.strategy.phase
+
+    # ------------------------------------------------------------------ re-planning
+    async def replace_mission(self, items: Sequence[MissionItem], path_m: Sequence[Vec],
+                              strategy: StrategyBase) -> None:
+        """Upload a new mission (confirmed by download), then fly it with ``strategy``.
+
+        Used for a takeover: the new path is the drone's remaining waypoints followed by the
+        failed neighbour's unswept remainder. Spots this drone found stay known to the new
+        strategy through the bus's registry.
+        """
+        async with self._lock:
+            await self.vehicle.upload_mission(list(items))
+            self.items = list(items)
+            self.path_m = tuple(path_m)
+            self.executor.items = self.items
+            self.executor.reset()
+            self._complete = False
+            self._raw_current = None
+            self._await_fresh_current = True
+            self.strategy = strategy
+            self.path_index = 0
+
+
+def copy_found_spots(old: StrategyBase, new: StrategyBase) -> None:
+    """Carry the spots a sweep-and-search drone found over to its replacement strategy."""
+    if isinstance(old, SweepSearch) and isinstance(new, SweepSearch):
+        new._own = list(old._own)  # noqa: SLF001 - same algorithm, continued on a new path
+        new._sweep_best = old._sweep_best  # noqa: SLF001
+
+
+def resume_return(strategy: SweepSearch, breakpoint_m: Vec, index: int) -> None:
+    """Resume a sweep-and-search drone that was off its path: back to the breakpoint first.
+
+    After a control-center restart the arc in flight is lost; the drone flies back to the
+    breakpoint and sweeps on from there (it meets the same cluster again and searches it).
+    """
+    strategy._breakpoint = (breakpoint_m, index)  # noqa: SLF001
+    strategy._state = "return"  # noqa: SLF001

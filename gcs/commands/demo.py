@@ -1,0 +1,159 @@
+"""``sweepsearch demo``: the whole closed loop on one machine, on the embedded default scenario.
+
+    sweepsearch demo [--out DIR] [--autopilot px4|ardupilot] [--speedup S]
+
+Draws the scenario's user field (written to ``DIR/users.csv``), starts the mock autopilot
+fleet and the user-field emulator as a ``sweepsearch sitl`` subprocess on free ports, then
+the control center and the onboard agents (``sweepsearch run``'s machinery) with live progress
+in the terminal. It ends when the drones hover over the best spots found, and writes
+``result.json``, ``flight.tlog``, ``run_state.json`` and the report (``report.md``,
+``report.html``, the map and the served-users plot) into ``DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import os
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gcs.config_io import default_config_text, default_scenario, parse_float
+from gcs.live_view import LiveView
+from gcs.output_dir import check_target
+from gcs.result_io import write_users_csv
+from mission.area import area_from_config
+from mission.config import ScenarioConfig
+from mission.errors import InvalidInput
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SPEEDUP = 5.0
+SITL_READY_TIMEOUT_S = 30.0
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("demo", help="the full closed loop on the embedded scenario "
+                              "(mock fleet, emulator, control center, agents)",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="runs/demo", metavar="DIR",
+                   help="output folder (default runs/demo)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="which autopilot the mock fleet imitates (default px4)")
+    p.add_argument("--speedup", default=str(DEFAULT_SPEEDUP), metavar="S",
+                   help=f"vehicle clock / wall clock (default {DEFAULT_SPEEDUP:g})")
+    p.set_defaults(run=run)
+
+
+def free_udp_block(n: int, host: str = "127.0.0.1") -> int:
+    """A base port with ``n`` consecutive free UDP ports."""
+    for _ in range(100):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, 0))
+            base = probe.getsockname()[1]
+        if base + n >= 65535:
+            continue
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise InvalidInput("ports", "no block of free UDP ports on 127.0.0.1",
+                       "close other simulators and try again")
+
+
+@dataclass
+class MockFleetProcess:
+    """A ``sweepsearch sitl`` subprocess; drone i (0-based) on ``udpin:127.0.0.1:api_base+i``."""
+
+    proc: subprocess.Popen[bytes]
+    api_port_base: int
+    gcs_port: int
+    drones: int
+
+    @property
+    def connections(self) -> list[str]:
+        return [f"udpin:127.0.0.1:{self.api_port_base + i}" for i in range(self.drones)]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def start_mock_fleet(*, config_path: Path, users_csv: Path | None, drones: int,
+                     autopilot: str, speedup: float, extra: list[str] | None = None,
+                     log_path: Path | None = None) -> MockFleetProcess:
+    """Start ``sweepsearch sitl`` for ``drones`` drones on free ports (not waiting for it)."""
+    base = free_udp_block(drones + 1)
+    cmd = [sys.executable, "-m", "gcs.cli", "sitl", "--config", str(config_path),
+           "--drones", str(drones), "--autopilot", autopilot, "--speedup", f"{speedup:g}",
+           "--api-port-base", str(base), "--gcs-port", str(base + drones)]
+    if users_csv is not None:
+        cmd += ["--users", str(users_csv)]
+    cmd += extra or []
+    out = open(log_path, "ab") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+    return MockFleetProcess(proc=proc, api_port_base=base, gcs_port=base + drones,
+                            drones=drones)
+
+
+def demo_inputs(out: Path, config: ScenarioConfig) -> tuple[Any, Any, Path, Path]:
+    """The area, the user field, and the config and users files the mock fleet reads."""
+    from sitl_mock.user_field import generate_user_field
+
+    area = area_from_config(config.area)
+    users = generate_user_field(area, config.users, config.seed)
+    out.mkdir(parents=True, exist_ok=True)
+    users_csv = out / "users.csv"
+    write_users_csv(users_csv, users)
+    config_path = out / "scenario.toml"
+    config_path.write_text(default_config_text(), encoding="utf-8")
+    return area, users, config_path, users_csv
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs.commands.run import fly, summary_line
+
+    out = check_target(Path(args.out))
+    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    config = default_scenario()
+    area, users, config_path, users_csv = demo_inputs(out, config)
+    # A field loaded back from the CSV (as the emulator sees it), with the drawn clusters.
+    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
+                             drones=config.fleet.drones, autopilot=args.autopilot,
+                             speedup=speedup, log_path=out / "sitl.log")
+    view = LiveView(title=f"sweepsearch demo ({args.autopilot}, x{speedup:g}) -> {out}")
+    view.event(f"mock fleet: {config.fleet.drones} x {args.autopilot} on udp "
+               f"{fleet.api_port_base}..{fleet.api_port_base + config.fleet.drones - 1}; "
+               f"{users.size} users in {len(users.clusters_m)} clusters")
+    try:
+        result = asyncio.run(fly(config, area, fleet.connections, out, users=users,
+                                 speedup=speedup, view=view,
+                                 connect_timeout_s=SITL_READY_TIMEOUT_S))
+    finally:
+        with contextlib.suppress(Exception):
+            fleet.stop()
+    view.console.print(summary_line(result, out))
+    view.console.print(f"report: {out / 'report.md'}")
+    return 0 if result.get("outcome") == "deployed" else 1

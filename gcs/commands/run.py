@@ -1,0 +1,201 @@
+"""``sweepsearch run``: the control center and onboard agents against MAVLink autopilots.
+
+    sweepsearch run --connect A [--connect B ...] [--config C.toml] [--area A.geojson]
+        [--users U.csv] --out DIR [common flags]
+
+One ``--connect`` per drone in drone order (``udpin:0.0.0.0:14540``, ``tcp:127.0.0.1:5760``,
+``/dev/ttyUSB0,57600``), or one shared link carrying every drone's system id (drones in
+system-id order). ``--users`` only scores served users in ``result.json``; the drones never
+see it. The output folder gets ``flight.tlog`` (every MAVLink message seen), ``result.json``,
+``run_state.json`` and the report; run again on the same ``--out`` after a crash and the run
+resumes where it was, with every cluster already detected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.control_center import ControlCenter
+from gcs.link import MavLink, open_link
+from gcs.live_view import LiveView
+from gcs.output_dir import check_target
+from gcs.run_state import load_state
+from gcs.tlog import TlogWriter
+from gcs.vehicle import Vehicle, connect_vehicle
+from mission.area import OperatingArea
+from mission.config import ScenarioConfig
+from mission.errors import InvalidInput, LinkError, SweepSearchError
+
+log = logging.getLogger(__name__)
+
+CONNECT_TIMEOUT_S = 10.0
+TLOG_FILE = "flight.tlog"
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("run", help="fly sweep-and-search over MAVLink: control center "
+                              "and onboard agents", description=__doc__.splitlines()[0])
+    p.add_argument("--connect", action="append", required=True, metavar="CONN",
+                   help="pymavlink connection string; once per drone, or once for a shared "
+                        "link carrying every system id")
+    p.add_argument("--area", metavar="A.geojson", help="operating area (default: the config's)")
+    p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
+                   help="sweep the convex hull of a non-convex area instead of refusing it")
+    p.add_argument("--users", metavar="U.csv",
+                   help="users CSV (lat,lon), only to score served users in result.json")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--time-limit", dest="time_limit", metavar="T",
+                   help="mission seconds before the run stops (default: the config's)")
+    p.add_argument("--connect-timeout", dest="connect_timeout", default=str(CONNECT_TIMEOUT_S),
+                   metavar="S", help="seconds to wait for each vehicle's heartbeat (10)")
+    p.add_argument("--speedup", default="1", metavar="S",
+                   help="the vehicles' clock runs S times real time (a sped-up simulator); "
+                        "protocol timeouts then run in vehicle seconds (default 1)")
+    add_common_flags(p)
+    p.set_defaults(run=run)
+
+
+async def connect_fleet(connections: Sequence[str], drones: int, *, config: ScenarioConfig,
+                        tlog: TlogWriter | None, speedup: float = 1.0,
+                        timeout_s: float = CONNECT_TIMEOUT_S
+                        ) -> tuple[list[Vehicle | None], list[str | None], list[MavLink]]:
+    """One vehicle (or None and a message) per drone; links to close at the end."""
+    loop = asyncio.get_running_loop()
+    clock = None if speedup == 1.0 else (lambda: loop.time() * speedup)
+    mav = config.mavlink
+    if len(connections) == drones:
+        async def one(conn: str) -> Vehicle:
+            return await connect_vehicle(conn, config=mav, tlog=tlog, timeout_s=timeout_s,
+                                         clock=clock, clock_rate=speedup)
+
+        got = await asyncio.gather(*(one(c) for c in connections), return_exceptions=True)
+        vehicles: list[Vehicle | None] = []
+        errors: list[str | None] = []
+        for conn, g in zip(connections, got, strict=True):
+            if isinstance(g, SweepSearchError):
+                vehicles.append(None)
+                errors.append(f"unreachable ({conn}: {g.problem}); the others go on")
+            elif isinstance(g, BaseException):
+                raise g
+            else:
+                vehicles.append(g)
+                errors.append(None)
+        return vehicles, errors, [v.link for v in vehicles if v is not None]
+    if len(connections) == 1:
+        link = await open_link(connections[0], tlog=tlog,
+                               heartbeat_period_s=mav.heartbeat_period_s)
+        deadline = loop.time() + timeout_s
+        while len(link.systems_seen) < drones and loop.time() < deadline:
+            await asyncio.sleep(0.05)
+        sysids = sorted(link.systems_seen)[:drones]
+        vehicles = []
+        errors = []
+        for k in range(drones):
+            if k < len(sysids):
+                v = Vehicle(link, sysids[k], config=mav, clock=clock, clock_rate=speedup,
+                            name=f"vehicle {sysids[k]} ({connections[0]})")
+                v._on_message(link.systems_seen[sysids[k]])  # noqa: SLF001 - its first heartbeat
+                vehicles.append(v)
+                errors.append(None)
+            else:
+                vehicles.append(None)
+                errors.append(f"no autopilot heard on {connections[0]} (heard "
+                              f"{len(sysids)} of {drones}); the others go on")
+        return vehicles, errors, [link]
+    raise InvalidInput("--connect", f"{len(connections)} connections for {drones} drones",
+                       f"give one --connect per drone ({drones}) or one shared link")
+
+
+def _load_users(path: str | None, config: ScenarioConfig, area: OperatingArea) -> Any:
+    if path is None:
+        return None
+    from gcs.commands.simulate import load_users
+
+    return load_users(path, config, area, config.seed)
+
+
+async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence[str],
+              out: Path, *, users: Any = None, speedup: float = 1.0,
+              view: LiveView | None = None, time_limit_s: float | None = None,
+              connect_timeout_s: float = CONNECT_TIMEOUT_S, report: bool = True
+              ) -> dict[str, Any]:
+    """Connect, fly the whole mission, write result.json, the tlog and the report."""
+    from sitl_mock.simulator import fleet_plan
+
+    out.mkdir(parents=True, exist_ok=True)
+    plan = fleet_plan(config, area)
+    state = load_state(out)
+    notify = view.event if view is not None else (lambda text: log.info("%s", text))
+    if state is not None and state.finished:
+        notify(f"{out} holds a finished run; starting a new one (the tlog is appended)")
+        state = None
+    elif state is not None:
+        if len(state.drones) != len(plan.drones):
+            raise InvalidInput("--out", f"the saved run has {len(state.drones)} drones, this "
+                               f"one {len(plan.drones)}", "give a fresh --out folder")
+        notify(f"resuming the run saved in {out} ({len(state.detected)} cluster(s) detected)")
+    tlog = TlogWriter(out / TLOG_FILE)
+    links: list[MavLink] = []
+    center: ControlCenter | None = None
+    try:
+        vehicles, errors, links = await connect_fleet(
+            connections, len(plan.drones), config=config, tlog=tlog, speedup=speedup,
+            timeout_s=connect_timeout_s)
+        center = ControlCenter(config=config, plan=plan, vehicles=vehicles, out=out,
+                               users=users, errors=errors, state=state, notify=notify,
+                               time_limit_s=time_limit_s)
+        if view is not None:
+            view.start(center)
+        result = await center.run()
+    finally:
+        if view is not None:
+            await view.stop()
+        for link in links:
+            with contextlib.suppress(Exception):
+                await link.close()
+        tlog.close()
+    if report:
+        from gcs.report import write_report
+
+        write_report(out, plan=plan, result=result, users=users)
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    out = check_target(Path(args.out))
+    config = scenario_from_args(args)
+    if args.time_limit is not None:
+        config = replace(config, time_limit_s=parse_float(args.time_limit, "--time-limit",
+                                                          unit="seconds"))
+    area = load_area(args, config)
+    users = _load_users(args.users, config, area)
+    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    timeout = parse_float(args.connect_timeout, "--connect-timeout", unit="seconds")
+    view = LiveView(title=f"sweepsearch run -> {out}")
+    try:
+        result = asyncio.run(fly(config, area, args.connect, out, users=users,
+                                 speedup=speedup, view=view, connect_timeout_s=timeout))
+    except LinkError:
+        raise
+    view.console.print(summary_line(result, out))
+    return 0 if result.get("outcome") == "deployed" else 1
+
+
+def summary_line(result: dict[str, Any], out: Path) -> str:
+    failed = ", ".join(f"drone {f['drone']}: {f['error']}" for f in result.get("failed", []))
+    text = (f"{result['outcome']}: {len(result['detected'])} cluster(s) found, "
+            f"{result['served']} users served at t = {result['ended_s']:.0f} s; "
+            f"outputs in {out}")
+    if "full_knowledge_served" in result:
+        text += f" (full-knowledge placement: {result['full_knowledge_served']})"
+    if failed:
+        text += f"\nfailed: {failed}"
+    return text

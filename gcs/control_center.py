@@ -1,0 +1,597 @@
+"""The ground control center: plan, upload, launch, supervise, take over, deploy, record.
+
+For every drone (concurrently; a failing drone never stops the others):
+
+1. upload its sweep mission (:func:`gcs.exports.drone_mission_items`, so what flies is what
+   ``plan`` exports) and confirm it by download, take off, AUTO;
+2. start its onboard agent (:class:`gcs.agent.Agent`), which runs the sweep-and-search strategy
+   on the vehicle's clock and reports to the shared :class:`gcs.agent.FleetBus` (the 'detected'
+   registry, broadcast to every agent at once).
+
+Then supervise: a drone whose heartbeat stops (or whose battery runs low, or that never got
+airborne) is lost; its neighbour (:func:`mission.takeover.choose_successor`) takes over the
+unswept remainder of its sub-area (seed section 3.2: move the dividing line): the successor's
+mission is re-uploaded as its remaining waypoints followed by the remainder's zigzag
+(:func:`mission.takeover.takeover_path`). When every drone still flying has finished its sweep,
+the spots are ranked (:func:`mission.deployment.choose_deployment`), assigned with minimum
+total travel (:func:`mission.deployment.assign_drones`) and the drones flown there.
+
+Everything is recorded as it happens: the state for a resume (:mod:`gcs.run_state`) on every
+change, ``result.json`` (the timeline of DESIGN.md, every 10 s of mission time) and, through
+the links, ``flight.tlog``. Mission time is vehicle time since each drone's launch.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.agent import Agent, FleetBus, copy_found_spots, resume_return
+from gcs.exports import drone_mission_items, launch_deg
+from gcs.mission_client import same_mission
+from gcs.run_state import (
+    DroneRecord,
+    RunState,
+    SpotRecord,
+    StateStore,
+    TakeoverRecord,
+    write_atomic,
+)
+from gcs.vehicle import Vehicle
+from mission.config import ScenarioConfig
+from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
+from mission.errors import SweepSearchError
+from mission.mission_items import MissionItem, sweep_mission
+from mission.plan import FleetPlan
+from mission.strategies import SweepSearch
+from mission.takeover import choose_successor, takeover_path, unswept_remainder
+
+log = logging.getLogger(__name__)
+
+Vec = tuple[float, float]
+TIMELINE_PERIOD_S = 10.0
+SUPERVISE_PERIOD_S = 0.05  # wall seconds between supervisor passes
+LOW_BATTERY_PCT = 15.0
+LOST_WALL_GRACE_S = 2.0
+"""A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
+simulator speedup is not a lost drone)."""
+TAKEOFF_CHECK_S = 60.0
+RESULT_FILE = "result.json"
+LAUNCH_ZONE_FACTOR = 1.5
+"""No collision avoidance within this many (d_safe + margin) of a drone's launch point."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class DroneStatus:
+    """A snapshot for the live view and the report."""
+
+    drone: int
+    sysid: int | None
+    phase: str
+    path_index: int
+    path_len: int
+    swept_pct: float
+    battery_pct: float | None
+    error: str | None
+
+
+class ControlCenter:
+    """One run over already-connected vehicles (``None`` for a drone that could not be reached).
+
+    ``vehicles[k]`` flies ``plan.drones[k]``. ``users`` (when known: demo, mock) scores the
+    served users; otherwise the reported counts are used. ``state`` resumes a saved run.
+    ``notify`` gets one line per notable event (a drone failing, a takeover, a cluster).
+    """
+
+    def __init__(self, *, config: ScenarioConfig, plan: FleetPlan,
+                 vehicles: Sequence[Vehicle | None], out: Path, users: Any = None,
+                 errors: Sequence[str | None] | None = None, state: RunState | None = None,
+                 notify: Callable[[str], None] | None = None,
+                 time_limit_s: float | None = None) -> None:
+        self.config = config
+        self.plan = plan
+        self.frame = plan.area.frame
+        self.vehicles = list(vehicles)
+        self.n = len(plan.drones)
+        if len(self.vehicles) != self.n:
+            raise ValueError("one vehicle (or None) per planned drone")
+        self.out = Path(out)
+        self.users = users
+        self.notify = notify or (lambda text: log.info("%s", text))
+        self.time_limit_s = config.time_limit_s if time_limit_s is None else time_limit_s
+        self.radius_m = plan.coverage_radius_m
+        self.alt_m = plan.altitude_m
+        self.speed_m_s = config.fleet.speed_m_s
+        av = config.avoidance
+        self.neighbour_range_m = av.d_safe_m + av.margin_m + 2.0 * self.speed_m_s * av.horizon_s
+        self.launch_zone_m = LAUNCH_ZONE_FACTOR * (av.d_safe_m + av.margin_m)
+        resumed = state is not None
+        if state is None:
+            state = RunState(scenario=config.name, drones=tuple(
+                DroneRecord(drone=k, path_deg=tuple(map(tuple, plan.path_deg(k))))
+                for k in range(self.n)))
+        else:
+            state = replace(state, restarts=state.restarts + 1, finished=False)
+        self.resumed = resumed
+        self.store = StateStore(self.out, state)
+        self.bus = FleetBus(dedupe_m=self.radius_m,
+                            detected=[s.to_spot(self.frame) for s in state.detected],
+                            candidates=[s.to_spot(self.frame) for s in state.candidates])
+        self.bus.on_change = self._registry_changed
+        self.agents: dict[int, Agent] = {}
+        self._agent_tasks: dict[int, asyncio.Task[None]] = {}
+        self._lost: set[int] = set()
+        self._pending: list[int] = []  # failed drones whose remainder awaits a successor
+        self._takeover_busy: set[int] = set()
+        self._last_hb_wall: dict[int, tuple[float | None, float]] = {}
+        self._timeline: list[dict[str, Any]] = list(state.timeline)
+        self._next_timeline_s = (self._timeline[-1]["t"] + TIMELINE_PERIOD_S
+                                 if self._timeline else 0.0)
+        self._deployment: tuple[Vec, ...] = ()
+        self._deployment_version = -1
+        self._served = 0
+        self._deploy_targets: dict[int, Vec] = {}
+        self.deploying = state.deploying
+        self.sweep_done_s = state.sweep_done_s
+        self.ended_s = 0.0
+        self.outcome = "running"
+        self._tasks: list[asyncio.Task[Any]] = []
+        for k, err in enumerate(errors or [None] * self.n):
+            if err is not None:
+                self._fail(k, err)
+        self._oracle: int | None = None
+        self._inherited: dict[int, Any] = {}  # failed drone -> remainder handed over
+
+    # ------------------------------------------------------------------ state
+    @property
+    def state(self) -> RunState:
+        return self.store.state
+
+    def _save(self, **changes: Any) -> None:
+        self.store.update(replace(self.store.state, **changes))
+
+    def _drone(self, k: int, **changes: Any) -> None:
+        rec = replace(self.state.drone(k), **changes)
+        self.store.update(self.state.with_drone(rec))
+
+    def _registry_changed(self) -> None:
+        self._save(detected=tuple(SpotRecord.from_spot(s, self.frame) for s in self.bus.detected),
+                   candidates=tuple(SpotRecord.from_spot(s, self.frame)
+                                    for s in self.bus.candidates))
+        self.notify(f"clusters detected: {len(self.bus.detected)}")
+
+    def _fail(self, k: int, why: str, *, lost: bool = False) -> None:
+        if k in self._lost:
+            return
+        self._lost.add(k)
+        self.notify(f"drone {k + 1}: {why}")
+        rec = self.state.drone(k)
+        self._drone(k, phase="lost" if lost else "failed", error=why)
+        if rec.phase not in ("deploying", "deployed") and not self.deploying:
+            self._pending.append(k)
+
+    # ------------------------------------------------------------------ mission time
+    def mission_time_s(self) -> float:
+        """Vehicle seconds since launch: the latest of every flying drone's clock."""
+        best = 0.0
+        for k, agent in self.agents.items():
+            launch = self.state.drone(k).launch_boot_s
+            if agent.last_t_s is not None and launch is not None:
+                best = max(best, agent.last_t_s - launch)
+        return best
+
+    def statuses(self) -> list[DroneStatus]:
+        out = []
+        for k in range(self.n):
+            rec = self.state.drone(k)
+            agent = self.agents.get(k)
+            v = self.vehicles[k]
+            n_path = len(rec.path_deg)
+            idx = agent.path_index if agent is not None else rec.path_index
+            phase = rec.phase if k in self._lost or agent is None else agent.phase
+            bat = v.telemetry.battery.remaining_pct if v is not None and v.telemetry.battery \
+                else None
+            out.append(DroneStatus(drone=k, sysid=v.sysid if v is not None else rec.sysid,
+                                   phase=phase, path_index=idx, path_len=n_path,
+                                   swept_pct=100.0 * min(idx, n_path) / max(n_path, 1),
+                                   battery_pct=bat, error=rec.error))
+        return out
+
+    @property
+    def served(self) -> int:
+        return self._served
+
+    # ------------------------------------------------------------------ missions
+    def _items_for(self, rec: DroneRecord) -> list[MissionItem]:
+        if rec.with_takeoff and rec.path_deg == tuple(map(tuple, self.plan.path_deg(rec.drone))):
+            return drone_mission_items(self.plan, rec.drone)
+        launch = launch_deg(self.plan, rec.drone) if rec.with_takeoff else None
+        return sweep_mission(rec.path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s,
+                             launch_deg=launch)
+
+    def _path_m(self, rec: DroneRecord) -> list[Vec]:
+        return [tuple(map(float, self.frame.point_to_local(lat, lon))) for lat, lon in
+                rec.path_deg]  # type: ignore[misc]
+
+    def _strategy(self, k: int, path_m: Sequence[Vec]) -> SweepSearch:
+        s = self.config.search
+        return SweepSearch(drone=k, path_m=path_m, coverage_radius_m=self.radius_m,
+                           threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
+                           speed_m_s=self.speed_m_s, avoidance=self.config.avoidance,
+                           acceptance_m=self.config.fleet.acceptance_radius_m)
+
+    async def _prepare(self, k: int) -> None:
+        """Upload (confirmed), take off, AUTO, start the agent; a failure loses the drone."""
+        v = self.vehicles[k]
+        if v is None or k in self._lost:
+            return
+        rec = self.state.drone(k)
+        self._drone(k, sysid=v.sysid, phase="preparing")
+        items = self._items_for(rec)
+        try:
+            await v.request_streams()
+            if rec.launched:  # resume: the vehicle flies; check it still holds our mission
+                got = await v.download_mission()
+                if not same_mission(items, got):
+                    log.warning("drone %d: mission on the vehicle differs; uploading again", k + 1)
+                    await v.upload_mission(items)
+            else:
+                await v.upload_mission(items)
+                pos = v.telemetry.position
+                boot = (v.telemetry.time_boot_ms or 0) / 1000.0
+                self._drone(k, launch_boot_s=boot)
+                await v.takeoff(self.alt_m, into_mission=True)
+                await v.set_current(0)
+                await v.start_mission()
+                where = (pos.lat_deg, pos.lon_deg) if pos else None
+                self._drone(k, launched=True, position_deg=where, launch_deg=where)
+        except SweepSearchError as exc:
+            self._fail(k, f"{exc}; the others go on")
+            return
+        path_m = self._path_m(self.state.drone(k))
+        strategy = self._strategy(k, path_m)
+        rec = self.state.drone(k)
+        strategy._own = [s for s in self.bus.detected if s.drone == k]  # noqa: SLF001
+        if rec.breakpoint_deg is not None and rec.breakpoint_index is not None and self.resumed:
+            bx, by = self.frame.point_to_local(*rec.breakpoint_deg)
+            resume_return(strategy, (float(bx), float(by)), rec.breakpoint_index)
+        if rec.deploy_deg is not None:
+            dx, dy = self.frame.point_to_local(*rec.deploy_deg)
+            strategy.deploy((float(dx), float(dy)))
+            self._deploy_targets[k] = (float(dx), float(dy))
+        agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=self.frame, items=items,
+                      path_m=path_m, alt_m=self.alt_m, cruise_speed_m_s=self.speed_m_s,
+                      sample_period_s=self.config.search.sample_period_s, bus=self.bus,
+                      neighbour_range_m=self.neighbour_range_m,
+                      launch_zone_m=self.launch_zone_m)
+        launch = self.state.drone(k).launch_deg
+        if launch is not None:
+            lx, ly = self.frame.point_to_local(*launch)
+            agent.launch_m = (float(lx), float(ly))
+        agent.on_step = self._on_step
+        self.agents[k] = agent
+        self._agent_tasks[k] = asyncio.create_task(agent.run(), name=f"agent drone {k + 1}")
+        self._drone(k, phase=agent.phase)
+        self.notify(f"drone {k + 1} (sysid {v.sysid}): "
+                    + ("resumed" if rec.launched and self.resumed else "airborne, sweeping"))
+
+    def _on_step(self, agent: Agent, decision: Any) -> None:
+        k = agent.drone
+        rec = self.state.drone(k)
+        strategy = agent.strategy
+        bp = getattr(strategy, "breakpoint", None)
+        bp_deg = None
+        bp_index = None
+        if bp is not None and strategy.phase in ("arc", "return"):
+            bp_deg = tuple(map(float, self.frame.point_to_geodetic(*bp[0])))
+            bp_index = bp[1]
+        phase = strategy.phase
+        if (rec.phase, rec.path_index, rec.breakpoint_index) != (phase, agent.path_index,
+                                                                  bp_index):
+            pos = agent.position_m
+            pos_deg = tuple(map(float, self.frame.point_to_geodetic(*pos))) if pos else None
+            self._drone(k, phase=phase, path_index=agent.path_index, breakpoint_deg=bp_deg,
+                        breakpoint_index=bp_index, position_deg=pos_deg)
+
+    # ------------------------------------------------------------------ supervision
+    def _check_lost(self) -> None:
+        loop = asyncio.get_running_loop()
+        for k, v in enumerate(self.vehicles):
+            if v is None or k in self._lost or k not in self.agents:
+                continue
+            hb = v.telemetry.last_heartbeat_s
+            wall = loop.time()
+            seen = self._last_hb_wall.get(k)
+            if seen is None or seen[0] != hb:
+                self._last_hb_wall[k] = seen = (hb, wall)
+            silent_wall = wall - seen[1]
+            if v.link.error is not None:
+                self._lose(k, f"link failed ({v.link.error})")
+            elif v.is_lost and silent_wall > LOST_WALL_GRACE_S:
+                self._lose(k, f"stopped answering (no heartbeat for "
+                              f"{v.config.link_lost_after_s:g} s)")
+            else:
+                bat = v.telemetry.battery
+                if bat is not None and bat.remaining_pct is not None and (
+                        bat.remaining_pct < LOW_BATTERY_PCT) and not self.deploying:
+                    self._lose(k, f"battery at {bat.remaining_pct:.0f} %: returning to launch")
+                    self._tasks.append(asyncio.create_task(self._rtl(v)))
+
+    async def _rtl(self, v: Vehicle) -> None:
+        with contextlib.suppress(SweepSearchError):
+            await v.set_mode("RTL")
+
+    def _lose(self, k: int, why: str) -> None:
+        agent = self.agents.pop(k, None)
+        if agent is not None:
+            agent.stop()
+            self._drone(k, path_index=agent.path_index,
+                        position_deg=tuple(map(float, self.frame.point_to_geodetic(
+                            *agent.position_m))) if agent.position_m else None)
+        self._fail(k, why, lost=True)
+
+    def _alive(self) -> list[int]:
+        return sorted(self.agents)
+
+    async def _process_takeovers(self) -> None:
+        for failed in list(self._pending):
+            if failed in self._takeover_busy:
+                continue
+            alive = [a for a in self._alive() if a not in self._takeover_busy]
+            if not alive:
+                if not self.agents and all(self.vehicles[k] is None or k in self._lost
+                                           for k in range(self.n)):
+                    self._pending.remove(failed)
+                continue
+            remainder = self._remainder(failed)
+            if remainder is None or remainder.is_empty:
+                self._pending.remove(failed)
+                self.notify(f"drone {failed + 1}: its sub-area was already swept")
+                continue
+            successor = choose_successor(failed, alive, self.plan, remainder_m=remainder)
+            agent = self.agents[successor]
+            if agent.phase not in ("sweep", "done"):
+                continue  # wait until its search is over; then move the dividing line
+            self._pending.remove(failed)
+            self._takeover_busy.add(successor)
+            self._tasks.append(asyncio.create_task(
+                self._takeover(failed, successor, remainder)))
+
+    def _remainder(self, failed: int) -> Any:
+        """The failed drone's unswept part of its own sub-area, and any it had inherited."""
+        from shapely.ops import unary_union
+
+        rec = self.state.drone(failed)
+        own = self.plan.drones[failed]
+        n_own = len(own.path_m)
+        pos = rec.position_deg
+        pos_m = self.frame.point_to_local(*pos) if pos else own.launch_m
+        pieces = []
+        if not rec.launched:
+            pieces.append(own.sub_area.polygon_m)
+        else:
+            idx = min(rec.path_index, n_own)
+            if rec.breakpoint_index is not None:
+                idx = min(idx, rec.breakpoint_index)
+            r = unswept_remainder(own, idx - 1, (float(pos_m[0]), float(pos_m[1])),
+                                  self.radius_m,
+                                  reached_tolerance_m=self.config.fleet.acceptance_radius_m)
+            if r is not None:
+                pieces.append(r)
+        for other in rec.inherited:  # taken over earlier: swept again whole (conservative)
+            r = self._inherited_polygon(other)
+            if r is not None:
+                pieces.append(r)
+        if not pieces:
+            return None
+        merged = unary_union(pieces)
+        return merged.convex_hull if merged.geom_type != "Polygon" else merged
+
+    def _inherited_polygon(self, other: int) -> Any:
+        return self._inherited.get(other)
+
+    async def _takeover(self, failed: int, successor: int, remainder: Any) -> None:
+        agent = self.agents.get(successor)
+        try:
+            if agent is None:
+                self._pending.append(failed)
+                return
+            rest = list(agent.path_m[min(agent.path_index, len(agent.path_m)):])
+            start = rest[-1] if rest else agent.position_m or agent.path_m[-1]
+            ext = takeover_path(remainder, self.plan.sweep_direction_rad,
+                                self.plan.lane_spacing_m, self.radius_m, start)
+            path_m = [*rest, *ext]
+            path_deg = tuple(tuple(map(float, self.frame.point_to_geodetic(x, y)))
+                             for x, y in path_m)
+            items = sweep_mission(path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s)
+            strategy = self._strategy(successor, path_m)
+            copy_found_spots(agent.strategy, strategy)
+            await agent.replace_mission(items, path_m, strategy)
+            self._inherited = {**self._inherited, failed: remainder}
+            rec = self.state.drone(successor)
+            self._drone(successor, path_deg=path_deg, with_takeoff=False, path_index=0,
+                        inherited=(*rec.inherited, failed), breakpoint_deg=None,
+                        breakpoint_index=None)
+            t = self.mission_time_s()
+            self._save(takeovers=(*self.state.takeovers, TakeoverRecord(
+                failed=failed, successor=successor, t_s=round(t, 3),
+                remainder_m2=round(float(remainder.area), 1))))
+            self.notify(f"drone {successor + 1} takes over drone {failed + 1}'s unswept "
+                        f"{remainder.area / 1e6:.2f} km^2 ({len(ext)} waypoints added)")
+        except SweepSearchError as exc:
+            self.notify(f"drone {successor + 1}: takeover upload failed ({exc}); retrying")
+            self._pending.append(failed)
+        finally:
+            self._takeover_busy.discard(successor)
+
+    def _deploy(self) -> None:
+        alive = self._alive()
+        spots = self.bus.all_spots()
+        chosen = choose_deployment(spots, len(alive), min_separation_m=self.radius_m)
+        targets = [c.position_m for c in chosen]
+        positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
+        for k, ti in zip(alive, assign_drones(positions, targets), strict=True):
+            if ti >= 0:
+                self.agents[k].strategy.deploy(targets[ti])
+                self._deploy_targets[k] = targets[ti]
+                lat, lon = self.frame.point_to_geodetic(*targets[ti])
+                self._drone(k, deploy_deg=(float(lat), float(lon)))
+        self.deploying = True
+        self.sweep_done_s = self.mission_time_s()
+        self._save(deploying=True, sweep_done_s=round(self.sweep_done_s, 3))
+        self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying {len(targets)} "
+                    f"drone(s) to the best spots")
+
+    def _all_deployed(self) -> bool:
+        return all(self.agents[k].phase == "deployed" for k in self._deploy_targets
+                   if k in self.agents)
+
+    # ------------------------------------------------------------------ timeline / results
+    def _deployment_now(self) -> tuple[Vec, ...]:
+        n = len(self._alive()) or self.n
+        chosen = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
+        return tuple(c.position_m for c in chosen)
+
+    def _score(self, deployment: Sequence[Vec]) -> int:
+        if not deployment:
+            return 0
+        if self.users is not None:
+            return served_users(self.users.users_m, np.asarray(deployment).reshape(-1, 2),
+                                self.radius_m)
+        chosen = choose_deployment(self.bus.all_spots(), len(deployment),
+                                   min_separation_m=self.radius_m)
+        return int(sum(c.users for c in chosen))
+
+    def _timeline_point(self, t_s: float) -> None:
+        if self._deployment_version != self.bus.version:
+            new = self._deployment_now()
+            if new != self._deployment:
+                self._deployment = new
+                self._served = self._score(new)
+            self._deployment_version = self.bus.version
+        lat_lon = [[round(float(a), 7), round(float(b), 7)] for a, b in
+                   (self.frame.point_to_geodetic(x, y) for x, y in self._deployment)]
+        self._timeline.append({"t": round(t_s, 3), "deployment": lat_lon,
+                               "served": int(self._served)})
+        self._save(timeline=tuple(self._timeline))
+        self.write_result()
+
+    def result_dict(self) -> dict[str, Any]:
+        f = self.frame
+
+        def ll(p: Vec) -> list[float]:
+            lat, lon = f.point_to_geodetic(*p)
+            return [round(float(lat), 7), round(float(lon), 7)]
+
+        final = [ll(p) for p in self._deployment]
+        out: dict[str, Any] = {
+            "schema": 1,
+            "source": "closed-loop",
+            "algorithm": "sweep-search",
+            "drones": self.n,
+            "coverage_radius_m": self.radius_m,
+            "sample_period_s": self.config.search.sample_period_s,
+            "time_limit_s": self.time_limit_s,
+            "timeline": self._timeline,
+            "final_deployment": final,
+            "served": int(self._timeline[-1]["served"]) if self._timeline else 0,
+            "served_from": "users file" if self.users is not None else "reported counts",
+            "sweep_done_s": None if self.sweep_done_s is None else round(self.sweep_done_s, 3),
+            "ended_s": round(self.ended_s, 3),
+            "outcome": self.outcome,
+            "detected": [{"lat": ll(s.position_m)[0], "lon": ll(s.position_m)[1],
+                          "users": s.users, "drone": s.drone + 1, "t": round(s.t_s, 3)}
+                         for s in self.bus.detected],
+            "spots": [{"lat": ll(s.position_m)[0], "lon": ll(s.position_m)[1],
+                       "users": s.users, "drone": s.drone + 1, "t": round(s.t_s, 3)}
+                      for s in self.bus.all_spots()],
+            "takeovers": [{"failed": t.failed + 1, "successor": t.successor + 1, "t": t.t_s,
+                           "remainder_m2": t.remainder_m2} for t in self.state.takeovers],
+            "failed": [{"drone": r.drone + 1, "error": r.error} for r in self.state.drones
+                       if r.phase in ("failed", "lost")],
+            "restarts": self.state.restarts,
+        }
+        if self.users is not None:
+            out["users"] = int(self.users.size)
+            if self._oracle is not None:
+                out["full_knowledge_served"] = self._oracle
+        return out
+
+    def write_result(self) -> None:
+        write_atomic(self.out / RESULT_FILE, json.dumps(self.result_dict(), indent=1) + "\n")
+
+    # ------------------------------------------------------------------ the run
+    async def run(self) -> dict[str, Any]:
+        """Fly the whole mission; returns the ``result.json`` content."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.store.update(self.state)
+        if self.state.deploying:
+            self.deploying = True
+        await asyncio.gather(*(self._prepare(k) for k in range(self.n)))
+        try:
+            while True:
+                await asyncio.sleep(SUPERVISE_PERIOD_S)
+                t = self.mission_time_s()
+                self._check_lost()
+                if self._pending:
+                    await self._process_takeovers()
+                if not self.agents and not self._takeover_busy:
+                    self.outcome = "no drone left"
+                    self.notify("no drone is flying any more")
+                    break
+                busy = self._pending or self._takeover_busy
+                if not self.deploying and not busy and all(
+                        a.phase == "done" for a in self.agents.values()):
+                    self._deploy()
+                if t >= self._next_timeline_s - 1e-9 and self.agents:
+                    self._timeline_point(t)
+                    self._next_timeline_s += TIMELINE_PERIOD_S
+                    while self._next_timeline_s <= t:
+                        self._next_timeline_s += TIMELINE_PERIOD_S
+                if self.deploying and self._all_deployed():
+                    self.outcome = "deployed"
+                    break
+                if t >= self.time_limit_s:
+                    self.outcome = "time limit"
+                    self.notify(f"time limit {self.time_limit_s:g} s reached")
+                    break
+        finally:
+            await self._stop_agents()
+        self.ended_s = self.mission_time_s() or self.ended_s
+        self._deployment_version = -1
+        self._timeline_point(self.ended_s)
+        if self.users is not None:
+            placement = best_placement(self.users.users_m, self.n, self.radius_m)
+            self._oracle = served_users(self.users.users_m, placement, self.radius_m)
+        self._save(finished=True)
+        self.write_result()
+        return self.result_dict()
+
+    async def _stop_agents(self) -> None:
+        for agent in self.agents.values():
+            agent.stop()
+        for task in [*self._agent_tasks.values(), *self._tasks]:
+            if not task.done():
+                task.cancel()
+        for task in [*self._agent_tasks.values(), *self._tasks]:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+
+    def found_within(self, max_error_m: float) -> list[int]:
+        """Indices of true clusters (users field) with a detected spot within ``max_error_m``."""
+        if self.users is None:
+            return []
+        out = []
+        for i, c in enumerate(self.users.clusters_m):
+            if any(math.dist(c, s.position_m) <= max_error_m for s in self.bus.detected):
+                out.append(i)
+        return out
