@@ -113,10 +113,7 @@ class MockFleet:
                     v.update(now)
                 except Exception:  # one broken vehicle must not stop the others
                     log.exception("vehicle %d failed to update", v.sysid)
-            try:
-                await asyncio.wait_for(self._stop.wait(), tick)
-            except TimeoutError:
-                pass
+            await asyncio.sleep(tick)
 
     def stop(self) -> None:
         self._stop.set()

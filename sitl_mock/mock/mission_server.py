@@ -172,6 +172,11 @@ class MissionServer:
         if self.flavour.home_at_item0 and self.items:
             self.items[0] = home
 
+    def load(self, items: list[StoredItem]) -> None:
+        """Store a mission directly, as if uploaded (tests and benchmarks)."""
+        self._up = None
+        self._store(MISSION, list(items))
+
     def set_current(self, seq: int) -> bool:
         """Make ``seq`` the current item; False if it does not exist."""
         if not self.first_seq <= seq < len(self.items):

@@ -272,7 +272,7 @@ class MockVehicle:
         self._jumps: dict[int, int] = {}
         self._mission_version = self.mission.version
         self._last_current = -1
-        self._last_hb_s = -1e9
+        self._next_hb_s = self.last_t_s
         self.gps_noise = GpsNoise(config.gps_noise_m, seed=f"{config.seed}:gps:{self.sysid}")
         self._noise_m = (0.0, 0.0)
         self._geo_cache: tuple[float, float, float] | None = None
@@ -360,17 +360,25 @@ class MockVehicle:
 
     # ------------------------------------------------------------------ the loop
     def update(self, now_s: float | None = None) -> None:
-        """Advance to ``now_s``: inbound queues, flight, mission timers, streams, outbound."""
+        """Advance to ``now_s``: inbound queues, then physics, mission timers and telemetry in
+        steps of ``physics_dt_s`` (each message stamped with the step's vehicle time, so
+        rates and time_boot_ms stay honest however late the caller is), then outbound queues."""
         now = self.now_s() if now_s is None else now_s
         for link in self.links:
             for d, a in link.due_in(now):
                 self._process(link, d, a, now)
-        self._fly(now)
-        if not self.dead:
-            for msg in self.mission.tick(now):
-                self.send(msg, now)
-            self._after_mission_change(now)
-        self._emit(now)
+        t = self.last_t_s
+        step = self.cfg.physics_dt_s
+        while t < now - 1e-12:
+            h = min(step, now - t)
+            t += h
+            self._step(h, t)
+            self.last_t_s = t
+            if not self.dead:
+                for msg in self.mission.tick(t):
+                    self.send(msg, t)
+                self._after_mission_change(t)
+            self._emit(t)
         for link in self.links:
             link.flush(now)
 
@@ -378,21 +386,24 @@ class MockVehicle:
         if self.silent:
             return
         self._geo_cache = None
-        if not self.dead and now - self._last_hb_s >= 1.0:
-            self._last_hb_s = now
+        if not self.dead and now >= self._next_hb_s:
+            self._next_hb_s += 1.0
+            if self._next_hb_s <= now:
+                self._next_hb_s = now + 1.0
             hb = self._heartbeat()
             for link in self.links:
                 link.send_raw(link.encode(hb), now)
         for link in self.links:
             for msg_id, st in link.streams.items():
-                if now < st.next_s:
-                    continue
-                st.next_s += st.interval_s
-                if st.next_s <= now:  # fell behind by more than a period: skip, do not burst
+                burst = 0
+                while now >= st.next_s and burst < 5:  # intervals shorter than a step: catch up
+                    burst += 1
+                    st.next_s += st.interval_s
+                    msg = self._message(msg_id, now)
+                    if msg is not None:
+                        link.send_raw(link.encode(msg), now)
+                if st.next_s <= now:  # hopelessly behind: skip, do not burst forever
                     st.next_s = now + st.interval_s
-                msg = self._message(msg_id, now)
-                if msg is not None:
-                    link.send_raw(link.encode(msg), now)
 
     # ------------------------------------------------------------------ handling
     def _handle(self, link: Link, msg: Any, src: tuple[int, int], now: float) -> None:
@@ -859,18 +870,6 @@ class MockVehicle:
                 self._finish_mission(now)
 
     # ------------------------------------------------------------------ flight
-    def _fly(self, now: float) -> None:
-        dt_total = now - self.last_t_s
-        if dt_total <= 0:
-            return
-        t = self.last_t_s
-        step = self.cfg.physics_dt_s
-        while t < now - 1e-12:
-            h = min(step, now - t)
-            t += h
-            self._step(h, t)
-        self.last_t_s = now
-
     def _step(self, h: float, t: float) -> None:
         die = self.cfg.die_at_s
         if die is not None and not self.dead and t - self.boot_s >= die:
@@ -1099,6 +1098,23 @@ class MockVehicle:
 
     def _voltage(self) -> float:
         return 10.5 + 2.1 * self.battery_remaining()
+
+    def fly_mission(self, path_deg: Iterable[tuple[float, float]], *, alt_m: float,
+                    now_s: float | None = None) -> None:
+        """Load waypoints, arm and start the mission without a client (tests, benchmarks)."""
+        now = self.now_s() if now_s is None else now_s
+        items = [home_item(*self.home_deg, self.home_amsl_m)] if self.flavour.home_at_item0 \
+            else []
+        for lat, lon in path_deg:
+            items.append(StoredItem(seq=len(items), frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                    command=mav.MAV_CMD_NAV_WAYPOINT, current=0, autocontinue=1,
+                                    param1=0.0, param2=0.0, param3=0.0, param4=math.nan,
+                                    x=round(lat * 1e7), y=round(lon * 1e7), z=alt_m))
+        self.mission.load(items)
+        self._after_mission_change(now)
+        self.armed = True
+        self.armed_at_s = now
+        self.set_mode(self.flavour.mode_for["MISSION"], now)
 
     # ------------------------------------------------------------------ introspection
     def position_deg(self) -> tuple[float, float, float]:
