@@ -86,9 +86,21 @@ def _vertical(alt_m: float, vz_m_s: float, target_alt_m: float | None, dt_s: flo
     return new_alt, vz
 
 
+_ON_TRACK_M = 1e-3
+TRACK_LOOKAHEAD_M = 15.0
+"""Track following (AUTO) steers at a point this far ahead along the leg, so the vehicle flies
+the line from one waypoint to the next, as ArduPilot's and PX4's mission navigation do."""
+
+
 def _step_xy(x: float, y: float, vx: float, vy: float, tx: float, ty: float, dt_s: float,
-             cruise: float, vmax: float, accel: float) -> tuple[float, float, float, float]:
-    """The horizontal part of :func:`step_to_position` on plain floats."""
+             cruise: float, vmax: float, accel: float,
+             origin: tuple[float, float] | None = None) -> tuple[float, float, float, float]:
+    """The horizontal part of :func:`step_to_position` on plain floats.
+
+    With ``origin`` the vehicle follows the line origin -> target: it steers at a point
+    :data:`TRACK_LOOKAHEAD_M` ahead of its projection on the line (the speed still comes from
+    the distance to the target).
+    """
     ex = tx - x
     ey = ty - y
     dist = math.hypot(ex, ey)
@@ -97,8 +109,36 @@ def _step_xy(x: float, y: float, vx: float, vy: float, tx: float, ty: float, dt_
     half = 0.5 * accel * dt_s
     brake = -half + math.sqrt(half * half + 2.0 * accel * dist)
     want = min(cruise, brake, dist / dt_s)
-    dvx = ex / dist * want - vx
-    dvy = ey / dist * want - vy
+    ux = ex / dist
+    uy = ey / dist
+    if origin is not None:
+        lx, ly = tx - origin[0], ty - origin[1]
+        seg = math.hypot(lx, ly)
+        if seg > _EPS_M:
+            lx /= seg
+            ly /= seg
+            along = (x - origin[0]) * lx + (y - origin[1]) * ly
+            cross = (x - origin[0]) * ly - (y - origin[1]) * lx
+            if abs(cross) < _ON_TRACK_M and abs(vx * ly - vy * lx) < _ON_TRACK_M:
+                # On the line to a millimetre: put it exactly there (so the cruise fast path
+                # applies instead of an endless exponential approach).
+                x, y = origin[0] + lx * along, origin[1] + ly * along
+                ex, ey = tx - x, ty - y
+                dist = math.hypot(ex, ey)
+                if dist <= _EPS_M:
+                    return tx, ty, 0.0, 0.0
+                ux, uy = ex / dist, ey / dist
+                want = min(cruise, -half + math.sqrt(half * half + 2.0 * accel * dist),
+                           dist / dt_s)
+                sp = vx * ux + vy * uy
+                vx, vy = ux * sp, uy * sp
+            elif along + TRACK_LOOKAHEAD_M < seg:
+                cx = origin[0] + lx * (along + TRACK_LOOKAHEAD_M) - x
+                cy = origin[1] + ly * (along + TRACK_LOOKAHEAD_M) - y
+                cd = math.hypot(cx, cy)
+                ux, uy = cx / cd, cy / cd
+    dvx = ux * want - vx
+    dvy = uy * want - vy
     dv = math.hypot(dvx, dvy)
     lim = accel * dt_s
     if dv > lim:
@@ -152,14 +192,16 @@ def fly(
     limits: KinematicLimits,
     speed_m_s: float | None = None,
     acceptance_m: float | None = None,
+    origin_m: tuple[float, float] | None = None,
 ) -> tuple[KinematicState, int]:
     """Fly toward ``waypoints_m[index]`` for ``duration_s`` in steps of ``dt_s``.
 
     With ``acceptance_m`` (AUTO) the next waypoint becomes the target as soon as the vehicle is
     within that distance of the current one; the returned index is then the waypoint being flown
     to (``len(waypoints_m)`` once the last one is reached, after which the vehicle stops on it).
-    Without (GUIDED) the one target is kept. Same arithmetic as repeated
-    :func:`step_to_position`, on plain floats.
+    Without (GUIDED) the one target is kept. With ``origin_m`` (AUTO) the vehicle follows the
+    line from ``origin_m`` to the first target, then from each waypoint to the next. Same
+    arithmetic as repeated :func:`step_to_position` otherwise, on plain floats.
     """
     cruise = limits.speed_m_s if speed_m_s is None else min(speed_m_s, limits.speed_m_s)
     vmax = limits.speed_m_s
@@ -177,11 +219,13 @@ def fly(
     for _ in range(steps):
         if not level:
             alt, vz = _vertical(alt, vz, target_alt_m, h, limits)
-        x, y, vx, vy = _step_xy(x, y, vx, vy, tx, ty, h, cruise, vmax, accel)
+        x, y, vx, vy = _step_xy(x, y, vx, vy, tx, ty, h, cruise, vmax, accel, origin_m)
         if acc2 >= 0.0 and (x - tx) ** 2 + (y - ty) ** 2 <= acc2:
             index += 1
             if index >= n:
                 break
+            if origin_m is not None:
+                origin_m = (tx, ty)
             tx, ty = waypoints_m[index]
     return KinematicState(x_m=x, y_m=y, alt_m=alt, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz), index
 

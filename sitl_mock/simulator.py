@@ -113,7 +113,7 @@ class SimulationResult:
 class _Vehicle:
     """The autopilot side of one drone: mode, mission progress and the point-mass state."""
 
-    __slots__ = ("state", "path", "mode", "index", "target", "speed", "last_cmd")
+    __slots__ = ("state", "path", "mode", "index", "target", "speed", "last_cmd", "origin")
 
     def __init__(self, state: KinematicState, path: tuple[Vec, ...], speed: float) -> None:
         self.state = state
@@ -123,6 +123,7 @@ class _Vehicle:
         self.target: Vec = state.position_m
         self.speed = speed
         self.last_cmd: object = None
+        self.origin: Vec = state.position_m  # start of the AUTO leg being flown
 
     def apply(self, cmd: object, cruise_m_s: float) -> None:
         if cmd == self.last_cmd:
@@ -132,6 +133,7 @@ class _Vehicle:
             if self.mode != "auto":  # entering AUTO at a waypoint; in AUTO, just continue
                 self.mode = "auto"
                 self.index = cmd.from_index
+                self.origin = self.state.position_m  # the leg starts where the vehicle is
             self.speed = cruise_m_s
         elif isinstance(cmd, GoTo):
             self.mode = "guided"
@@ -154,9 +156,12 @@ class _Vehicle:
                 if fast is not None:
                     self.state = fast
                 else:
+                    index = self.index
                     self.state, self.index = fly(self.state, self.path, self.index, alt_m,
                                                  duration_s, dt_s, limits, self.speed,
-                                                 acceptance_m)
+                                                 acceptance_m, self.origin)
+                    if self.index != index:
+                        self.origin = self.path[self.index - 1]
                 return
         fast = cruise_step(self.state, self.target, alt_m, duration_s, dt_s, limits, self.speed)
         if fast is not None:

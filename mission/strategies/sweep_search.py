@@ -9,11 +9,15 @@ States:
   (:func:`mission.search_arc.search_arc`: out to the right side of the coverage disk, along its
   front half boundary, back from the left side to the breakpoint) as GUIDED targets a little
   ahead along the path, keeping the sample with the most users. At the end the best spot is
-  reported (the control center labels the cluster detected and broadcasts it).
+  reported (the control center labels the cluster detected and broadcasts it). A search is not
+  cut short when another drone reports a nearby spot meanwhile: that spot may be another
+  cluster (tried: it lost clusters on Table 2 seeds); two reports of one cluster are merged by
+  the deployment's minimum separation.
 - ``return``: GUIDED back to the breakpoint, then ``sweep`` again with
   :class:`FollowMission` from the breakpoint's path index (speed v_0 is the mission's own).
 - ``done``: the last waypoint is reached; the best sample of the whole sweep is offered once
-  as a deployment candidate (for drones that no cluster needs), then hover.
+  as a deployment candidate if it lies away from every detected cluster (for drones that no
+  cluster needs), then hover.
 """
 
 from __future__ import annotations
@@ -36,6 +40,10 @@ from mission.strategies.observation import (
 
 LOOKAHEAD_M = 30.0
 """GUIDED targets on the arc lie this far ahead of the drone's progress along the path."""
+RETURN_ACCEPTANCE_M = 1.0
+RETURN_SPEED_M_S = 0.5
+"""The sweep resumes only this close to the breakpoint and this slow (stopped on it), so the
+lane is flown where it was left: lanes 2 R_d apart leave no slack for an offset."""
 
 
 def explained_by(spot: Vec, encounter_m: Vec, heading_rad: float, radius_m: float) -> bool:
@@ -89,7 +97,6 @@ class SweepSearch(StrategyBase):
         self._arc: SearchArc | None = None
         self._arc_points: list[Vec] = []
         self._arc_progress_m = 0.0
-        self._last_pos: Vec | None = None
         self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
         self._sweep_best: tuple[int, Vec, float] | None = None
         self._candidates: tuple[Spot, ...] = ()
@@ -166,7 +173,11 @@ class SweepSearch(StrategyBase):
             self._state = "done"
             if self._sweep_best is not None:
                 n, pos, _ = self._sweep_best
-                self._candidates = (Spot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s),)
+                # Offered only away from every detected cluster (there its spot is the answer).
+                if not any(math.dist(pos, spot.position_m) <= 2.0 * self.radius_m
+                           for spot in (*obs.detected, *self._own)):
+                    self._candidates = (Spot(position_m=pos, users=n, drone=self.drone,
+                                             t_s=obs.t_s),)
             return Hold(), ()
         users = obs.users
         if users is not None:
@@ -190,7 +201,6 @@ class SweepSearch(StrategyBase):
         # The arc's samples (every arc_step_m of path) as plain tuples: the GUIDED targets.
         self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
         self._arc_progress_m = 0.0
-        self._last_pos = obs.position_m
         self._best = (obs.users or 0, obs.position_m, obs.t_s)
         self._state = "arc"
         return self._arc_target(), ()
@@ -203,9 +213,16 @@ class SweepSearch(StrategyBase):
         return GoTo(position_m=pts[i], speed_m_s=self.speed_m_s)
 
     def _fly_arc(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        assert self._arc is not None and self._best is not None and self._last_pos is not None
-        self._arc_progress_m += math.dist(obs.position_m, self._last_pos)
-        self._last_pos = obs.position_m
+        assert self._arc is not None and self._best is not None
+        # Progress: the nearest path sample within a short window ahead of the last progress
+        # (cutting a corner or lagging behind the target both keep it on the path).
+        pts = self._arc_points
+        step = self._arc.step_m
+        i0 = int(self._arc_progress_m / step + 0.5)
+        i1 = min(len(pts), i0 + int(2.0 * LOOKAHEAD_M / step) + 2)
+        px, py = obs.position_m
+        best_i = min(range(i0, i1), key=lambda i: (pts[i][0] - px) ** 2 + (pts[i][1] - py) ** 2)
+        self._arc_progress_m = max(self._arc_progress_m, best_i * step)
         if obs.users is not None and obs.users > self._best[0]:
             self._best = (obs.users, obs.position_m, obs.t_s)
         if self._arc_progress_m + LOOKAHEAD_M < self._arc.length_m:
@@ -221,7 +238,8 @@ class SweepSearch(StrategyBase):
     def _return(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         assert self._breakpoint is not None
         pos, index = self._breakpoint
-        if math.dist(obs.position_m, pos) > self.acceptance_m:
+        if (math.dist(obs.position_m, pos) > RETURN_ACCEPTANCE_M
+                or math.hypot(*obs.velocity_m_s) > RETURN_SPEED_M_S):
             return GoTo(position_m=pos, speed_m_s=self.speed_m_s), ()
         self._state = "sweep"
         self._prev_users = None  # compare only samples of the resumed sweep

@@ -1,0 +1,355 @@
+"""Strategies as state machines: one test per transition, plus the quiet-stretch contract."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mission.avoidance import Track
+from mission.config import AvoidanceConfig
+from mission.deployment import Spot
+from mission.search_arc import search_arc
+from mission.strategies import (
+    AttractiveSearch,
+    FollowMission,
+    GoTo,
+    Hold,
+    Observation,
+    RandomSearch,
+    SweepSearch,
+)
+from mission.strategies.sweep_search import explained_by
+
+R_D = 500.0
+EPS = 10.0
+T_S = 0.5
+V = 10.0
+AVOID = AvoidanceConfig()
+# One lane north along x = 0, then one back south along x = 1000.
+PATH = ((0.0, 0.0), (0.0, 5000.0), (1000.0, 5000.0), (1000.0, 0.0))
+
+
+def sweeper(**kw) -> SweepSearch:
+    args = {"drone": 0, "path_m": PATH, "coverage_radius_m": R_D, "threshold_users": EPS,
+            "sample_period_s": T_S, "speed_m_s": V, "avoidance": AVOID}
+    args.update(kw)
+    return SweepSearch(**args)
+
+
+def obs(t, pos, users, *, vel=(0.0, V), index=1, detected=(), neighbours=()):
+    return Observation(t_s=t, position_m=pos, velocity_m_s=vel, users=users, path_index=index,
+                       detected=detected, neighbours=neighbours)
+
+
+def sweep_to_encounter(s: SweepSearch, jump: int = 11):
+    """Two samples T_s apart on the first lane; the second adds ``jump`` users."""
+    d1 = s.step(obs(10.0, (0.0, 100.0), 3))
+    d2 = s.step(obs(10.5, (0.0, 105.0), 3 + jump))
+    return d1, d2
+
+
+# --- encounter (eq. 11) ------------------------------------------------------------------------
+
+
+def test_no_encounter_at_exactly_the_threshold():
+    s = sweeper()
+    d1, d2 = sweep_to_encounter(s, jump=10)
+    assert d1.command == FollowMission(from_index=1)
+    assert d2.command == FollowMission(from_index=1)
+    assert s.phase == "sweep"
+
+
+def test_encounter_just_above_the_threshold_starts_the_arc_and_keeps_the_breakpoint():
+    s = sweeper()
+    _, d2 = sweep_to_encounter(s, jump=11)
+    assert s.phase == "arc"
+    assert s.breakpoint == ((0.0, 105.0), 1)
+    assert isinstance(d2.command, GoTo)
+    # The arc starts toward the right of the heading (north -> east).
+    assert d2.command.position_m[0] > 0.0
+    assert d2.reports == ()
+
+
+def test_samples_further_apart_than_t_s_are_not_compared():
+    s = sweeper()
+    s.step(obs(10.0, (0.0, 100.0), 3))
+    d = s.step(obs(12.0, (0.0, 120.0), 100))  # a gap of 4 samples: no encounter
+    assert d.command == FollowMission(from_index=1)
+
+
+# --- arc, best spot, return, resume ------------------------------------------------------------
+
+
+def fly_arc(s: SweepSearch, counts_at):
+    """Feed the strategy samples along its arc, moving to each GoTo's direction at speed V."""
+    arc = s.arc
+    assert arc is not None
+    t = 10.5
+    pos = arc.encounter_m
+    decisions = []
+    for _ in range(2000):
+        t += T_S
+        target = decisions[-1].command.position_m if decisions else arc.samples_m[1]
+        dx, dy = target[0] - pos[0], target[1] - pos[1]
+        d = math.hypot(dx, dy)
+        step = min(V * T_S, d)
+        pos = (pos[0] + dx / d * step, pos[1] + dy / d * step) if d > 0 else pos
+        dec = s.step(obs(t, pos, counts_at(pos), vel=(dx / d * V, dy / d * V) if d else (0, 0)))
+        decisions.append(dec)
+        if s.phase != "arc":
+            break
+    return decisions, t, pos
+
+
+def test_arc_targets_follow_the_search_path_and_report_the_best_spot():
+    s = sweeper()
+    sweep_to_encounter(s)
+    arc = s.arc
+    peak = (arc.encounter_m[0] + 300.0, arc.encounter_m[1] + 400.0)  # on the front half circle
+
+    def counts(p):
+        return 4000 - int(math.dist(p, peak))
+
+    decisions, _, _ = fly_arc(s, counts)
+    ref = search_arc(arc.encounter_m, arc.heading_rad, R_D, V * T_S)
+    for dec in decisions[:-1]:
+        assert isinstance(dec.command, GoTo)
+        gap = min(math.dist(dec.command.position_m, p) for p in ref.samples_m)
+        assert gap <= V * T_S
+    # The last arc decision reports the best sample seen, then heads for the breakpoint.
+    report = decisions[-1].reports
+    assert len(report) == 1
+    assert math.dist(report[0].position_m, peak) < 15.0
+    assert report[0].users == counts(report[0].position_m)
+    # Then back to the breakpoint, or straight on with the sweep if already there.
+    if s.phase == "return":
+        assert decisions[-1].command == GoTo(position_m=(0.0, 105.0), speed_m_s=V)
+    else:
+        assert s.phase == "sweep"
+        assert decisions[-1].command == FollowMission(from_index=1)
+
+
+def test_return_then_resume_from_the_breakpoint_index():
+    s = sweeper()
+    sweep_to_encounter(s)
+    _, t, pos = fly_arc(s, lambda p: 50)
+    d = s.step(obs(t + T_S, (0.0, 130.0), 50, vel=(0.0, -V)))
+    assert d.command == GoTo(position_m=(0.0, 105.0), speed_m_s=V)
+    assert s.phase == "return"
+    # The sweep resumes only within 1 m of the breakpoint, so the lane is flown where it was left.
+    d = s.step(obs(t + 2 * T_S, (0.0, 106.5), 50, vel=(0.0, -1.0)))
+    assert d.command == GoTo(position_m=(0.0, 105.0), speed_m_s=V)
+    d = s.step(obs(t + 3 * T_S, (0.0, 105.5), 50, vel=(0.0, -1.0)))  # there, still moving
+    assert d.command == GoTo(position_m=(0.0, 105.0), speed_m_s=V)
+    d = s.step(obs(t + 4 * T_S, (0.0, 105.0), 50, vel=(0.0, 0.0)))  # stopped on it
+    assert d.command == FollowMission(from_index=1)
+    assert s.phase == "sweep"
+
+
+def test_resumed_sweep_does_not_search_its_own_cluster_again():
+    s = sweeper()
+    sweep_to_encounter(s)
+    fly_arc(s, lambda p: 3000)
+    s.step(obs(400.0, (0.0, 105.0), 300, vel=(0.0, 0.0)))  # back at the breakpoint -> sweep
+    assert s.phase == "sweep"
+    s.step(obs(400.5, (0.0, 110.0), 300))
+    d = s.step(obs(401.0, (0.0, 115.0), 400))  # rising into the same cluster
+    assert d.command == FollowMission(from_index=1)
+    assert s.skipped == 1
+
+
+# --- skip detected -----------------------------------------------------------------------------
+
+
+def test_skip_an_encounter_explained_by_a_detected_spot():
+    spot = Spot(position_m=(600.0, 700.0), users=3900, drone=3, t_s=5.0)
+    s = sweeper()
+    s.step(obs(10.0, (0.0, 100.0), 3, detected=(spot,)))
+    d = s.step(obs(10.5, (0.0, 105.0), 40, detected=(spot,)))
+    assert d.command == FollowMission(from_index=1)
+    assert s.phase == "sweep" and s.skipped == 1
+
+
+def test_search_an_encounter_far_from_every_detected_spot():
+    spot = Spot(position_m=(0.0, -2000.0), users=3900, drone=3, t_s=5.0)  # far behind
+    s = sweeper()
+    s.step(obs(10.0, (0.0, 100.0), 3, detected=(spot,)))
+    s.step(obs(10.5, (0.0, 105.0), 40, detected=(spot,)))
+    assert s.phase == "arc"
+
+
+@pytest.mark.parametrize(
+    ("spot", "explained"),
+    [
+        ((0.0, 999.0), True),  # ahead, just inside 2 R_d
+        ((0.0, 1001.0), False),  # ahead, just outside
+        ((700.0, 700.0), True),  # ahead-right, 990 m
+        ((600.0, -100.0), True),  # behind, within R_d of the right end (500, 0)
+        ((0.0, -600.0), False),  # straight behind
+        ((1001.0, -1.0), False),  # behind-right, 501 m from the right end
+    ],
+)
+def test_explained_by_is_the_front_half_circle_grown_by_r_d(spot, explained):
+    assert explained_by(spot, (0.0, 0.0), math.pi / 2, R_D) is explained
+
+
+def test_cluster_seen_from_the_adjacent_strip_is_not_searched_twice():
+    """A cluster between two strips: found by the left drone, met again from the right lane."""
+    cluster = (2000.0, 2500.0)
+    found_by_left = Spot(position_m=(1850.0, 2450.0), users=3900, drone=0, t_s=100.0)
+    right = sweeper(path_m=((2500.0, 0.0), (2500.0, 5000.0)))
+    # The right drone's disk starts overlapping the cluster ~ R_d + R_c from its centre.
+    y = cluster[1] - math.sqrt(750.0**2 - 500.0**2)
+    right.step(obs(10.0, (2500.0, y - 5.0), 3, detected=(found_by_left,), index=0))
+    d = right.step(obs(10.5, (2500.0, y), 30, detected=(found_by_left,), index=0))
+    assert d.command == FollowMission(from_index=0)
+    assert right.phase == "sweep"
+
+
+# --- end of sweep, deployment, avoidance -------------------------------------------------------
+
+
+def test_end_of_path_holds_and_offers_the_best_sweep_sample():
+    s = sweeper()
+    s.step(obs(1.0, (0.0, 10.0), 7))
+    s.step(obs(1.5, (0.0, 15.0), 9))
+    s.step(obs(2.0, (0.0, 20.0), 8))
+    d = s.step(obs(3.0, (1000.0, 0.0), 2, index=len(PATH)))
+    assert d.command == Hold()
+    assert s.phase == "done"
+    assert [(c.position_m, c.users) for c in d.candidates] == [((0.0, 15.0), 9)]
+    assert d.reports == ()  # a candidate labels nothing detected
+
+
+def test_deploy_order_flies_to_the_spot_and_stays():
+    s = sweeper()
+    s.step(obs(3.0, (1000.0, 0.0), 2, index=len(PATH)))
+    s.deploy((300.0, 400.0))
+    d = s.step(obs(4.0, (1000.0, 0.0), 2, vel=(0.0, 0.0), index=len(PATH)))
+    assert d.command == GoTo(position_m=(300.0, 400.0), speed_m_s=V)
+    assert s.phase == "deploying"
+    s.step(obs(100.0, (301.0, 401.0), 2, vel=(0.0, 0.0), index=len(PATH)))
+    assert s.phase == "deployed"
+
+
+def test_head_on_neighbour_gives_a_detour_to_the_right_then_the_mission_again():
+    s = sweeper()
+    other = Track(position_m=(0.0, 400.0), velocity_m_s=(0.0, -V))  # 20 s away, head-on
+    d = s.step(obs(10.0, (0.0, 0.0), 3, neighbours=(other,)))
+    assert isinstance(d.command, GoTo)
+    assert d.command.position_m[0] > 0.0  # right of north is east
+    assert s.avoiding
+    # Once the closest approach has passed and nobody is near, back to the mission.
+    d = s.step(obs(40.0, (30.0, 300.0), 3))
+    assert d.command == FollowMission(from_index=1)
+    assert not s.avoiding
+
+
+def test_no_detour_when_the_pass_is_wide():
+    s = sweeper()
+    other = Track(position_m=(100.0, 400.0), velocity_m_s=(0.0, -V))  # passes 100 m apart
+    d = s.step(obs(10.0, (0.0, 0.0), 3, neighbours=(other,)))
+    assert d.command == FollowMission(from_index=1)
+
+
+# --- quiet stretches consume samples exactly as step() would ----------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 60), min_size=1, max_size=40), st.booleans())
+def test_sweep_quiet_matches_stepping(counts, with_detected):
+    detected = (Spot(position_m=(0.0, 900.0), users=3000, drone=2, t_s=1.0),) if with_detected \
+        else ()
+    a = sweeper()
+    a.step(obs(0.0, (0.0, 0.0), 5, detected=detected))
+    b = copy.deepcopy(a)
+    ts = [T_S * (q + 1) for q in range(len(counts))]
+    ps = [(0.0, V * t) for t in ts]
+    used = b.quiet(ts, ps, counts, (0.0, V), 1, detected)
+    for q in range(used):
+        d = a.step(obs(ts[q], ps[q], counts[q], detected=detected))
+        assert d.command == FollowMission(from_index=1) and not d.reports
+    assert vars(a) == vars(b)
+    if used < len(counts):  # the first sample not consumed is an encounter that is searched
+        a.step(obs(ts[used], ps[used], counts[used], detected=detected))
+        assert a.phase == "arc"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 400), min_size=1, max_size=40), st.sampled_from([0, 1]))
+def test_walker_quiet_matches_stepping(counts, which):
+    cls = (RandomSearch, AttractiveSearch)[which]
+    square = [(-5000.0, -5000.0), (5000.0, -5000.0), (5000.0, 5000.0), (-5000.0, 5000.0)]
+    a = cls(drone=1, area_vertices_m=square, coverage_radius_m=R_D, threshold_users=EPS,
+            speed_m_s=V, avoidance=AVOID, seed=3)
+    a.step(obs(0.0, (0.0, 0.0), 5, vel=(0.0, 0.0)))
+    hx, hy = a.heading
+    b = copy.deepcopy(a)
+    ts = [T_S * (q + 1) for q in range(len(counts))]
+    ps = [(hx * V * t, hy * V * t) for t in ts]
+    used = b.quiet(ts, ps, counts, (hx * V, hy * V), 0)
+    for q in range(used):
+        d = a.step(obs(ts[q], ps[q], counts[q], vel=(hx * V, hy * V)))
+        assert isinstance(d.command, GoTo) and not d.reports
+        assert a.heading == (hx, hy)
+    assert vars(a.reporter) == vars(b.reporter)
+    assert a.heading == b.heading and a.last_users == b.last_users
+
+
+# --- baselines ---------------------------------------------------------------------------------
+
+
+SQUARE = [(-5000.0, -5000.0), (5000.0, -5000.0), (5000.0, 5000.0), (-5000.0, 5000.0)]
+
+
+def walker(cls=RandomSearch, seed=1):
+    return cls(drone=0, area_vertices_m=SQUARE, coverage_radius_m=R_D, threshold_users=EPS,
+               speed_m_s=V, avoidance=AVOID, seed=seed)
+
+
+def test_random_search_bounces_off_the_border_when_its_disk_touches_it():
+    w = walker()
+    w.heading = (1.0, 0.0)
+    w.step(obs(1.0, (4400.0, 0.0), 0, vel=(V, 0.0)))  # disk 100 m from the east edge
+    assert w.heading == (1.0, 0.0)
+    d = w.step(obs(1.5, (4510.0, 0.0), 0, vel=(V, 0.0)))  # disk crosses it
+    assert w.heading == (-1.0, 0.0)
+    assert d.command.position_m[0] < 4510.0
+
+
+def test_random_search_bounces_off_another_drones_disk():
+    w = walker()
+    w.heading = (0.0, 1.0)
+    other = Track(position_m=(0.0, 900.0), velocity_m_s=(0.0, 0.0))  # disks overlap
+    w.step(obs(1.0, (0.0, 0.0), 0, vel=(0.0, V), neighbours=(other,)))
+    assert w.heading[1] < 0.0
+
+
+def test_random_search_reports_a_peak_once_it_has_left_it():
+    w = walker()
+    w.heading = (0.0, 1.0)
+    counts = [2, 3, 200, 900, 1500, 1400, 1000, 400, 3]
+    reports = []
+    for q, n in enumerate(counts):
+        reports += w.step(obs(0.5 * q, (0.0, 5.0 * q), n, vel=(0.0, V))).reports
+    assert [(r.users, r.position_m) for r in reports] == [(1500, (0.0, 20.0))]
+
+
+def test_attractive_search_turns_back_toward_its_best_known_spot():
+    w = walker(AttractiveSearch, seed=5)
+    w.heading = (0.0, 1.0)
+    w.step(obs(0.0, (0.0, 0.0), 3000, vel=(0.0, V)))  # the best spot, here
+    turned = []
+    pos = (0.0, 0.0)
+    for q in range(1, 200):
+        pos = (pos[0] + w.heading[0] * V * T_S, pos[1] + w.heading[1] * V * T_S)
+        w.step(obs(q * T_S * 1.0 + 0.0, pos, 5, vel=(w.heading[0] * V, w.heading[1] * V)))
+        turned.append(math.dist(pos, (0.0, 0.0)))
+    # Far from its best spot with few users, it keeps coming back instead of leaving.
+    assert max(turned) < 900.0
+    r = walker(RandomSearch, seed=5)
+    assert r.steers_at(1e9) is False
