@@ -152,10 +152,20 @@ def served_in_place_on_grid(result: SimulationResult, users: UserField,
     out = np.zeros(len(grid_s))
     tree = users.tree
     radius = result.coverage_radius_m
+    last_k, last_n = -1, 0.0
     for g, kk in enumerate(k):
-        hits = tree.query_ball_point(result.tracks_m[kk], radius)
-        if sum(len(h) for h in hits):
-            out[g] = len(set().union(*hits))
+        if kk == last_k:
+            out[g] = last_n
+            continue
+        pos = result.tracks_m[kk]
+        d = pos[:, None, :] - pos[None, :, :]
+        apart = ((d * d).sum(axis=2) > (2.0 * radius) ** 2) | np.eye(len(pos), dtype=bool)
+        if apart.all():  # disjoint disks: the union is the sum of the counts
+            n = float(tree.query_ball_point(pos, radius, return_length=True).sum())
+        else:
+            n = float(len(set().union(*tree.query_ball_point(pos, radius))))
+        out[g] = last_n = n
+        last_k = kk
     return out
 
 

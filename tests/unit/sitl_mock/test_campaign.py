@@ -111,18 +111,20 @@ def test_every_run_is_compared_with_the_bound_of_its_own_field() -> None:
     assert run.served[-1] >= 0.99 * rec.oracle_served  # sweep and search found the cluster
 
 
-def test_served_on_grid_follows_the_timeline() -> None:
+@pytest.mark.parametrize("algorithm", ["sweep-search", "random"])
+def test_served_on_grid_follows_the_timeline(algorithm: str) -> None:
     sc = small_scenario(start="launch")
     users = generate_user_field(sc.area, sc.config.users, 1)
-    result = simulate(sc.config, sc.area, users, algorithm="sweep-search", seed=1)
+    result = simulate(sc.config, sc.area, users, algorithm=algorithm, seed=1)
     grid = time_grid(sc.config.time_limit_s)
     got = served_on_grid(result, grid)
     assert got.tolist() == [result.served_at(t) for t in grid]
-    assert got[-1] > 0
     in_place = served_in_place_on_grid(result, users, grid)
-    for g in (0, len(grid) // 2, len(grid) - 1):
-        k = min(round(grid[g] / result.sample_period_s), len(result.tracks_t_s) - 1)
-        assert in_place[g] == served_users(users.users_m, result.tracks_m[k], 500.0)
+    want = [served_users(users.users_m, result.tracks_m[min(round(t / result.sample_period_s),
+                                                             len(result.tracks_t_s) - 1)], 500.0)
+            for t in grid]
+    assert in_place.tolist() == want
+    assert max(want) > 0
 
 
 def test_crossover_is_the_start_of_the_last_lead() -> None:
