@@ -351,3 +351,32 @@ def test_outage_window_silences_a_link_then_it_recovers():
         sock.close()
         assert any(t < 5.0 for t in stamps) and any(t > 15.0 for t in stamps)
         assert not any(5.0 <= t < 15.0 for t in stamps)
+
+
+@pytest.mark.parametrize("flags,field", [
+    (["--kill", "3@10"], "--kill"), (["--kill", "2"], "--kill"),
+    (["--outage", "9,3"], "--outage"), (["--loss", "1.5"], "--loss"),
+    (["--speedup", "0"], "--speedup"), (["--gps-noise-m", "-1"], "--gps-noise-m"),
+])
+def test_bad_fault_flags_are_one_line_errors_naming_the_flag(flags, field, capsys):
+    from gcs.cli import main
+
+    assert main(["sitl", "--drones", "2", "--no-emulator", *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0], err
+
+
+def test_sitl_stops_cleanly_on_ctrl_c():
+    import signal
+    import subprocess
+    import sys
+
+    base = free_udp_ports(2)
+    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", "--drones", "1",
+                             "--no-emulator", "--api-port-base", str(base), "--gcs-port",
+                             str(base + 1)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    assert "sweepsearch sitl" in proc.stdout.readline()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0 and "stopped" in out and "Traceback" not in out
