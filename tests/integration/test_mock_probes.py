@@ -98,3 +98,64 @@ def test_probes_pass_against_sitl_px4_and_show_the_ardupilot_deviations():
     assert failed == ARDUPILOT_DEVIATIONS, out
     assert {"mission_download_compare", "final_ack_lost_resend", "mission_progress",
             "out_of_sequence_item", "huge_count"} <= passed
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_mavwp_loads_a_qgc_wpl_file_uploads_it_and_reads_it_back(autopilot, tmp_path):
+    """pymavlink's own tools: mavwp loads the file, mavutil carries the mission protocol."""
+    from pymavlink import mavutil, mavwp
+
+    from sitl_mock.mock.clock import ScaledClock
+    from sitl_mock.mock.flavours import FLAVOURS
+    from sitl_mock.mock.fleet import FleetPorts, FleetThread, fleet_configs
+
+    home = (47.397742, 8.545594)
+    rows = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{home[0]:.7f}\t{home[1]:.7f}\t488.0\t1"]
+    for i in range(1, 6):
+        rows.append(f"{i}\t0\t3\t16\t0\t2\t0\t0\t{home[0] + i * 2e-4:.7f}\t{home[1]:.7f}\t"
+                    f"{20 + i}.000000\t1")
+    path = tmp_path / "survey.waypoints"
+    path.write_text("\n".join(rows) + "\n")
+    base = free_udp_ports(2)
+    configs = fleet_configs(drones=1, flavour=FLAVOURS[autopilot], launch_deg=home)
+    with FleetThread(configs, ports=FleetPorts(api_port_base=base, gcs_port=base + 1),
+                     clock=ScaledClock(10.0)):
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=252,
+                                          dialect="common")
+        try:
+            conn.wait_heartbeat(timeout=10)
+            loader = mavwp.MAVWPLoader(conn.target_system, conn.target_component)
+            assert loader.load(str(path)) == 6
+            conn.waypoint_count_send(loader.count())
+            end = time.monotonic() + 20
+            ack = None
+            no_space = 0
+            while ack is None and time.monotonic() < end:
+                m = conn.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
+                                    blocking=True, timeout=1)
+                if m is None:
+                    continue
+                if m.get_type() == "MISSION_ACK" and m.type == 4 and not no_space:
+                    no_space += 1  # ArduPilot's storage is not ready right after boot: retry
+                    conn.waypoint_count_send(loader.count())
+                elif m.get_type() == "MISSION_ACK":
+                    ack = m
+                else:
+                    conn.mav.send(loader.wp(m.seq))
+            assert ack is not None and ack.type == 0
+            conn.waypoint_request_list_send()
+            n = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=5).count
+            back = []
+            for seq in range(n):
+                conn.mav.mission_request_int_send(conn.target_system, conn.target_component, seq)
+                back.append(conn.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=5))
+        finally:
+            conn.close()
+    assert n == 6
+    for seq in range(1, 6):  # item 0 is home in both files (ArduPilot replaces it with its own)
+        want = loader.wp(seq)
+        assert (back[seq].command, back[seq].frame) == (want.command, want.frame)
+        # mavwp sends the legacy float MISSION_ITEM: float32 degrees, half an ulp = 1.9e-6 deg
+        assert abs(back[seq].x - want.x * 1e7) <= 19.1 and abs(back[seq].y - want.y * 1e7) <= 19.1
+        assert back[seq].z == pytest.approx(want.z)
+    assert no_space == (1 if autopilot == "ardupilot" else 0)
