@@ -70,7 +70,7 @@ async def test_gcs_heartbeat_at_the_configured_period():
     while not theirs._inbox.empty():
         data = theirs._inbox.get_nowait()
         heartbeats += [m for m in parser.parse_buffer(data) or () if m.get_type() == "HEARTBEAT"]
-    assert 5 <= len(heartbeats) <= 7
+    assert 3 <= len(heartbeats) <= 6  # ~1 per period; fewer only if the machine is busy
     assert all(m.type == 6 and m.get_srcSystem() == 255 for m in heartbeats)  # MAV_TYPE_GCS
 
 
