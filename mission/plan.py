@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from shapely.geometry import Point as ShapelyPoint
 
 from mission.area import OperatingArea
 from mission.config import check_proportions
-from mission.decomposition import SubArea, decompose, optimal_sweep_direction
+from mission.decomposition import SubArea, SweepDirection, decompose, optimal_sweep_direction
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.zigzag import lane_groups, path_length_m, zigzag
 
@@ -106,6 +106,21 @@ def _launch_m(area: OperatingArea, launch_deg: tuple[float, float], field: str) 
     return x, y
 
 
+def _subareas_from_launch(area: OperatingArea, props: tuple[float, ...],
+                          direction: SweepDirection, launch: Point) -> tuple[SubArea, ...]:
+    """Sub-areas ordered so drone 1's is the one nearest the launch point.
+
+    The cuts run along the normal either way; when the far end is nearer the launch, slice the
+    reversed shares and reverse the pieces, so drone K still gets share p_K.
+    """
+    subs = decompose(area.polygon_m, props, direction=direction)
+    here = ShapelyPoint(*launch)
+    if len(subs) < 2 or subs[0].polygon_m.distance(here) <= subs[-1].polygon_m.distance(here):
+        return subs
+    flipped = decompose(area.polygon_m, props[::-1], direction=direction)[::-1]
+    return tuple(replace(sub, index=k) for k, sub in enumerate(flipped))
+
+
 def _positive(field: str, value: float) -> None:
     if not math.isfinite(value) or value <= 0:
         raise InvalidConfig(field, f"must be a positive number, got {value!r}", "give a value > 0")
@@ -170,7 +185,7 @@ def plan_fleet(
     else:
         launch = _launch_m(area, launch_deg, launch_field)
     direction = optimal_sweep_direction(area.polygon_m)
-    subs = decompose(area.polygon_m, props, direction=direction)
+    subs = _subareas_from_launch(area, props, direction, launch)
     plans: list[DronePlan] = []
     for k, sub in enumerate(subs):
         zz = zigzag(sub.polygon_m, direction.direction_rad, spacing, coverage_radius_m,
