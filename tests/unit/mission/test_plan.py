@@ -96,6 +96,19 @@ def test_proportions_shape_the_sub_areas() -> None:
     assert areas == pytest.approx([0.5, 0.3, 0.2], rel=1e-6)
 
 
+@pytest.mark.parametrize("launch_xy_m", [(-5200.0, 0.0), (5200.0, 0.0), (0.0, -5200.0)])
+def test_drone_one_gets_the_sub_area_nearest_the_launch(launch_xy_m: tuple[float, float]) -> None:
+    area = _table2_area()
+    launch_deg = area.frame.point_to_geodetic(*launch_xy_m)
+    plan = plan_fleet(area, drones=3, proportions=(0.5, 0.3, 0.2), launch_deg=launch_deg,
+                      **TABLE2)
+    here = Point(*launch_xy_m)
+    gaps = [d.sub_area.polygon_m.distance(here) for d in plan.drones]
+    assert gaps == sorted(gaps)
+    assert [d.sub_area.area_m2 / 1e8 for d in plan.drones] == pytest.approx([0.5, 0.3, 0.2])
+    assert [d.sub_area.index for d in plan.drones] == [0, 1, 2]
+
+
 def test_one_drone_sweeps_everything() -> None:
     plan = plan_fleet(_table2_area(), drones=1, **TABLE2)
     (d,) = plan.drones
