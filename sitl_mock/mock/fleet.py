@@ -47,13 +47,10 @@ class FleetFaults:
 
 def homes_deg(launch_deg: tuple[float, float], n: int,
               spacing_m: float = HOME_SPACING_M) -> list[tuple[float, float]]:
-    """Homes at the launch point, ``spacing_m`` apart on an east-west line centred on it."""
+    """Homes a few metres apart: drone 1 on the launch point, the others ``spacing_m`` apart
+    eastwards (so a launch on an area's south-west corner keeps every home on its border)."""
     frame = LocalFrame(launch_deg[0], launch_deg[1])
-    out = []
-    for i in range(n):
-        x = (i - (n - 1) / 2) * spacing_m
-        out.append(frame.point_to_geodetic(x, 0.0))
-    return out
+    return [frame.point_to_geodetic(i * spacing_m, 0.0) for i in range(n)]
 
 
 class MockFleet:
@@ -76,9 +73,13 @@ class MockFleet:
         self._stop = asyncio.Event()
 
     async def start(self) -> None:
+        import time
+
         p = self.ports
+        epoch_s = time.time()  # read once, at the edge: SYSTEM_TIME = epoch + vehicle time
         for i, cfg in enumerate(self.configs):
             v = MockVehicle(cfg, self.clock.now_s)
+            v.unix_epoch_s = epoch_s
             base = None if p.bind_port_base is None else p.bind_port_base + 2 * i
             api = await UdpTransport.open(p.host, 0 if base is None else base)
             gcs = await UdpTransport.open(p.host, 0 if base is None else base + 1)

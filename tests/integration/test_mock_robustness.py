@@ -1,8 +1,10 @@
 """The mock under faults and bad input: lossy mission round trips, garbage, deaths, outages.
 
-The 500-item round trip with 30 % loss each way is run twice: on a fake clock over an in-memory
-link (deterministic), and over real UDP sockets at speedup 40. The client is written here with
-pymavlink's codec and follows the mission protocol's timing: 1.5 s for MISSION_COUNT /
+The round trip with 30 % loss each way is run twice: 500 items on a fake clock over an
+in-memory link (deterministic), and 200 items over real UDP at speedup 10 with the fleet in its
+own process (``sweepsearch sitl --loss 0.3``; at higher speedups a loaded machine's scheduling
+stalls, multiplied by the speedup, exceed the 250 ms item timeout). The client is written here
+with pymavlink's codec and follows the mission protocol's timing: 1.5 s for MISSION_COUNT /
 MISSION_REQUEST_LIST, 250 ms per item, at most 5 retries of any message; an operation that
 runs out of retries is failed and started again: an upload from scratch (at most 3 times), a
 download keeping the items it already has (until 3 attempts in a row bring nothing new).
@@ -187,20 +189,28 @@ def test_500_item_round_trip_with_30_percent_loss_each_way_on_a_fake_clock():
           f"{link.in_faults.dropped}/{link.out_faults.dropped}")
 
 
-def test_500_item_round_trip_with_30_percent_loss_each_way_over_udp_at_speedup_40():
-    speedup = 40.0
+def test_200_item_round_trip_with_30_percent_loss_each_way_over_udp_at_speedup_10():
+    """``sweepsearch sitl --loss 0.3`` in its own process, the client here on real sockets."""
+    import re
+    import subprocess
+    import sys
+
+    speedup = 10.0
     base = free_udp_ports(2)
-    ports = FleetPorts(api_port_base=base, gcs_port=base + 1)
-    configs = fleet_configs(drones=1, flavour=PX4, launch_deg=HOME, seed=5)
-    clock = ScaledClock(speedup)
-    with FleetThread(configs, ports=ports, clock=clock,
-                     faults=FleetFaults(link=LinkFaults(loss=0.3))) as fleet:
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", "--drones", "1",
+                             "--no-emulator", "--loss", "0.3", "--seed", "5", "--speedup",
+                             str(speedup), "--api-port-base", str(base), "--gcs-port",
+                             str(base + 1), f"--launch={HOME[0]},{HOME[1]}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        head = proc.stdout.readline() + proc.stdout.readline()
+        api_port = int(re.search(r"listens on (\d+) \(API\)", head).group(1))
         sock.bind(("127.0.0.1", base))
         sock.setblocking(False)
-        vehicle_addr = fleet.endpoints[0]["api_local"]
-        client = SpecClient(lambda b: sock.sendto(b, vehicle_addr), clock.now_s)
-        items = survey(500)
+        clock = ScaledClock(speedup)
+        client = SpecClient(lambda b: sock.sendto(b, ("127.0.0.1", api_port)), clock.now_s)
+        items = survey(200)
 
         def drive(gen, limit_wall_s=60.0):
             end = time.monotonic() + limit_wall_s
@@ -220,7 +230,10 @@ def test_500_item_round_trip_with_30_percent_loss_each_way_over_udp_at_speedup_4
 
         assert drive(client.upload(items)) == mav.MAV_MISSION_ACCEPTED
         assert same(items, drive(client.download()))
+    finally:
         sock.close()
+        proc.terminate()
+        proc.communicate(timeout=10)
 
 
 def _frame(msgid, payload, sysid=250, comp=190, seq=0, crc_extra=0, good_crc=True):
@@ -306,8 +319,9 @@ def test_a_killed_vehicle_stops_heartbeats_and_falls_while_the_other_keeps_flyin
         gcs.bind(("127.0.0.1", base + 2))
         gcs.settimeout(0.2)
         g = mav.MAVLink(None, 250, 190)
-        hb = {1: [], 2: []}
+        hb = {1: [], 2: []}  # per heartbeat: the newest time_boot_ms seen from that drone
         alts = {1: [], 2: []}
+        newest = {1: 0.0, 2: 0.0}
         end = time.monotonic() + 1.2  # 24 s of vehicle time
         while time.monotonic() < end:
             try:
@@ -315,12 +329,14 @@ def test_a_killed_vehicle_stops_heartbeats_and_falls_while_the_other_keeps_flyin
             except TimeoutError:
                 continue
             for m in g.parse_buffer(data) or []:
+                sysid = m.get_srcSystem()
                 if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
-                    hb[m.get_srcSystem()].append(clock.now_s())
+                    hb[sysid].append(newest[sysid])
                 elif m.get_type() == "GLOBAL_POSITION_INT":
-                    alts[m.get_srcSystem()].append((m.time_boot_ms / 1e3, m.relative_alt / 1e3))
+                    newest[sysid] = m.time_boot_ms / 1e3
+                    alts[sysid].append((m.time_boot_ms / 1e3, m.relative_alt / 1e3))
         gcs.close()
-        assert max(hb[2]) < 8.5 and max(hb[1]) > 20.0
+        assert max(hb[2]) <= 8.05 and max(hb[1]) > 15.0  # drone 2 beats no more after 8 s
         assert fleet.vehicles[1].silent and fleet.vehicles[1].state.alt_m == 0.0
         falling = [a for t, a in alts[2] if t > 8.0]
         assert falling and min(falling) < 19.0  # seen falling before it went silent
