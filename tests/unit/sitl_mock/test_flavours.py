@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
@@ -158,3 +159,88 @@ def test_px4_offboard_needs_a_setpoint_stream_first():
     assert c.v.state.x_m == pytest.approx(20.0, abs=0.5) and c.v.mode == "OFFBOARD"
     c.run(3.0)  # setpoints stop: PX4 leaves offboard
     assert c.v.mode == "AUTO.LOITER"
+
+
+def upload(c, items):
+    """Upload (frame, command, p1, p2, lat, lon, alt) tuples through the mission protocol."""
+    c.got.clear()
+    c.send(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
+    for _ in range(4 * len(items) + 4):
+        c.run(0.05)
+        reqs = [m for m in c.got if m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT")]
+        acks = c.of("MISSION_ACK")
+        if acks:
+            return acks[-1].type
+        if reqs:
+            f, cmd, p1, p2, lat, lon, alt = items[reqs[-1].seq]
+            c.got.clear()
+            c.send(mav.MAVLink_mission_item_int_message(1, 1, reqs[-1].seq, f, cmd, 0, 1, p1, p2,
+                                                        0, math.nan, round(lat * 1e7),
+                                                        round(lon * 1e7), alt))
+    raise AssertionError("upload did not finish")
+
+
+@pytest.mark.parametrize("flavour", [PX4, ARDUPILOT])
+def test_auto_walks_the_mission_takeoff_speed_change_waypoints_reached_in_order(flavour):
+    c = Client(flavour)
+    c.run(flavour.arm_settle_s + 3.5)  # past ArduPilot's EKF settling and boot NO_SPACE
+    f = c.v.frame
+    wp1 = f.point_to_geodetic(0.0, 60.0)
+    wp2 = f.point_to_geodetic(60.0, 60.0)
+    items = [(6, 22, 0, 0, *HOME, 10.0), (2, 178, 1, 4.0, 0, 0, 0),
+             (6, 16, 0, 2.0, *wp1, 10.0), (6, 16, 0, 2.0, *wp2, 10.0)]
+    if flavour.home_at_item0:
+        items.insert(0, (0, 16, 0, 0, *HOME, 0.0))
+    assert upload(c, items) == mav.MAV_MISSION_ACCEPTED
+    first = 1 if flavour.home_at_item0 else 0
+    if flavour is ARDUPILOT:
+        assert c.cmd(mav.MAV_CMD_DO_SET_MODE, 1, 4) == mav.MAV_RESULT_ACCEPTED  # GUIDED to arm
+    assert c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    assert c.cmd(mav.MAV_CMD_MISSION_START, 0, 0) == mav.MAV_RESULT_ACCEPTED
+    c.got.clear()
+    c.run(12.0)
+    assert c.v.state.alt_m == pytest.approx(10.0, abs=0.5)  # the take-off item
+    speeds = []
+    for _ in range(60):
+        c.run(0.5)
+        speeds.append(c.v.state.ground_speed_m_s)
+    assert max(speeds) == pytest.approx(4.0, abs=0.05)  # DO_CHANGE_SPEED, not the 10 m/s cruise
+    reached = [m.seq for m in c.of("MISSION_ITEM_REACHED")]
+    assert reached == [first, first + 2, first + 3]  # nav items only, in order
+    currents = [m.seq for m in c.of("MISSION_CURRENT")]
+    assert currents == sorted(currents) and first + 3 in currents
+    x, y = c.v.state.position_m
+    assert math.hypot(x - 60.0, y - 60.0) < 2.0
+
+
+def test_rtl_climbs_returns_lands_and_disarms():
+    c = Client(PX4)
+    c.run(0.5)
+    c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    c.cmd(mav.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)
+    c.run(4.0)
+    lat, lon = c.v.frame.point_to_geodetic(50.0, 0.0)
+    assert c.cmd(mav.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, 488.0 + 5.0) == \
+        mav.MAV_RESULT_ACCEPTED
+    c.run(20.0)
+    assert c.v.state.x_m == pytest.approx(50.0, abs=0.5) and c.v.state.alt_m == \
+        pytest.approx(5.0, abs=0.3)
+    assert c.cmd(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) == mav.MAV_RESULT_ACCEPTED
+    c.run(10.0)
+    assert c.v.state.alt_m > 25.0  # climbs to the return altitude first
+    c.run(60.0)
+    assert c.v.state.alt_m == 0.0 and abs(c.v.state.x_m) < 2.0 and not c.v.armed
+    assert c.v.battery_remaining() < 1.0
+
+
+def test_gps_noise_scatters_reported_positions_not_the_vehicle():
+    c = Client(PX4)
+    c.v = MockVehicle(VehicleConfig(sysid=1, flavour=PX4, home_deg=HOME, gps_noise_m=3.0,
+                                    seed=2), c.clock.now_s)
+    c.mine, theirs = memory_pair("gcs", "vehicle")
+    c.v.add_link("api", theirs, default_dests=[c.mine.local_addr])
+    c.run(60.0)
+    xs = [c.v.frame.point_to_local(m.lat / 1e7, m.lon / 1e7)[0]
+          for m in c.of("GLOBAL_POSITION_INT")]
+    sd = float(np.std(xs))
+    assert 2.4 < sd < 3.6 and c.v.state.x_m == 0.0
