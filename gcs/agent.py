@@ -4,8 +4,8 @@ The agent runs the same strategy objects as the fast simulator (:mod:`mission.st
 timed by the vehicle's clock (``time_boot_ms``, seed section 3.2: one sample every T_s):
 
 - it builds an :class:`~mission.strategies.Observation` for every USERS sample (the count the
-  payload measured at vehicle time t, with the position reported for that same t), or every
-  1.5 T_s of vehicle time without one (a lost sample: ``users`` is None);
+  payload measured at vehicle time t, with the position reported for that same t), or after
+  4 T_s of vehicle time without one (lost samples: ``users`` is None);
 - ``path_index`` comes from MISSION_CURRENT mapped through the uploaded mission items
   (:func:`path_index_of_seq`); once the mission is complete it is ``len(path)``;
 - it executes the decision's command on the autopilot (:class:`CommandExecutor`):
@@ -41,14 +41,16 @@ from mission.frame import LocalFrame
 from mission.mission_items import DO_CHANGE_SPEED, NAV_WAYPOINT, MissionItem, nav_index_of_waypoint
 from mission.strategies import Command, Decision, FollowMission, Hold, Observation
 from mission.strategies.base import StrategyBase
-from mission.strategies.sweep_search import SweepSearch
+from mission.strategies.sweep_search import SweepSearch, explained_by
 
 log = logging.getLogger(__name__)
 
 Vec = tuple[float, float]
-MISSION_STATE_COMPLETE = 4
-MISSING_SAMPLE_FACTOR = 1.5
-"""Without a USERS sample for this many T_s of vehicle time, step anyway (users=None)."""
+MISSION_STATE_COMPLETE = 5  # MAVLink MISSION_STATE_COMPLETE
+MISSING_SAMPLE_FACTOR = 4.0
+"""Without a USERS sample for this many T_s of vehicle time, step anyway (users=None): the
+strategy still flies its arc when the payload is silent. The samples arrive a little after the
+position of the same instant (they travel through the payload), so this is not 1.5 T_s."""
 POSITION_HISTORY = 64
 SPEED_TOLERANCE_M_S = 0.3
 MODE_CONFIRM_S = 3.0
@@ -88,9 +90,14 @@ class DroneTrack:
 class FleetBus:
     """The shared registry between the control center and the agents.
 
-    ``detected`` is the control center's registry of detected spots (each cluster once);
-    reports are deduplicated: a report within ``dedupe_m`` of a detected spot is the same
-    cluster, and the spot with more users is kept. ``tracks`` are every drone's latest state.
+    ``detected`` is the control center's registry of detected spots (each cluster once).
+    Reports are deduplicated: a report is of a cluster already detected when it lies within
+    ``dedupe_m`` (R_d) of a detected spot, or when that spot explains the encounter that
+    started the reporting drone's search (:func:`mission.strategies.sweep_search.explained_by`,
+    the test the strategy itself applies before searching: a drone that met the cluster just
+    before its neighbour's report arrived searches it too). Of two reports of one cluster
+    the one with more users is kept (the earlier on a tie). ``tracks`` are every drone's
+    latest state.
     ``on_change`` is called after every change of the registry (the control center saves state).
     """
 
@@ -104,12 +111,16 @@ class FleetBus:
         self.version = 0
         self.on_change: Callable[[], None] | None = None
 
-    def report(self, drone: int, spots: Sequence[Spot], candidates: Sequence[Spot]) -> None:
+    def report(self, drone: int, spots: Sequence[Spot], candidates: Sequence[Spot], *,
+               encounter: tuple[Vec, float] | None = None) -> None:
+        """Reports (and candidates) of one drone; ``encounter`` is (breakpoint, heading)."""
         changed = False
         for spot in spots:
             self.reports.append(spot)
             same = [k for k, d in enumerate(self.detected)
-                    if math.dist(d.position_m, spot.position_m) < self.dedupe_m]
+                    if math.dist(d.position_m, spot.position_m) < self.dedupe_m
+                    or (encounter is not None and d.drone != drone and explained_by(
+                        d.position_m, encounter[0], encounter[1], self.dedupe_m))]
             if not same:
                 self.detected = (*self.detected, spot)
                 log.info("drone %d: cluster detected at (%.0f, %.0f) m, %d users", drone + 1,
@@ -299,6 +310,8 @@ class Agent:
         self._wake = asyncio.Event()
         self._lock = asyncio.Lock()
         self.steps = 0
+        self.samples = 0  # steps on a USERS sample
+        self.missing = 0  # steps without one
         self.path_index = 0
         self.last_t_s: float | None = None
         self.position_m: Vec | None = None
@@ -387,18 +400,19 @@ class Agent:
         users_count: int | None = None
         t_ms: int
         if users is not None and users.time_boot_ms != self._last_users_ms and (
-                self._last_step_ms is None
-                or users.time_boot_ms >= self._last_step_ms + 0.5 * period_ms
+                self._last_step_ms is None or users.time_boot_ms > self._last_step_ms
                 or users.time_boot_ms < self._last_step_ms - 10_000):  # a reboot
             t_ms = users.time_boot_ms
             self._last_users_ms = users.time_boot_ms
             users_count = users.users
+            self.samples += 1
         else:
             latest = self._positions[-1][0]
             if self._last_step_ms is not None and latest < self._last_step_ms + (
                     MISSING_SAMPLE_FACTOR * period_ms):
                 return None
             t_ms = latest
+            self.missing += 1
         at = self._position_at(t_ms)
         if at is None:
             return None
@@ -423,10 +437,23 @@ class Agent:
         decision = self.strategy.step(obs)
         self.steps += 1
         if decision.reports or decision.candidates:
-            self.bus.report(self.drone, decision.reports, decision.candidates)
+            self.bus.report(self.drone, decision.reports, decision.candidates,
+                            encounter=self._encounter() if decision.reports else None)
         self.executor.want(decision.command)
         if self.on_step is not None:
             self.on_step(self, decision)
+
+    def _encounter(self) -> tuple[Vec, float] | None:
+        """(breakpoint, heading there) of the search just reported, when known."""
+        bp = getattr(self.strategy, "breakpoint", None)
+        if bp is None:
+            return None
+        pos, index = bp
+        if index < len(self.path_m):
+            tx, ty = self.path_m[index]
+            if math.dist((tx, ty), pos) > 1e-6:
+                return pos, math.atan2(ty - pos[1], tx - pos[0])
+        return None
 
     @property
     def phase(self) -> str:

@@ -127,15 +127,17 @@ class ControlCenter:
                             detected=[s.to_spot(self.frame) for s in state.detected],
                             candidates=[s.to_spot(self.frame) for s in state.candidates])
         self.bus.on_change = self._registry_changed
-        self.agents: dict[int, Agent] = {}
+        self.agents: dict[int, Agent] = {}  # the flying drones' agents
+        self._all_agents: dict[int, Agent] = {}  # every agent started (for the statistics)
         self._agent_tasks: dict[int, asyncio.Task[None]] = {}
         self._lost: set[int] = set()
         self._pending: list[int] = []  # failed drones whose remainder awaits a successor
         self._takeover_busy: set[int] = set()
         self._last_hb_wall: dict[int, tuple[float | None, float]] = {}
         self._timeline: list[dict[str, Any]] = list(state.timeline)
-        self._next_timeline_s = (self._timeline[-1]["t"] + TIMELINE_PERIOD_S
-                                 if self._timeline else 0.0)
+        self._next_timeline_s = (
+            TIMELINE_PERIOD_S * (math.floor(self._timeline[-1]["t"] / TIMELINE_PERIOD_S) + 1)
+            if self._timeline else 0.0)
         self._deployment: tuple[Vec, ...] = ()
         self._deployment_version = -1
         self._served = 0
@@ -279,6 +281,7 @@ class ControlCenter:
             agent.launch_m = (float(lx), float(ly))
         agent.on_step = self._on_step
         self.agents[k] = agent
+        self._all_agents[k] = agent
         self._agent_tasks[k] = asyncio.create_task(agent.run(), name=f"agent drone {k + 1}")
         self._drone(k, phase=agent.phase)
         self.notify(f"drone {k + 1} (sysid {v.sysid}): "
@@ -519,6 +522,10 @@ class ControlCenter:
             "failed": [{"drone": r.drone + 1, "error": r.error} for r in self.state.drones
                        if r.phase in ("failed", "lost")],
             "restarts": self.state.restarts,
+            "agents": {str(k + 1): {"steps": a.steps, "users_samples": a.samples,
+                                    "steps_without_users": a.missing,
+                                    "command_failures": a.executor.failures}
+                       for k, a in sorted(self._all_agents.items())},
         }
         if self.users is not None:
             out["users"] = int(self.users.size)
@@ -552,11 +559,11 @@ class ControlCenter:
                 if not self.deploying and not busy and all(
                         a.phase == "done" for a in self.agents.values()):
                     self._deploy()
-                if t >= self._next_timeline_s - 1e-9 and self.agents:
-                    self._timeline_point(t)
+                while t >= self._next_timeline_s - 1e-9 and self.agents:
+                    # Stamped with the period's nominal time (the supervisor sees it a
+                    # moment late at a high simulator speedup), so points are 10 s apart.
+                    self._timeline_point(self._next_timeline_s)
                     self._next_timeline_s += TIMELINE_PERIOD_S
-                    while self._next_timeline_s <= t:
-                        self._next_timeline_s += TIMELINE_PERIOD_S
                 if self.deploying and self._all_deployed():
                     self.outcome = "deployed"
                     break

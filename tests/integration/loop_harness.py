@@ -1,0 +1,188 @@
+"""Shared set-up of the closed-loop tests: a user field, the mock fleet as a ``sweepsearch sitl``
+subprocess on free ports, the control center and agents in-process, and the checks read from
+the run's own outputs (``flight.tlog``, ``result.json``).
+
+The scenario is the embedded demo (3 km x 1.5 km, 3 drones, one lane each, R_d 250 m) with a
+user field written here: one cluster on the border between strips 2 and 3, one on the border
+between strips 1 and 2, one close to the east edge, and a sparse background.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.commands.demo import start_mock_fleet
+from gcs.commands.run import fly
+from gcs.config_io import default_config_text, default_scenario
+from gcs.report import tracks_from_tlog
+from gcs.result_io import write_users_csv
+from mission.area import area_from_config
+from mission.config import MavlinkConfig, ScenarioConfig
+from mission.deployment import best_placement, served_users
+from sitl_mock.user_field import UserField, load_users_csv
+
+SPEEDUP = 30.0
+CLUSTER_RADIUS_M = 100.0
+CLUSTER_USERS = 900
+BACKGROUND_USERS = 14
+# Local metres in the demo area (x east in [-1500, 1500], y north in [-750, 750]); the strips
+# are y in [-750, -250], [-250, 250], [250, 750].
+CLUSTERS_M = ((-600.0, 250.0),   # on the border between the middle and the north strip
+              (1370.0, -480.0),  # 30 m from the east edge
+              (150.0, -250.0))   # on the border between the south and the middle strip
+LOOP_MAVLINK = MavlinkConfig(link_lost_after_s=10.0, command_timeout_s=3.0)
+
+
+def loop_config(**mavlink: Any) -> ScenarioConfig:
+    config = default_scenario()
+    return replace(config, mavlink=replace(LOOP_MAVLINK, **mavlink))
+
+
+def make_field(config: ScenarioConfig, seed: int = 5) -> tuple[Any, UserField, np.ndarray]:
+    """The area, the users (as loaded back from the CSV, exactly as the emulator sees them),
+    and the true cluster centres."""
+    area = area_from_config(config.area)
+    rng = np.random.default_rng(seed)
+    parts = []
+    for cx, cy in CLUSTERS_M:
+        r = CLUSTER_RADIUS_M * np.sqrt(rng.uniform(0, 1, CLUSTER_USERS))
+        a = rng.uniform(0, 2 * math.pi, CLUSTER_USERS)
+        parts.append(np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)]))
+    minx, miny, maxx, maxy = area.polygon_m.bounds
+    parts.append(np.column_stack([rng.uniform(minx + 1, maxx - 1, BACKGROUND_USERS),
+                                  rng.uniform(miny + 1, maxy - 1, BACKGROUND_USERS)]))
+    field = UserField(users_m=np.concatenate(parts), frame=area.frame,
+                      cluster_radius_m=CLUSTER_RADIUS_M)
+    return area, field, np.asarray(CLUSTERS_M)
+
+
+@dataclass
+class LoopRun:
+    out: Path
+    result: dict[str, Any]
+    users: UserField
+    clusters_m: np.ndarray
+    area: Any
+    config: ScenarioConfig
+
+
+def write_inputs(tmp: Path, config: ScenarioConfig, seed: int = 5
+                 ) -> tuple[Any, UserField, np.ndarray, Path, Path]:
+    area, field, clusters = make_field(config, seed)
+    users_csv = tmp / "users.csv"
+    write_users_csv(users_csv, field)
+    field = load_users_csv(users_csv.read_text(), area.frame, area,
+                           cluster_radius_m=CLUSTER_RADIUS_M)
+    config_path = tmp / "scenario.toml"
+    config_path.write_text(default_config_text(), encoding="utf-8")
+    return area, field, clusters, users_csv, config_path
+
+
+async def run_loop(tmp: Path, *, autopilot: str = "px4", speedup: float = SPEEDUP,
+                   sitl_args: list[str] | None = None, config: ScenarioConfig | None = None,
+                   out: Path | None = None, time_limit_s: float | None = None) -> LoopRun:
+    """Mock fleet + emulator subprocess, control center and agents here; the whole mission."""
+    config = config or loop_config()
+    area, field, clusters, users_csv, config_path = write_inputs(tmp, config)
+    out = out or tmp / "out"
+    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
+                             drones=config.fleet.drones, autopilot=autopilot, speedup=speedup,
+                             extra=sitl_args, log_path=tmp / "sitl.log")
+    try:
+        result = await fly(config, area, fleet.connections, out, users=field, speedup=speedup,
+                           connect_timeout_s=30.0, time_limit_s=time_limit_s, report=False)
+    finally:
+        fleet.stop()
+    return LoopRun(out=out, result=result, users=field, clusters_m=clusters, area=area,
+                   config=config)
+
+
+def local_tracks(run: LoopRun, *, min_alt_m: float) -> dict[int, np.ndarray]:
+    """Per sysid: rows (t_boot_s, x_m, y_m) of airborne GLOBAL_POSITION_INT from the tlog."""
+    out = {}
+    for sysid, tr in tracks_from_tlog(run.out / "flight.tlog", min_alt_m=min_alt_m).items():
+        x, y = run.area.frame.to_local(tr[:, 1], tr[:, 2])
+        out[sysid] = np.column_stack([tr[:, 0], x, y])
+    return out
+
+
+COVERAGE_TOLERANCE_M = 0.5
+"""Lanes are exactly 2 R_d apart (zero slack): a point on a strip border is R_d from both
+lanes, and MAVLink's 1e-7 degree integers alone move a track by about a centimetre."""
+
+
+def coverage_fraction(run: LoopRun, *, grid_m: float = 25.0) -> tuple[float, np.ndarray]:
+    """Share of a grid over the area within R_d (+ tolerance) of an airborne track (the tlog's
+    GLOBAL_POSITION_INT joined as polylines); the grid points missed."""
+    import shapely
+
+    radius = run.result["coverage_radius_m"] + COVERAGE_TOLERANCE_M
+    alt = run.config.fleet.altitude_m or 100.0
+    tracks = local_tracks(run, min_alt_m=0.8 * alt)
+    lines = shapely.MultiLineString([t[:, 1:3] for t in tracks.values() if len(t) > 1])
+    minx, miny, maxx, maxy = run.area.polygon_m.bounds
+    gx, gy = np.meshgrid(np.arange(minx, maxx + 1e-9, grid_m), np.arange(miny, maxy + 1e-9,
+                                                                        grid_m))
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    inside = shapely.contains_xy(run.area.polygon_m.buffer(1e-6), grid[:, 0], grid[:, 1])
+    grid = grid[inside]
+    dist = shapely.distance(shapely.points(grid), lines)
+    miss = grid[dist > radius]
+    return 1.0 - len(miss) / len(grid), miss
+
+
+def min_separation_m(run: LoopRun, *, launch_zone_m: float) -> float:
+    """Closest two drones came (tracks interpolated on a common clock), outside the launch zone.
+
+    The mock fleet's homes are 5 m apart at one launch point, closer than d_safe by
+    construction; separation is checked once both drones are beyond ``launch_zone_m`` of it.
+    """
+    tracks = local_tracks(run, min_alt_m=1.0)
+    launch = run.area.frame.point_to_local(*run.config.fleet.launch_deg)
+    ids = sorted(tracks)
+    best = math.inf
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            ta, tb = tracks[a], tracks[b]
+            t0, t1 = max(ta[0, 0], tb[0, 0]), min(ta[-1, 0], tb[-1, 0])
+            if t1 <= t0:
+                continue
+            t = np.arange(t0, t1, 0.1)
+            pa = np.column_stack([np.interp(t, ta[:, 0], ta[:, 1]),
+                                  np.interp(t, ta[:, 0], ta[:, 2])])
+            pb = np.column_stack([np.interp(t, tb[:, 0], tb[:, 1]),
+                                  np.interp(t, tb[:, 0], tb[:, 2])])
+            away = (np.hypot(pa[:, 0] - launch[0], pa[:, 1] - launch[1]) > launch_zone_m) & (
+                np.hypot(pb[:, 0] - launch[0], pb[:, 1] - launch[1]) > launch_zone_m)
+            if away.any():
+                d = np.hypot(pa[away, 0] - pb[away, 0], pa[away, 1] - pb[away, 1])
+                best = min(best, float(d.min()))
+    return best
+
+
+def detected_local(run: LoopRun) -> np.ndarray:
+    pts = [[s["lat"], s["lon"]] for s in run.result["detected"]]
+    if not pts:
+        return np.zeros((0, 2))
+    arr = np.asarray(pts)
+    x, y = run.area.frame.to_local(arr[:, 0], arr[:, 1])
+    return np.column_stack([x, y])
+
+
+def clusters_found_once(run: LoopRun) -> list[int]:
+    """For each true cluster, how many detected spots lie within R_d of its centre."""
+    det = detected_local(run)
+    radius = run.result["coverage_radius_m"]
+    return [int(np.sum(np.hypot(det[:, 0] - cx, det[:, 1] - cy) <= radius))
+            for cx, cy in run.clusters_m]
+
+
+def best_served(run: LoopRun) -> int:
+    radius = run.result["coverage_radius_m"]
+    placement = best_placement(run.users.users_m, run.result["drones"], radius)
+    return served_users(run.users.users_m, placement, radius)
