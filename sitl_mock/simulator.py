@@ -213,6 +213,17 @@ def fleet_plan(config: ScenarioConfig, area: OperatingArea) -> FleetPlan:
                       speed_m_s=config.fleet.speed_m_s)
 
 
+def deployment_from(reports: Sequence[Spot], candidates: Sequence[Spot], n: int,
+                    radius_m: float) -> list[Spot]:
+    """The best <= n spots known (:func:`mission.deployment.choose_deployment`), at least R_d
+    apart so one cluster reported twice (two drones searched it at once) takes one drone.
+
+    Tried and dropped: merging reports by their cluster estimates and keeping spots only R_d / 2
+    apart lost more clusters on Table 2 seeds (estimates off by up to ~150 m) than it saved.
+    """
+    return choose_deployment([*reports, *candidates], n, min_separation_m=radius_m)
+
+
 def _min_separation(tracks: FloatArray) -> float:
     """Smallest distance between any two drones, positions linear between samples."""
     m, n, _ = tracks.shape
@@ -318,7 +329,6 @@ def simulate(
     max_range = max(ranges)
     closing_per_sample_m = 2.0 * limits.speed_m_s * period
     sweep = algorithm == "sweep-search" or algorithm in SWEEP_VARIANTS
-    min_sep = radius
     tree = users.tree
 
     detected: tuple[Spot, ...] = ()
@@ -422,7 +432,7 @@ def simulate(
         ):
             sweep_done_s = t
             pos = [(xs[i][k], ys[i][k]) for i in range(n)]
-            chosen = choose_deployment([*detected, *candidates], n, min_separation_m=min_sep)
+            chosen = deployment_from(detected, candidates, n, radius)
             targets = [c.position_m for c in chosen]
             for i, target_index in enumerate(assign_drones(pos, targets)):
                 if target_index >= 0:
@@ -432,7 +442,7 @@ def simulate(
         # Timeline.
         if t >= next_timeline - 1e-9 or sweep_done_s == t:
             if deployment_version != spots_version:
-                chosen = choose_deployment([*detected, *candidates], n, min_separation_m=min_sep)
+                chosen = deployment_from(detected, candidates, n, radius)
                 new = tuple(c.position_m for c in chosen)
                 if new != deployment:
                     deployment = new

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from mission.config import AvoidanceConfig
 from mission.deployment import Spot
@@ -44,6 +45,58 @@ RETURN_ACCEPTANCE_M = 1.0
 RETURN_SPEED_M_S = 0.5
 """The sweep resumes only this close to the breakpoint and this slow (stopped on it), so the
 lane is flown where it was left: lanes 2 R_d apart leave no slack for an offset."""
+
+
+CENTRE_FACTOR = 1.3
+CLUSTER_TOLERANCE_M = 100.0
+"""Allowed error of a cluster-centre estimate (:class:`ClusterSpot`) in the skip test."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ClusterSpot(Spot):
+    """A searched spot with the estimated centre of its cluster.
+
+    At the encounter the cluster has just entered the front of the coverage circle, so its
+    centre lies about R_d + R_c from the encounter point E, a little less since eq. 11 fires
+    once more than eps_th users came in, in the direction where the arc found the most users.
+    With R_c <= R_d / 2 (eq. 7) the estimate is E + :data:`CENTRE_FACTOR` R_d u(best - E)
+    (Table 2 seeds: within ~100 m). The skip test then needs only R_d / 2 around it, instead of
+    R_d around the spot.
+    """
+
+    cluster_m: Vec
+
+
+def estimate_cluster_m(encounter_m: Vec, best_m: Vec, radius_m: float) -> Vec:
+    """The cluster centre estimate of :class:`ClusterSpot`."""
+    dx, dy = best_m[0] - encounter_m[0], best_m[1] - encounter_m[1]
+    d = math.hypot(dx, dy)
+    if d < 1e-9:
+        return best_m
+    k = CENTRE_FACTOR * radius_m / d
+    return (encounter_m[0] + k * dx, encounter_m[1] + k * dy)
+
+
+def _to_front_half_circle(point: Vec, encounter_m: Vec, heading_rad: float,
+                          radius_m: float) -> float:
+    """Distance from ``point`` to the front half of the coverage circle (Fig. 6)."""
+    vx = point[0] - encounter_m[0]
+    vy = point[1] - encounter_m[1]
+    hx, hy = math.cos(heading_rad), math.sin(heading_rad)
+    if vx * hx + vy * hy >= 0.0:
+        return abs(math.hypot(vx, vy) - radius_m)
+    rx, ry = hy * radius_m, -hx * radius_m
+    return min(math.hypot(vx - rx, vy - ry), math.hypot(vx + rx, vy + ry))
+
+
+def cluster_explains(cluster_m: Vec, encounter_m: Vec, heading_rad: float,
+                     radius_m: float) -> bool:
+    """Could a cluster centred near ``cluster_m`` be entering the coverage circle here?
+
+    Its users lie within R_d / 2 of its centre (eq. 7), known to :data:`CLUSTER_TOLERANCE_M`.
+    """
+    return _to_front_half_circle(cluster_m, encounter_m, heading_rad, radius_m) <= (
+        0.5 * radius_m + CLUSTER_TOLERANCE_M)
 
 
 def explained_by(spot: Vec, encounter_m: Vec, heading_rad: float, radius_m: float) -> bool:
@@ -92,7 +145,7 @@ class SweepSearch(StrategyBase):
         self._state = "sweep"
         self._prev_users: int | None = None
         self._prev_t_s = -math.inf
-        self._own: list[Spot] = []  # spots this drone found, known before the broadcast
+        self._own: list[ClusterSpot] = []  # spots this drone found, known before the broadcast
         self._breakpoint: tuple[Vec, int] | None = None
         self._arc: SearchArc | None = None
         self._arc_points: list[Vec] = []
@@ -100,6 +153,8 @@ class SweepSearch(StrategyBase):
         self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
         self._sweep_best: tuple[int, Vec, float] | None = None
         self._candidates: tuple[Spot, ...] = ()
+        self._skip_budget: float | None = None  # users the skipped clusters can explain
+        self._skip_peak = 0
         self.encounters = 0
         self.skipped = 0
 
@@ -122,32 +177,73 @@ class SweepSearch(StrategyBase):
 
     def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
-        """Sweep samples up to (not including) the next encounter that is not skipped."""
+        """Sweep samples up to (not including) the next encounter that is searched."""
         if self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m):
             return 0
-        prev, prev_t = self._prev_users, self._prev_t_s
-        best = self._sweep_best
-        fresh_s = 1.5 * self.sample_period_s
-        threshold = self.threshold_users
-        consumed = 0
         heading = math.atan2(velocity_m_s[1], velocity_m_s[0])
-        skipped = 0
+        consumed = 0
         for t, pos, n in zip(t_s, positions_m, users, strict=False):
-            if prev is not None and t - prev_t <= fresh_s and n - prev > threshold:
-                if not self._explained(pos, heading, detected):
-                    break
-                skipped += 1
-            if best is None or n > best[0]:
-                best = (n, pos, t)
-            prev, prev_t = n, t
+            kind, budget = self._classify(t, pos, n, heading, detected)
+            if kind == "encounter":
+                break
+            self._commit(t, pos, n, kind, budget)
             consumed += 1
-        self._prev_users, self._prev_t_s, self._sweep_best = prev, prev_t, best
-        self.skipped += skipped
         return consumed
 
-    def _explained(self, position_m: Vec, heading_rad: float, detected: tuple[Spot, ...]) -> bool:
-        return any(explained_by(s.position_m, position_m, heading_rad, self.radius_m)
-                   for s in (*detected, *self._own))
+    def _classify(self, t_s: float, position_m: Vec, users: int, heading_rad: float,
+                  detected: tuple[Spot, ...]) -> tuple[str, float]:
+        """``"encounter"``, ``"skip"`` or ``"sweep"`` for one sample (no state change).
+
+        Encounter: more than eps_th users more than T_s ago (eq. 11) and not explained by the
+        clusters already detected (:meth:`_budget`), or, after a skip, more users than those
+        clusters can hold (another cluster is coming in next to a detected one).
+        """
+        if self._skip_budget is not None and users > self._skip_budget:
+            return "encounter", 0.0
+        prev = self._prev_users
+        if (prev is None or t_s - self._prev_t_s > 1.5 * self.sample_period_s
+                or users - prev <= self.threshold_users):
+            return "sweep", 0.0
+        budget = self._budget(position_m, heading_rad, detected)
+        if budget is None or users > budget:
+            return "encounter", 0.0
+        return "skip", budget
+
+    def _commit(self, t_s: float, position_m: Vec, users: int, kind: str, budget: float) -> None:
+        if self._sweep_best is None or users > self._sweep_best[0]:
+            self._sweep_best = (users, position_m, t_s)
+        self._prev_users, self._prev_t_s = users, t_s
+        if kind == "skip":
+            self.skipped += 1
+            self._skip_budget = budget if self._skip_budget is None else max(
+                budget, self._skip_budget)
+            self._skip_peak = max(self._skip_peak, users)
+        elif self._skip_budget is not None:
+            self._skip_peak = max(self._skip_peak, users)
+            if users < self._skip_peak - self.threshold_users:  # left the detected cluster
+                self._skip_budget = None
+                self._skip_peak = 0
+
+    def _budget(self, position_m: Vec, heading_rad: float,
+                detected: tuple[Spot, ...]) -> float | None:
+        """Users the detected clusters entering here can hold, or None if none can be entering.
+
+        Geometry: a spot with a cluster estimate (:class:`ClusterSpot`, as this strategy
+        reports) can explain the rise if that cluster can be entering the front half circle; a
+        plain spot if its R_d disk can. Count: those clusters hold at most the users their
+        spots serve, plus 2 eps_th of background.
+        """
+        r = self.radius_m
+        can = 0
+        own = [o for o in self._own if o not in detected]  # not yet broadcast back
+        for spot in (*detected, *own):
+            if isinstance(spot, ClusterSpot):
+                hit = cluster_explains(spot.cluster_m, position_m, heading_rad, r)
+            else:
+                hit = explained_by(spot.position_m, position_m, heading_rad, r)
+            if hit:
+                can += spot.users
+        return can + 2.0 * self.threshold_users if can > 0 else None
 
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         if self._state == "sweep":
@@ -181,20 +277,16 @@ class SweepSearch(StrategyBase):
             return Hold(), ()
         users = obs.users
         if users is not None:
-            prev = self._prev_users
-            fresh = obs.t_s - self._prev_t_s <= 1.5 * self.sample_period_s
-            if self._sweep_best is None or users > self._sweep_best[0]:
-                self._sweep_best = (users, obs.position_m, obs.t_s)
-            self._prev_users, self._prev_t_s = users, obs.t_s
-            if prev is not None and fresh and users - prev > self.threshold_users:  # eq. 11
-                return self._encounter(obs)
+            heading = self._heading(obs)
+            kind, budget = self._classify(obs.t_s, obs.position_m, users, heading, obs.detected)
+            self._commit(obs.t_s, obs.position_m, users, kind, budget)
+            if kind == "encounter":
+                return self._encounter(obs, heading)
         return FollowMission(from_index=obs.path_index), ()
 
-    def _encounter(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        heading = self._heading(obs)
-        if self._explained(obs.position_m, heading, obs.detected):
-            self.skipped += 1
-            return FollowMission(from_index=obs.path_index), ()
+    def _encounter(self, obs: Observation, heading: float) -> tuple[Command, tuple[Spot, ...]]:
+        self._skip_budget = None
+        self._skip_peak = 0
         self.encounters += 1
         self._breakpoint = (obs.position_m, obs.path_index)
         self._arc = search_arc(obs.position_m, heading, self.radius_m, self.arc_step_m)
@@ -229,7 +321,8 @@ class SweepSearch(StrategyBase):
             return self._arc_target(), ()
         # The arc is flown: report the best spot, then go back to the breakpoint.
         n, pos, _ = self._best
-        spot = Spot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s)
+        spot = ClusterSpot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s,
+                           cluster_m=estimate_cluster_m(self._arc.encounter_m, pos, self.radius_m))
         self._own.append(spot)
         self._state = "return"
         cmd, _ = self._return(obs)
