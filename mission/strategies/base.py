@@ -35,6 +35,7 @@ class StrategyBase:
         self._deployed = False
         self._detour_v: Vec | None = None
         self._detour_until_s = -math.inf
+        self.detoured = False  # set by every detour; a strategy clears it once back on course
 
     # --- to be provided by a strategy -----------------------------------------------------------
 
@@ -64,7 +65,7 @@ class StrategyBase:
         return math.inf
 
     def _can_be_quiet(self) -> bool:
-        return self._deploy_to is None and self._detour_v is None
+        return self._deploy_to is None and self._detour_v is None and not self.detoured
 
     def take_candidates(self) -> tuple[Spot, ...]:
         """Deployment candidates gathered since the last step (none by default)."""
@@ -124,6 +125,7 @@ class StrategyBase:
             self._detour_v = None
         if self._detour_v is None:
             return command
+        self.detoured = True
         vx, vy = self._detour_v
         speed = math.hypot(vx, vy)
         if speed < 1e-6:

@@ -8,8 +8,9 @@ States:
 - ``arc``: remember the breakpoint (position and path index), then fly the search path of Fig. 7
   (:func:`mission.search_arc.search_arc`: out to the right side of the coverage disk, along its
   front half boundary, back from the left side to the breakpoint) as GUIDED targets a little
-  ahead along the path, keeping the sample with the most users. At the end the best spot is
-  reported (the control center labels the cluster detected and broadcasts it). A search is not
+  ahead along the path, recording n_d at every sample. At the end the best spot (the middle of
+  the samples within eps_th of the maximum, :func:`plateau_middle`) is reported (the control
+  center labels the cluster detected and broadcasts it). A search is not
   cut short when another drone reports a nearby spot meanwhile: that spot may be another
   cluster (tried: it lost clusters on Table 2 seeds); two reports of one cluster are merged by
   the deployment's minimum separation.
@@ -75,6 +76,26 @@ def estimate_cluster_m(encounter_m: Vec, best_m: Vec, radius_m: float) -> Vec:
         return best_m
     k = CENTRE_FACTOR * radius_m / d
     return (encounter_m[0] + k * dx, encounter_m[1] + k * dy)
+
+
+def plateau_middle(samples: Sequence[tuple[int, Vec]], tolerance_users: float) -> tuple[int, Vec]:
+    """The best spot of an arc: the middle of the run of samples around the maximum n_d.
+
+    Samples within ``tolerance_users`` (eps_th) of the most users, contiguous with the first
+    maximum, all cover the cluster; the middle one covers it with the most margin on both sides
+    (seed section 3.2 keeps "the best n_d"; on the flat top of a cluster the first maximum sits
+    on its edge, where DESIGN.md erratum 6 leaves no slack).
+    """
+    counts = [n for n, _ in samples]
+    top = max(counts)
+    i = counts.index(top)
+    lo = i
+    while lo > 0 and counts[lo - 1] >= top - tolerance_users:
+        lo -= 1
+    hi = i
+    while hi + 1 < len(counts) and counts[hi + 1] >= top - tolerance_users:
+        hi += 1
+    return samples[(lo + hi) // 2]
 
 
 def _to_front_half_circle(point: Vec, encounter_m: Vec, heading_rad: float,
@@ -152,9 +173,11 @@ class SweepSearch(StrategyBase):
         self._arc_progress_m = 0.0
         self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
         self._sweep_best: tuple[int, Vec, float] | None = None
+        self._arc_samples: list[tuple[int, Vec]] = []
         self._candidates: tuple[Spot, ...] = ()
         self._skip_budget: float | None = None  # users the skipped clusters can explain
         self._skip_peak = 0
+        self._rejoin: Vec | None = None  # where to rejoin the leg after a detour
         self.encounters = 0
         self.skipped = 0
 
@@ -275,14 +298,43 @@ class SweepSearch(StrategyBase):
                     self._candidates = (Spot(position_m=pos, users=n, drone=self.drone,
                                              t_s=obs.t_s),)
             return Hold(), ()
+        rejoin = self._rejoin_point(obs) if self.detoured and not self.avoiding else None
         users = obs.users
         if users is not None:
             heading = self._heading(obs)
             kind, budget = self._classify(obs.t_s, obs.position_m, users, heading, obs.detected)
             self._commit(obs.t_s, obs.position_m, users, kind, budget)
             if kind == "encounter":
+                self.detoured = False
                 return self._encounter(obs, heading)
+        if rejoin is not None:
+            return GoTo(position_m=rejoin, speed_m_s=self.speed_m_s), ()
         return FollowMission(from_index=obs.path_index), ()
+
+    def _rejoin_point(self, obs: Observation) -> Vec | None:
+        """After a PCA detour: the point of the current leg to fly back to, None once there.
+
+        An autopilot resumes AUTO by flying straight from where it is to the next waypoint;
+        with lanes 2 R_d apart that line would leave a sliver unswept, so the drone first
+        returns to the leg it left (and stops on it), then resumes.
+        """
+        i = obs.path_index
+        if i <= 0 or i >= len(self.path_m):
+            self.detoured = False
+            return None
+        (ax, ay), (bx, by) = self.path_m[i - 1], self.path_m[i]
+        lx, ly = bx - ax, by - ay
+        seg2 = lx * lx + ly * ly
+        px, py = obs.position_m
+        u = 0.0 if seg2 == 0.0 else min(1.0, max(0.0, ((px - ax) * lx + (py - ay) * ly) / seg2))
+        point = (ax + u * lx, ay + u * ly)
+        if (math.dist(point, obs.position_m) <= RETURN_ACCEPTANCE_M
+                and math.hypot(*obs.velocity_m_s) <= RETURN_SPEED_M_S):
+            self.detoured = False
+            return None
+        if self._rejoin is None or math.dist(self._rejoin, point) > 2.0 * RETURN_ACCEPTANCE_M:
+            self._rejoin = point  # keep one target while flying to it
+        return self._rejoin
 
     def _encounter(self, obs: Observation, heading: float) -> tuple[Command, tuple[Spot, ...]]:
         self._skip_budget = None
@@ -294,6 +346,7 @@ class SweepSearch(StrategyBase):
         self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
         self._arc_progress_m = 0.0
         self._best = (obs.users or 0, obs.position_m, obs.t_s)
+        self._arc_samples = []
         self._state = "arc"
         return self._arc_target(), ()
 
@@ -315,12 +368,15 @@ class SweepSearch(StrategyBase):
         px, py = obs.position_m
         best_i = min(range(i0, i1), key=lambda i: (pts[i][0] - px) ** 2 + (pts[i][1] - py) ** 2)
         self._arc_progress_m = max(self._arc_progress_m, best_i * step)
-        if obs.users is not None and obs.users > self._best[0]:
-            self._best = (obs.users, obs.position_m, obs.t_s)
+        if obs.users is not None:
+            self._arc_samples.append((obs.users, obs.position_m))
+            if obs.users > self._best[0]:
+                self._best = (obs.users, obs.position_m, obs.t_s)
         if self._arc_progress_m + LOOKAHEAD_M < self._arc.length_m:
             return self._arc_target(), ()
         # The arc is flown: report the best spot, then go back to the breakpoint.
-        n, pos, _ = self._best
+        n, pos = plateau_middle(self._arc_samples, self.threshold_users) if self._arc_samples \
+            else self._best[:2]
         spot = ClusterSpot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s,
                            cluster_m=estimate_cluster_m(self._arc.encounter_m, pos, self.radius_m))
         self._own.append(spot)

@@ -22,7 +22,7 @@ from mission.strategies import (
     RandomSearch,
     SweepSearch,
 )
-from mission.strategies.sweep_search import explained_by
+from mission.strategies.sweep_search import CLUSTER_TOLERANCE_M, ClusterSpot, explained_by
 
 R_D = 500.0
 EPS = 10.0
@@ -208,6 +208,34 @@ def test_cluster_seen_from_the_adjacent_strip_is_not_searched_twice():
     d = right.step(obs(10.5, (2500.0, y), 30, detected=(found_by_left,), index=0))
     assert d.command == FollowMission(from_index=0)
     assert right.phase == "sweep"
+
+
+def test_reported_spots_carry_a_cluster_estimate_near_the_true_centre():
+    """Encounter at first contact: the centre is ~R_d + R_c ahead, where the arc's best is."""
+    s = sweeper()
+    sweep_to_encounter(s)
+    centre = (0.0, 105.0 + 700.0)  # cluster of radius 250 just touching the disk's front
+
+    def counts(p):
+        return 4000 - int(max(0.0, math.dist(p, centre) - 250.0) * 8)
+
+    decisions, _, _ = fly_arc(s, counts)
+    (spot,) = decisions[-1].reports
+    assert isinstance(spot, ClusterSpot)
+    assert math.dist(spot.cluster_m, centre) <= CLUSTER_TOLERANCE_M
+
+
+def test_a_cluster_next_to_a_detected_one_is_searched_once_the_count_exceeds_it():
+    near = ClusterSpot(position_m=(300.0, 500.0), users=3900, drone=3, t_s=5.0,
+                       cluster_m=(400.0, 650.0))
+    s = sweeper()
+    s.step(obs(10.0, (0.0, 100.0), 300, detected=(near,)))
+    s.step(obs(10.5, (0.0, 105.0), 400, detected=(near,)))  # rise explained by the detected one
+    assert s.phase == "sweep" and s.skipped == 1
+    s.step(obs(11.0, (0.0, 110.0), 3915, detected=(near,)))  # within its 3900 + 2 eps_th
+    assert s.phase == "sweep"
+    s.step(obs(11.5, (0.0, 115.0), 3925, detected=(near,)))  # more than it can hold
+    assert s.phase == "arc"
 
 
 # --- end of sweep, deployment, avoidance -------------------------------------------------------
