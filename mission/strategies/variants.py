@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -51,8 +52,9 @@ class SweepSearchShortReturn(SweepSearch):
     arc flying and return then do the rest.
     """
 
-    def _encounter(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        command, reports = super()._encounter(obs)
+    def _encounter(self, obs: Observation, *args: Any, **kwargs: Any
+                   ) -> tuple[Command, tuple[Spot, ...]]:
+        command, reports = super()._encounter(obs, *args, **kwargs)
         if self._state == "arc" and self._arc is not None and self._breakpoint is not None:
             rejoin = self._rejoin_point()
             if rejoin is not None:
