@@ -209,7 +209,7 @@ async def _serve(configs: Any, ports: FleetPorts, faults: FleetFaults, speedup: 
     try:
         runs = [fleet.run()]
         if emulator is not None:
-            runs.append(emulator.run(fleet._stop))
+            runs.append(emulator.run(fleet.stop_event))
         await asyncio.gather(*runs)
     finally:
         if emulator is not None:

@@ -119,6 +119,11 @@ class MockFleet:
     def stop(self) -> None:
         self._stop.set()
 
+    @property
+    def stop_event(self) -> asyncio.Event:
+        """Set when the fleet is told to stop (other tasks on the loop may wait on it)."""
+        return self._stop
+
     def close(self) -> None:
         for t in self._transports:
             t.close()

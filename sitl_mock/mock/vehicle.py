@@ -356,6 +356,7 @@ class MockVehicle:
 
     def statustext(self, text: str, severity: int = mav.MAV_SEVERITY_INFO) -> None:
         self.statustexts.append(text)
+        del self.statustexts[:-50]
         self.send(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
 
     # ------------------------------------------------------------------ the loop
