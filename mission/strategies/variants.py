@@ -56,14 +56,14 @@ class SweepSearchShortReturn(SweepSearch):
                    ) -> tuple[Command, tuple[Spot, ...]]:
         command, reports = super()._encounter(obs, *args, **kwargs)
         if self._state == "arc" and self._arc is not None and self._breakpoint is not None:
-            rejoin = self._rejoin_point()
+            rejoin = self._short_return_point()
             if rejoin is not None:
                 self._arc = front_half(self._arc)
                 self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
                 self._breakpoint = (rejoin, self._breakpoint[1])
         return command, reports
 
-    def _rejoin_point(self) -> Vec | None:
+    def _short_return_point(self) -> Vec | None:
         """Where to rejoin the lane after the front half circle, or None to fly back to E."""
         assert self._arc is not None and self._breakpoint is not None
         (bx, by), index = self._breakpoint
