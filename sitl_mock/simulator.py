@@ -350,6 +350,7 @@ def simulate(
     resume = [0] * n  # drone i is in a quiet stretch while k < resume[i]
     stretch_v: list[Vec] = [(0.0, 0.0)] * n
     look = [QUIET_MIN] * n
+    retry_at = [0] * n
     vel: list[Vec] = [(0.0, 0.0)] * n
     others = [[j for j in range(n) if j != i] for i in range(n)]
     cruise = f.speed_m_s
@@ -393,7 +394,7 @@ def simulate(
                 candidates.extend(decision.candidates)
                 spots_version += 1
             veh.apply(decision.command, cruise)
-            if not quiet_stretches or near or k >= steps:
+            if not quiet_stretches or near or k >= steps or k < retry_at[i]:
                 continue
             # Look ahead: samples k+1..k+m flown uniformly, nobody able to come near.
             far = math.sqrt(min(d2)) if d2 else math.inf
@@ -415,6 +416,7 @@ def simulate(
             # Look further next time after a fully quiet stretch, less far after a short one.
             look[i] = min(QUIET_CAP, 2 * look[i]) if used == m else max(QUIET_MIN, used)
             if used <= 0:
+                retry_at[i] = k + QUIET_MIN  # nothing quiet here: do not look again at once
                 continue
             # Samples k+1..k+used are consumed; the vehicle is at sample k+used+1 next.
             stretch_v[i] = (st.vx_m_s, st.vy_m_s)

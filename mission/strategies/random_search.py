@@ -179,6 +179,8 @@ class HeadingWalker(StrategyBase):
         return self.heading
 
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        if not self.avoiding:
+            self.detoured = False  # a heading walker has no track to rejoin
         reports = self.reporter.sample(obs.users, obs.position_m, obs.t_s)
         if obs.users is not None:
             self.last_users = obs.users
