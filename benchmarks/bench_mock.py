@@ -148,7 +148,8 @@ def main() -> None:
         serve(float(a.serve[0]), int(a.serve[1]))
         return
     print(f"{DRONES} vehicles (PX4 flavour, flying), window {a.window:g} s wall; honest = clock "
-          "within 5 %, GLOBAL_POSITION_INT 5 Hz and HEARTBEAT 1 Hz of vehicle time within 10 %")
+          "within 5 %, GLOBAL_POSITION_INT 5 Hz and HEARTBEAT 1 Hz of vehicle time within 10 %, "
+          "p95 position lag <= 0.5 s of vehicle time")
     print(f"{'speedup':>8} {'clock err':>10} {'GPI err':>8} {'HB err':>8} {'p95 lag':>8} "
           f"{'CPU':>6} {'GPI/s wall':>10}  verdict")
     best = None
