@@ -354,9 +354,9 @@ def simulate(
     vel: list[Vec] = [(0.0, 0.0)] * n
     others = [[j for j in range(n) if j != i] for i in range(n)]
     cruise = f.speed_m_s
-    k = 0
     t = 0.0
-    for k in range(steps + 1):
+    k = 0
+    while True:
         t = k * period
         active = [i for i in range(n) if k >= resume[i]]
         for i in active:
@@ -383,7 +383,7 @@ def simulate(
             d2 = [(px_all[j] - px) ** 2 + (py_all[j] - py) ** 2 for j in others[i]]
             near = [j for j, dd in zip(others[i], d2, strict=True) if dd < r2]
             neighbours = tuple(Track(position_m=(px_all[j], py_all[j]), velocity_m_s=vel[j])
-                               for j in near)
+                               for j in near) if near else ()
             obs = Observation(t_s=t, position_m=(px, py), velocity_m_s=vel[i], users=users_now,
                               path_index=veh.index, detected=detected, neighbours=neighbours)
             decision = strategy.step(obs)
@@ -465,6 +465,9 @@ def simulate(
         for i in active:
             if resume[i] <= k:
                 vehicles[i].advance(period, dt_s, limits, alt, acceptance)
+        # Every drone in a quiet stretch: nothing happens until one ends or a timeline point.
+        k_next = min(min(resume), steps, math.ceil(next_timeline / period - 1e-9))
+        k = max(k + 1, k_next)
 
     ended = t
     if deployed_all:  # nothing changes any more: carry the timeline to the limit
