@@ -244,3 +244,41 @@ def test_gps_noise_scatters_reported_positions_not_the_vehicle():
           for m in c.of("GLOBAL_POSITION_INT")]
     sd = float(np.std(xs))
     assert 2.4 < sd < 3.6 and c.v.state.x_m == 0.0
+
+
+@pytest.mark.parametrize("flavour,name", [(PX4, "MPC_XY_CRUISE"), (ARDUPILOT, "WPNAV_SPEED")])
+def test_parameters_list_read_and_set(flavour, name):
+    c = Client(flavour)
+    c.run(0.2)
+    c.got.clear()
+    c.send(mav.MAVLink_param_request_list_message(1, 1))
+    c.run(0.1)
+    values = c.of("PARAM_VALUE")
+    assert len(values) == len(flavour.params) == values[0].param_count
+    assert {v.param_id for v in values} == set(flavour.params)
+    c.got.clear()
+    c.send(mav.MAVLink_param_set_message(1, 1, name.encode(), 7.0 if flavour is PX4 else 700.0,
+                                         mav.MAV_PARAM_TYPE_REAL32))
+    c.send(mav.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
+    c.run(0.1)
+    echo = c.of("PARAM_VALUE")
+    assert [v.param_id for v in echo] == [name]  # the unknown one is ignored, as autopilots do
+    assert c.v.cruise_m_s == pytest.approx(7.0)
+    c.got.clear()
+    c.send(mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+    c.run(0.1)
+    assert c.of("PARAM_VALUE")[0].param_value == pytest.approx(echo[0].param_value)
+
+
+def test_set_current_by_command_and_message_only_to_existing_items():
+    c = Client(PX4)
+    c.run(0.2)
+    pts = [c.v.frame.point_to_geodetic(0.0, 20.0 * k) for k in range(1, 4)]
+    assert upload(c, [(6, 16, 0, 0, *p, 10.0) for p in pts]) == mav.MAV_MISSION_ACCEPTED
+    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 2) == mav.MAV_RESULT_ACCEPTED
+    assert c.of("MISSION_CURRENT")[-1].seq == 2
+    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 3) == mav.MAV_RESULT_DENIED
+    c.got.clear()
+    c.send(mav.MAVLink_mission_set_current_message(1, 1, 1))
+    c.run(0.1)
+    assert c.of("MISSION_CURRENT")[-1].seq == 1 and c.v.mission.current_seq == 1
