@@ -35,19 +35,9 @@ REQUEST_RETRY_S = 2.0
 
 def radius_of(config: Any) -> float:
     """R_d from the scenario: given directly, or from the A2G channel model (seed eq. 1-4)."""
-    r = config.radio.coverage_radius_m
-    if r is not None:
-        return float(r)
-    from mission import channel
+    from mission.channel import radius_and_altitude
 
-    for name in ("coverage_radius_from_config", "coverage_radius_m"):
-        fn = getattr(channel, name, None)
-        if fn is not None:
-            try:
-                return float(fn(config.radio))
-            except TypeError:
-                continue
-    raise ValueError("cannot derive R_d from the radio config")
+    return float(radius_and_altitude(config.radio, config.fleet.altitude_m)[0])
 
 
 class DroneCounter:
