@@ -5,9 +5,11 @@ of change (``accel_m_s2``), and a vertical velocity limited by ``climb_m_s`` / `
 Position targets are approached on a braking curve, so the vehicle stops at the target without
 overshoot (what a GUIDED position target or an AUTO waypoint does on a real autopilot).
 
-Pure Python floats (``math``), no numpy: one step costs a few microseconds, and the simulator's
-cruise fast path (:func:`advance_to_position`) takes whole sample periods at once when the motion
-is exactly uniform.
+In AUTO (:func:`fly` with an origin) the vehicle follows the line from one waypoint to the
+next, as ArduPilot's and PX4's mission navigation do, so a lane is flown where it was planned.
+
+Pure Python floats (``math``), no numpy: one step costs a few microseconds, and the cruise fast
+path (:func:`cruise_step`) takes whole sample periods at once when the motion is exactly uniform.
 """
 
 from __future__ import annotations

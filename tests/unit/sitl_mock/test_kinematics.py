@@ -105,3 +105,24 @@ def test_arrived_inside_and_outside_acceptance():
     assert not arrived(s, (5.1, 0.0), 5.0)
     assert not arrived(s, (4.0, 0.0, 14.0), 5.0)
     assert arrived(s, (3.0, 0.0, 13.0), 5.0)
+
+
+def test_auto_follows_the_leg_not_the_straight_line_from_where_it_is():
+    """5 m off the lane at its start: back on it within ~100 m, then on it to the end."""
+    from sitl_mock.kinematics import fly
+
+    s = KinematicState(x_m=5.0, y_m=0.0, alt_m=50.0, vx_m_s=0.0, vy_m_s=10.0)
+    lane = [(0.0, 1000.0), (1000.0, 1000.0)]
+    worst_after_100 = 0.0
+    index = 0
+    for _ in range(500):
+        s, index = fly(s, lane, index, 50.0, 0.5, 0.1, LIMITS, None, 5.0, origin_m=(0.0, 0.0))
+        if index == 0 and 100.0 < s.y_m < 990.0:
+            worst_after_100 = max(worst_after_100, abs(s.x_m))
+        assert s.ground_speed_m_s <= LIMITS.speed_m_s + 1e-9
+    assert worst_after_100 < 0.01
+    assert index == 2  # both waypoints accepted within 5 m
+    # Without an origin (GUIDED) it flies straight at the target instead.
+    g = KinematicState(x_m=5.0, y_m=0.0, alt_m=50.0, vx_m_s=0.0, vy_m_s=10.0)
+    g, _ = fly(g, [(0.0, 1000.0)], 0, 50.0, 50.0, 0.1, LIMITS)
+    assert 2.0 < g.x_m < 3.0  # halfway along the slanted line
