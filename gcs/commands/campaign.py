@@ -21,6 +21,8 @@ import io
 import logging
 import re
 import resource
+import shlex
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -253,38 +255,46 @@ def table_markdown(result: CampaignResult, *, command: str = "") -> str:
 
 
 def figure_png(result: CampaignResult, path: Path) -> None:
-    """Served users vs time per scenario: mean and 10-90 % band per algorithm, the bound."""
+    """Per scenario (columns): on top, users served by the deployment found vs time, mean and
+    10-90 % band per algorithm, with the full-knowledge bound (the seed's Fig. 10/11); below,
+    the mean users served by the drones where they are."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     k = len(result.scenarios)
-    fig, axes = plt.subplots(1, k, figsize=(6.5 * k, 4.6), squeeze=False)
+    fig, axes = plt.subplots(2, k, figsize=(6.5 * k, 8.0), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 2]}, sharex="col")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, sc in zip(axes[0], result.scenarios, strict=True):
+    for col, sc in enumerate(result.scenarios):
+        ax, ax2 = axes[0][col], axes[1][col]
         s = result.summary(sc.name)
         for i, a in enumerate(result.algorithms):
             c = colours[i % len(colours)]
             lo, hi = s.band[a]
             ax.fill_between(s.times_s, lo, hi, color=c, alpha=0.18, linewidth=0)
             ax.plot(s.times_s, s.mean[a], color=c, label=a)
-        ax.axhline(s.oracle_mean, color="k", linestyle="--", linewidth=1,
-                   label="full-knowledge bound")
-        for m in LOWER_BOUND_MULTIPLES:
-            ax.axvline(m * s.lower_bound_s, color="grey", linestyle=":", linewidth=0.8)
+            ax2.plot(s.times_s, s.in_place_mean[a], color=c, label=a)
+        for a_ in (ax, ax2):
+            a_.axhline(s.oracle_mean, color="k", linestyle="--", linewidth=1,
+                       label="full-knowledge bound")
+            for m in LOWER_BOUND_MULTIPLES:
+                a_.axvline(m * s.lower_bound_s, color="grey", linestyle=":", linewidth=0.8)
+            a_.set_ylim(0, s.oracle_mean * 1.08)
+            a_.grid(alpha=0.3)
         paper = s.algorithms.get("sweep-search")
         if paper is not None and paper.crossover_s and None not in paper.crossover_s.values():
             t = max(v for v in paper.crossover_s.values() if v is not None)
             ax.axvline(t, color="tab:red", linestyle="-.", linewidth=0.8,
                        label=f"crossover {t:.0f} s")
-        ax.set_title(f"{sc.name}: {s.seeds} seeds, band {BAND[0]:g}-{BAND[1]:g} %")
-        ax.set_xlabel("search time (s); dotted: 1, 1.25, 1.5 x sweep lower bound")
-        ax.set_ylabel("users served by the deployment found")
-        ax.set_xlim(0, s.times_s[-1])
-        ax.set_ylim(0, s.oracle_mean * 1.08)
-        ax.grid(alpha=0.3)
+        ax.set_title(f"{sc.name}: {s.seeds} seeds, start {sc.start}, band "
+                     f"{BAND[0]:g}-{BAND[1]:g} %")
+        ax.set_ylabel("served by the deployment found")
         ax.legend(loc="lower right", fontsize=8)
+        ax2.set_ylabel("served by the drones in place")
+        ax2.set_xlabel("search time (s); dotted: 1, 1.25, 1.5 x sweep lower bound")
+        ax2.set_xlim(0, s.times_s[-1])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -303,6 +313,10 @@ def _console_table(result: CampaignResult) -> Table:
                           _fmt(x.time_to_reach_s), _fmt(x.sweep_end_ratio, 4),
                           "-" if not cross or None in cross else f"{max(cross):.0f}")
     return table
+
+
+def _command_line() -> str:
+    return "sweepsearch " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
 def peak_memory_mb() -> tuple[float, float]:
@@ -338,7 +352,7 @@ def run(args: argparse.Namespace) -> int:
     with staged_output(out) as staging:
         (staging / "campaign.csv").write_text(table_csv(result), encoding="utf-8")
         (staging / "campaign.md").write_text(
-            table_markdown(result, command=getattr(args, "command_line", "")), encoding="utf-8")
+            table_markdown(result, command=_command_line()), encoding="utf-8")
         (staging / "curves.csv").write_text(curves_csv(result), encoding="utf-8")
         (staging / "runs.csv").write_text(runs_csv(result), encoding="utf-8")
         figure_png(result, staging / "served-vs-time.png")
