@@ -27,9 +27,10 @@ import asyncio
 import contextlib
 import logging
 import math
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from gcs.autopilot import Flavour
 from gcs.commands_client import command
@@ -53,8 +54,13 @@ strategy still flies its arc when the payload is silent. The samples arrive a li
 position of the same instant (they travel through the payload), so this is not 1.5 T_s."""
 POSITION_HISTORY = 64
 SPEED_TOLERANCE_M_S = 0.3
+TRACK_STALE_S = 2.0
+"""A neighbour's track not updated for this many wall seconds is ignored (drones' clocks are
+their own, so the age is taken on the bus's monotonic clock)."""
 MODE_CONFIRM_S = 3.0
 """Vehicle seconds a commanded AUTO may take to show in the heartbeat before it is re-sent."""
+GOTO_REPEAT_S = 2.0
+"""An unchanged PX4 reposition target is sent again after this many vehicle seconds."""
 GOTO_MOVE_M = 1.0
 """A GoTo target moved less than this is not sent again (PX4: one acknowledged command)."""
 
@@ -85,6 +91,7 @@ class DroneTrack:
     velocity_m_s: Vec
     t_s: float
     launching: bool = False
+    received_s: float = field(default_factory=time.monotonic)
 
 
 class FleetBus:
@@ -149,7 +156,10 @@ class FleetBus:
     def neighbours(self, drone: int, position_m: Vec, range_m: float) -> tuple[Track, ...]:
         """Tracks of the other drones within ``range_m``, except drones still launching."""
         out = []
+        now_s = time.monotonic()
         for other, tr in self.tracks.items():
+            if now_s - tr.received_s > TRACK_STALE_S:
+                continue  # not heard from for a while (e.g. a drone being declared lost)
             if other != drone and not tr.launching and math.dist(
                     tr.position_m, position_m) < range_m:
                 out.append(Track(position_m=tr.position_m, velocity_m_s=tr.velocity_m_s))
@@ -176,8 +186,11 @@ class CommandExecutor:
         self.speed_m_s: float | None = cruise_speed_m_s
         self.goto_target: Vec | None = None
         self._auto_since_s = -math.inf
+        self._goto_sent_s = -math.inf
+        self.current_index: Callable[[], int] | None = None  # the vehicle's path index now
         self._want: Command | None = None
         self._event = asyncio.Event()
+        self.lock = asyncio.Lock()  # held while a command runs (and while a mission is replaced)
         self.failures = 0
         self.last_error: str | None = None
 
@@ -191,15 +204,20 @@ class CommandExecutor:
         self._want = cmd
         self._event.set()
 
+    def forget(self) -> None:
+        """Drop a command not yet sent (it was decided for a mission being replaced)."""
+        self._want = None
+
     async def run(self) -> None:
         while True:
             await self._event.wait()
             self._event.clear()
-            cmd = self._want
-            if cmd is None:
-                continue
             try:
-                await self.apply(cmd)
+                async with self.lock:
+                    cmd = self._want
+                    if cmd is None:
+                        continue
+                    await self.apply(cmd)
             except SweepSearchError as exc:
                 self.failures += 1
                 self.last_error = str(exc)
@@ -210,9 +228,14 @@ class CommandExecutor:
         """AUTO was commanded and the heartbeat agrees (or has not had time to)."""
         if self.mode != "AUTO":
             return False
-        if self.vehicle.telemetry.mode == "AUTO":
-            return True
-        return self.vehicle.now_s() - self._auto_since_s < MODE_CONFIRM_S
+        if self.vehicle.now_s() - self._auto_since_s < MODE_CONFIRM_S:
+            return True  # the heartbeat and MISSION_CURRENT have not had time to show it
+        if self.vehicle.telemetry.mode != "AUTO":
+            return False
+        # The vehicle only moves forward along the mission: behind the item we set, the
+        # MISSION_SET_CURRENT was lost (or an old acknowledgement taken for its own).
+        return not (self.current_index is not None and self.auto_index is not None
+                    and self.current_index() < self.auto_index)
 
     async def apply(self, cmd: Command) -> None:
         v = self.vehicle
@@ -221,6 +244,8 @@ class CommandExecutor:
                 return  # in AUTO the vehicle continues by itself (as in the simulator)
             seq = nav_index_of_waypoint(self.items, cmd.from_index) if cmd.from_index < sum(
                 1 for it in self.items if it.command == NAV_WAYPOINT) else len(self.items) - 1
+            log.debug("%s: AUTO from path waypoint %d (mission item %d)", v.name,
+                      cmd.from_index, seq)
             await self._speed(self.cruise_speed_m_s)
             await v.set_current(seq)
             await v.set_mode("AUTO")
@@ -253,10 +278,14 @@ class CommandExecutor:
         assert ap is not None
         moved = self.goto_target is None or math.dist(target_m, self.goto_target) > GOTO_MOVE_M
         if v.flavour is Flavour.PX4:
-            if not moved and self.mode == "GUIDED" and self.speed_m_s is not None and abs(
-                    self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
+            # Acknowledged, but an ACK names only the command, so a late ACK of an earlier
+            # reposition can pass for this one: the same target is sent again now and then.
+            fresh = v.now_s() - self._goto_sent_s < GOTO_REPEAT_S
+            if not moved and fresh and self.mode == "GUIDED" and self.speed_m_s is not None \
+                    and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
                 return
             await v.command(ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s))
+            self._goto_sent_s = v.now_s()
             self.speed_m_s = speed_m_s
         else:
             if self.mode != "GUIDED":
@@ -300,6 +329,7 @@ class Agent:
         self.executor = CommandExecutor(vehicle, frame, alt_m=alt_m,
                                         cruise_speed_m_s=cruise_speed_m_s)
         self.executor.items = self.items
+        self.executor.current_index = self.current_path_index
         self._positions: deque[tuple[int, Vec, Vec]] = deque(maxlen=POSITION_HISTORY)
         self._last_users_ms: int | None = None
         self._last_step_ms: int | None = None
@@ -380,11 +410,10 @@ class Agent:
                 self._wake.clear()
                 if self._stop.is_set():
                     break
-                obs = self._observation()
-                if obs is None:
-                    continue
-                async with self._lock:
-                    self._step(obs)
+                async with self._lock:  # a mission being replaced: observe it afterwards
+                    obs = self._observation()
+                    if obs is not None:
+                        self._step(obs)
         finally:
             link.remove_listener(self._on_message, sysid=self.vehicle.sysid)
             exec_task.cancel()
@@ -435,6 +464,10 @@ class Agent:
 
     def _step(self, obs: Observation) -> None:
         decision = self.strategy.step(obs)
+        if isinstance(decision.command, FollowMission) and not self.executor._in_auto():
+            log.debug("drone %d: step t=%.1f path_index=%d raw_current=%s phase=%s -> %s",
+                      self.drone + 1, obs.t_s, obs.path_index, self._raw_current,
+                      self.strategy.phase, decision.command)
         self.steps += 1
         if decision.reports or decision.candidates:
             self.bus.report(self.drone, decision.reports, decision.candidates,
@@ -468,7 +501,8 @@ class Agent:
         failed neighbour's unswept remainder. Spots this drone found stay known to the new
         strategy through the bus's registry.
         """
-        async with self._lock:
+        async with self._lock, self.executor.lock:
+            self.executor.forget()
             await self.vehicle.upload_mission(list(items))
             self.items = list(items)
             self.path_m = tuple(path_m)

@@ -61,7 +61,7 @@ Vec = tuple[float, float]
 TIMELINE_PERIOD_S = 10.0
 SUPERVISE_PERIOD_S = 0.05  # wall seconds between supervisor passes
 LOW_BATTERY_PCT = 15.0
-LOST_WALL_GRACE_S = 2.0
+LOST_WALL_GRACE_S = 1.0
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
 TAKEOFF_CHECK_S = 60.0
@@ -335,6 +335,7 @@ class ControlCenter:
 
     def _lose(self, k: int, why: str) -> None:
         agent = self.agents.pop(k, None)
+        self.bus.tracks.pop(k, None)  # no avoiding a drone that is gone
         if agent is not None:
             agent.stop()
             self._drone(k, path_index=agent.path_index,

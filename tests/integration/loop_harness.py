@@ -111,17 +111,24 @@ def local_tracks(run: LoopRun, *, min_alt_m: float) -> dict[int, np.ndarray]:
     return out
 
 
-COVERAGE_TOLERANCE_M = 0.5
-"""Lanes are exactly 2 R_d apart (zero slack): a point on a strip border is R_d from both
-lanes, and MAVLink's 1e-7 degree integers alone move a track by about a centimetre."""
+def coverage_tolerance_m(config: ScenarioConfig) -> float:
+    """How far beyond R_d a grid point may be from every track and still count as swept.
+
+    Lanes are exactly 2 R_d apart (zero slack): a point on a strip border is R_d from both
+    lanes. An autopilot accepts a waypoint within its acceptance radius and then aims at the
+    next one, so after a corner it flies the lane up to about that far off the line (measured:
+    3.1 m beyond R_d on a strip border after a takeover). :mod:`mission.takeover` states the
+    same bound: with a reached-tolerance t the sweep covers within R_d + t.
+    """
+    return config.fleet.acceptance_radius_m
 
 
 def coverage_fraction(run: LoopRun, *, grid_m: float = 25.0) -> tuple[float, np.ndarray]:
-    """Share of a grid over the area within R_d (+ tolerance) of an airborne track (the tlog's
-    GLOBAL_POSITION_INT joined as polylines); the grid points missed."""
+    """Share of a grid over the area within R_d (+ :func:`coverage_tolerance_m`) of an
+    airborne track (the tlog's GLOBAL_POSITION_INT joined as polylines); the points missed."""
     import shapely
 
-    radius = run.result["coverage_radius_m"] + COVERAGE_TOLERANCE_M
+    radius = run.result["coverage_radius_m"] + coverage_tolerance_m(run.config)
     alt = run.config.fleet.altitude_m or 100.0
     tracks = local_tracks(run, min_alt_m=0.8 * alt)
     lines = shapely.MultiLineString([t[:, 1:3] for t in tracks.values() if len(t) > 1])

@@ -5,8 +5,9 @@ onboard agents (in this process), the whole mission at a high speedup. The user 
 cluster on each of the two strip borders and one 30 m from the area's east edge. Checked from
 the run's own outputs: every cluster is detected exactly once, the final deployment serves at
 least 99 % of the full-knowledge best placement, the tlog shows 100 % sweep coverage (every
-point of a 25 m grid over the area within R_d of an airborne GLOBAL_POSITION_INT) and no two
-drones closer than d_safe once they left the shared launch point.
+point of a 25 m grid over the area within R_d, plus the 5 m waypoint acceptance radius, of an
+airborne GLOBAL_POSITION_INT track) and no two drones closer than d_safe once they left the
+shared launch point.
 """
 
 from __future__ import annotations
