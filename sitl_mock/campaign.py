@@ -249,7 +249,8 @@ def campaign_tasks(scenarios: Sequence[CampaignScenario], seeds: Iterable[int],
 
 
 def _run_tasks(tasks: Sequence[FieldTask], *, workers: int, dask_address: str | None,
-               executor: Any, on_field: Callable[[FieldRecord], None] | None) -> list[FieldRecord]:
+               executor: Any, on_field: Callable[[FieldRecord], None] | None,
+               dask_timeout_s: float = 10.0) -> list[FieldRecord]:
     done: list[FieldRecord] = []
 
     def finished(rec: FieldRecord) -> None:
@@ -268,7 +269,7 @@ def _run_tasks(tasks: Sequence[FieldTask], *, workers: int, dask_address: str | 
             raise InvalidConfig("--dask", "dask.distributed is not installed",
                                 "pip install 'dask[distributed]'") from exc
         try:
-            client = Client(dask_address, timeout=10)
+            client = Client(dask_address, timeout=dask_timeout_s)
         except (OSError, TimeoutError) as exc:
             raise InvalidConfig("--dask", f"cannot reach the scheduler at {dask_address} ({exc})",
                                 "start one with `dask scheduler` and give its tcp:// address"
@@ -316,17 +317,19 @@ def run_campaign(
     dask_address: str | None = None,
     executor: Any = None,
     on_field: Callable[[FieldRecord], None] | None = None,
+    dask_timeout_s: float = 10.0,
 ) -> CampaignResult:
     """Run every (scenario, seed) field with every algorithm and aggregate.
 
     ``workers`` local processes (1: in this process), or the Dask scheduler at ``dask_address``
     (``tcp://host:8786``), or an ``executor`` given directly (a concurrent.futures executor or a
-    ``distributed.Client``). ``on_field`` is called as each field finishes (progress).
+    ``distributed.Client``). ``on_field`` is called as each field finishes (progress);
+    ``dask_timeout_s`` bounds the wait for the scheduler.
     """
     tasks = campaign_tasks(scenarios, seeds, algorithms, time_limit_s, timeline_period_s)
     start = time.perf_counter()
     fields = _run_tasks(tasks, workers=workers, dask_address=dask_address, executor=executor,
-                        on_field=on_field)
+                        on_field=on_field, dask_timeout_s=dask_timeout_s)
     fields.sort(key=lambda f: ([s.name for s in scenarios].index(f.scenario), f.seed))
     return CampaignResult(scenarios=tuple(scenarios), algorithms=tasks[0].algorithms,
                           fields=tuple(fields), wall_s=time.perf_counter() - start,

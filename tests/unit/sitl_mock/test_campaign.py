@@ -94,7 +94,7 @@ def test_local_dask_cluster_gives_the_same_numbers(in_process: CampaignResult) -
 def test_unreachable_dask_scheduler_is_a_clear_error() -> None:
     with pytest.raises(InvalidConfig) as err:
         run_campaign([small_scenario()], seeds=[1], algorithms=("random",),
-                     dask_address="tcp://127.0.0.1:9")
+                     dask_address="tcp://127.0.0.1:9", dask_timeout_s=1.0)
     assert err.value.field == "--dask"
 
 
