@@ -263,9 +263,17 @@ class ControlCenter:
         strategy = self._strategy(k, path_m)
         rec = self.state.drone(k)
         strategy._own = [s for s in self.bus.detected if s.drone == k]  # noqa: SLF001
-        if rec.breakpoint_deg is not None and rec.breakpoint_index is not None and self.resumed:
-            bx, by = self.frame.point_to_local(*rec.breakpoint_deg)
-            resume_return(strategy, (float(bx), float(by)), rec.breakpoint_index)
+        if self.resumed and rec.launched and rec.deploy_deg is None:
+            # The agent's state died with the control center. A search in flight is flown
+            # again from its breakpoint; a sweep goes on from the last saved position, so
+            # what the drone flew unattended since then is swept (and searched) again.
+            if rec.breakpoint_deg is not None and rec.breakpoint_index is not None:
+                bx, by = self.frame.point_to_local(*rec.breakpoint_deg)
+                resume_return(strategy, (float(bx), float(by)), rec.breakpoint_index)
+            elif rec.phase == "sweep" and rec.position_deg is not None and (
+                    rec.path_index < len(path_m)):
+                px, py = self.frame.point_to_local(*rec.position_deg)
+                resume_return(strategy, (float(px), float(py)), rec.path_index)
         if rec.deploy_deg is not None:
             dx, dy = self.frame.point_to_local(*rec.deploy_deg)
             strategy.deploy((float(dx), float(dy)))
@@ -486,7 +494,13 @@ class ControlCenter:
                    (self.frame.point_to_geodetic(x, y) for x, y in self._deployment)]
         self._timeline.append({"t": round(t_s, 3), "deployment": lat_lon,
                                "served": int(self._served)})
-        self._save(timeline=tuple(self._timeline))
+        state = replace(self.state, timeline=tuple(self._timeline))
+        for k, agent in self.agents.items():  # where each sweep is, for a resume
+            if agent.phase == "sweep" and agent.position_m is not None:
+                lat, lon = self.frame.point_to_geodetic(*agent.position_m)
+                state = state.with_drone(replace(state.drone(k), path_index=agent.path_index,
+                                                 position_deg=(float(lat), float(lon))))
+        self.store.update(state)
         self.write_result()
 
     def result_dict(self) -> dict[str, Any]:

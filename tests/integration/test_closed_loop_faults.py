@@ -12,13 +12,29 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pytest
 
+from gcs.commands.demo import start_mock_fleet
 from tests.integration.loop_harness import (
+    SPEEDUP,
+    LoopRun,
     best_served,
     clusters_found_once,
     coverage_fraction,
+    detected_local,
+    loop_config,
     run_loop,
+    write_inputs,
 )
 
 pytestmark = pytest.mark.integration
@@ -50,3 +66,66 @@ async def test_killed_drone_is_taken_over_and_coverage_stays_complete(tmp_path):
     covered, miss = coverage_fraction(run)
     assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
     assert clusters_found_once(run) == [1, 1, 1]
+
+
+def _run_cli(args: list[str], log) -> subprocess.Popen:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2]) + os.pathsep + env.get(
+        "PYTHONPATH", "")
+    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=log,
+                            stderr=subprocess.STDOUT, env=env)
+
+
+def _wait_for(predicate, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} not seen within {timeout_s:g} s")
+        time.sleep(0.05)
+
+
+def _detected(out: Path) -> int:
+    try:
+        return len(json.loads((out / "run_state.json").read_text())["detected"])
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        return 0
+
+
+async def test_control_center_killed_and_restarted_resumes_with_the_same_clusters(tmp_path):
+    config = loop_config()
+    area, users, clusters, users_csv, config_path = write_inputs(tmp_path, config)
+    # the same scenario, with the test's link supervision, for both processes
+    config_path.write_text(config_path.read_text() + "\n[mavlink]\nlink_lost_after_s = 10.0\n"
+                           "command_timeout_s = 3.0\n", encoding="utf-8")
+    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv, drones=3,
+                             autopilot="px4", speedup=SPEEDUP, log_path=tmp_path / "sitl.log")
+    out = tmp_path / "out"
+    args = ["run", *(a for c in fleet.connections for a in ("--connect", c)),
+            "--config", str(config_path), "--users", str(users_csv), "--out", str(out),
+            "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "30", "--time-limit", "1500"]
+    log = open(tmp_path / "run.log", "ab")  # noqa: SIM115
+    try:
+        first = _run_cli(args, log)
+        _wait_for(lambda: _detected(out) >= 1, 120.0, "a detected cluster")
+        first.send_signal(signal.SIGKILL)  # a crash: nothing gets to clean up
+        first.wait()
+        saved = json.loads((out / "run_state.json").read_text())
+        assert len(saved["detected"]) >= 1 and not saved["finished"]
+        second = _run_cli(args, log)
+        rc = await asyncio.to_thread(second.wait, 180)
+    finally:
+        fleet.stop()
+        log.close()
+    assert rc == 0, (tmp_path / "run.log").read_text()[-2000:]
+    result = json.loads((out / "result.json").read_text())
+    assert result["restarts"] == 1 and result["outcome"] == "deployed"
+    run = LoopRun(out=out, result=result, users=users, clusters_m=clusters, area=area,
+                  config=config)
+    # nothing detected before the crash was lost, and each cluster is there once
+    final = detected_local(run)
+    for s in saved["detected"]:
+        x, y = area.frame.point_to_local(s["lat_deg"], s["lon_deg"])
+        assert min(math.hypot(x - fx, y - fy) for fx, fy in final) < 1.0
+    assert clusters_found_once(run) == [1, 1, 1]
+    assert result["served"] >= 0.99 * best_served(run)
+    assert (out / "report.md").exists()
