@@ -20,6 +20,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -129,3 +130,60 @@ async def test_control_center_killed_and_restarted_resumes_with_the_same_cluster
     assert clusters_found_once(run) == [1, 1, 1]
     assert result["served"] >= 0.99 * best_served(run)
     assert (out / "report.md").exists()
+
+
+@pytest.mark.parametrize("fault", ["unreachable", "refuses-arm", "rejects-mission"])
+async def test_a_bad_peer_gets_one_clear_line_and_the_others_go_on(tmp_path, fault):
+    """Drone 2 is bad; drones 1 and 3 fly, drone 2's strip is handed to a neighbour."""
+    from gcs.commands.demo import free_udp_block
+    from gcs.commands.run import fly
+    from sitl_mock.emulator import UserEmulator
+    from sitl_mock.mock.clock import ScaledClock
+    from sitl_mock.mock.flavours import PX4
+    from sitl_mock.mock.fleet import FleetPorts, MockFleet, fleet_configs
+
+    speedup = 20.0
+    config = replace(loop_config(arm_attempts=2, arm_retry_s=0.5), time_limit_s=150.0)
+    area, users, _, _, _ = write_inputs(tmp_path, config)
+    configs = fleet_configs(drones=3, flavour=PX4, launch_deg=config.fleet.launch_deg,
+                            cruise_speed_m_s=config.fleet.speed_m_s)
+    bad = {"refuses-arm": replace(PX4, arm_refused_in=frozenset(PX4.modes)),
+           "rejects-mission": replace(PX4, mission_capacity=0)}.get(fault)
+    if bad is not None:
+        configs[1] = replace(configs[1], flavour=bad)
+    base = free_udp_block(4)
+    fleet = MockFleet(configs, ports=FleetPorts(api_port_base=base, gcs_port=base + 3),
+                      clock=ScaledClock(speedup))
+    await fleet.start()
+    emulator = UserEmulator(users, radius_m=250.0, period_s=config.search.sample_period_s)
+    for ep in fleet.endpoints:
+        await emulator.add_udp_link(*ep["payload_local"])
+    tasks = [asyncio.create_task(fleet.run()), asyncio.create_task(emulator.run(fleet._stop))]
+    connections = [f"udpin:127.0.0.1:{base + i}" for i in range(3)]
+    if fault == "unreachable":
+        connections[1] = f"udpin:127.0.0.1:{free_udp_block(1)}"  # nobody there
+    out = tmp_path / "out"
+    (out).mkdir()
+    (out / "keep.txt").write_text("written before the run")
+    try:
+        result = await fly(config, area, connections, out, users=users, speedup=speedup,
+                           connect_timeout_s=3.0, report=False)
+    finally:
+        fleet.stop()
+        await asyncio.gather(*tasks)
+        emulator.close()
+        fleet.close()
+    failed = result["failed"]
+    assert [f["drone"] for f in failed] == [2]
+    expected = {"unreachable": "unreachable", "refuses-arm": "refused",
+                "rejects-mission": "NO_SPACE"}[fault]
+    assert expected in failed[0]["error"] and "\n" not in failed[0]["error"]
+    assert "the others go on" in failed[0]["error"]
+    state = json.loads((out / "run_state.json").read_text())
+    phases = [d["phase"] for d in state["drones"]]
+    assert phases[1] == "failed" and phases[0] not in ("failed", "lost", "pending") \
+        and phases[2] not in ("failed", "lost", "pending")
+    # The strip of drone 2 was handed to a neighbour (re-uploaded as its path's extension).
+    assert [(t["failed"], t["successor"]) for t in result["takeovers"]] in ([(2, 1)], [(2, 3)])
+    assert (out / "keep.txt").read_text() == "written before the run"
+    assert (out / "flight.tlog").stat().st_size > 0
