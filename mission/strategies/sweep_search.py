@@ -375,14 +375,28 @@ class SweepSearch(StrategyBase):
         if self._arc_progress_m + LOOKAHEAD_M < self._arc.length_m:
             return self._arc_target(), ()
         # The arc is flown: report the best spot, then go back to the breakpoint.
-        n, pos = plateau_middle(self._arc_samples, self.threshold_users) if self._arc_samples \
-            else self._best[:2]
+        n, pos = self._arc_best(obs.detected) if self._arc_samples else self._best[:2]
         spot = ClusterSpot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s,
                            cluster_m=estimate_cluster_m(self._arc.encounter_m, pos, self.radius_m))
         self._own.append(spot)
         self._state = "return"
         cmd, _ = self._return(obs)
         return cmd, (spot,)
+
+    def _arc_best(self, detected: tuple[Spot, ...]) -> tuple[int, Vec]:
+        """The spot to report: :func:`plateau_middle` of the arc's samples, leaving out the
+        samples whose disk reaches a cluster already detected when the rest still holds a
+        cluster (at least half the arc's maximum). Two clusters closer than ~2 R_d otherwise
+        give a maximum that straddles both, and the deployment then covers neither whole."""
+        centres = [sp.cluster_m for sp in (*detected, *self._own) if isinstance(sp, ClusterSpot)]
+        reach = 1.5 * self.radius_m + CLUSTER_TOLERANCE_M
+        samples = self._arc_samples
+        if centres:
+            clean = [(n if all(math.dist(p, c) >= reach for c in centres) else -1, p)
+                     for n, p in samples]
+            if max(n for n, _ in clean) >= 0.5 * max(n for n, _ in samples):
+                return plateau_middle(clean, self.threshold_users)
+        return plateau_middle(samples, self.threshold_users)
 
     def _return(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         assert self._breakpoint is not None

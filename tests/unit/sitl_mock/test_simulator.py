@@ -50,11 +50,10 @@ def oracle(name: str, seed: int) -> int:
 @pytest.mark.parametrize(
     ("name", "seeds", "mean_at_least"),
     [
-        ("table2-2clusters", range(1, 9), 0.99),
-        # Measured over seeds 1-20: mean 0.976; seeds whose clusters lie closer than ~2 R_d to
-        # each other get an arc maximum covering parts of two clusters (0.80-0.95 of the
-        # bound). Seeds 1-6 hold no such pair. Not yet the 99 % the brief asks for.
-        ("table2-5clusters", range(1, 7), 0.99),
+        ("table2-2clusters", range(1, 11), 0.99),
+        # Seeds 1-20 (bench_simulator --quality): mean 0.9949, min 0.906 (seed 7: two clusters
+        # 727 m apart, whose best spots straddle both).
+        ("table2-5clusters", range(1, 11), 0.99),
     ],
 )
 def test_sweep_search_reaches_99_percent_of_full_knowledge_at_the_end_of_its_sweep(
