@@ -342,6 +342,8 @@ class Agent:
         self.steps = 0
         self.samples = 0  # steps on a USERS sample
         self.missing = 0  # steps without one
+        self.lag_ms_sum = 0  # sample's vehicle time behind the latest position, summed
+        self.lag_ms_max = 0
         self.path_index = 0
         self.last_t_s: float | None = None
         self.position_m: Vec | None = None
@@ -435,6 +437,9 @@ class Agent:
             self._last_users_ms = users.time_boot_ms
             users_count = users.users
             self.samples += 1
+            lag_ms = max(0, self._positions[-1][0] - t_ms)  # how far behind the vehicle
+            self.lag_ms_sum += lag_ms
+            self.lag_ms_max = max(self.lag_ms_max, lag_ms)
         else:
             latest = self._positions[-1][0]
             if self._last_step_ms is not None and latest < self._last_step_ms + (

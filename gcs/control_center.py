@@ -539,7 +539,10 @@ class ControlCenter:
             "restarts": self.state.restarts,
             "agents": {str(k + 1): {"steps": a.steps, "users_samples": a.samples,
                                     "steps_without_users": a.missing,
-                                    "command_failures": a.executor.failures}
+                                    "command_failures": a.executor.failures,
+                                    "sample_lag_mean_s": round(
+                                        a.lag_ms_sum / max(a.samples, 1) / 1000.0, 3),
+                                    "sample_lag_max_s": round(a.lag_ms_max / 1000.0, 3)}
                        for k, a in sorted(self._all_agents.items())},
         }
         if self.users is not None:

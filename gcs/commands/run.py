@@ -31,7 +31,7 @@ from gcs.run_state import load_state
 from gcs.tlog import TlogWriter
 from gcs.vehicle import Vehicle, connect_vehicle
 from mission.area import OperatingArea
-from mission.config import ScenarioConfig
+from mission.config import MavlinkConfig, ScenarioConfig
 from mission.errors import InvalidInput, LinkError, SweepSearchError
 
 log = logging.getLogger(__name__)
@@ -70,7 +70,7 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
     """One vehicle (or None and a message) per drone; links to close at the end."""
     loop = asyncio.get_running_loop()
     clock = None if speedup == 1.0 else (lambda: loop.time() * speedup)
-    mav = config.mavlink
+    mav = floor_timeouts(config.mavlink, speedup)
     if len(connections) == drones:
         async def one(conn: str) -> Vehicle:
             return await connect_vehicle(conn, config=mav, tlog=tlog, timeout_s=timeout_s,
@@ -112,6 +112,24 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
         return vehicles, errors, [link]
     raise InvalidInput("--connect", f"{len(connections)} connections for {drones} drones",
                        f"give one --connect per drone ({drones}) or one shared link")
+
+
+MIN_WALL_TIMEOUT_S = 0.15
+"""Against a sped-up simulator, protocol timeouts run on its clock, but the round trip through
+the sockets and this process takes wall time: no timeout is shorter than this in wall time."""
+MIN_WALL_LINK_LOST_S = 1.0
+
+
+def floor_timeouts(mav: MavlinkConfig, speedup: float) -> MavlinkConfig:
+    """``mav`` with every timeout at least :data:`MIN_WALL_TIMEOUT_S` of wall time."""
+    if speedup <= 1.0:
+        return mav
+    floor = MIN_WALL_TIMEOUT_S * speedup
+    return replace(mav, mission_timeout_s=max(mav.mission_timeout_s, floor),
+                   mission_item_timeout_s=max(mav.mission_item_timeout_s, floor),
+                   command_timeout_s=max(mav.command_timeout_s, floor),
+                   link_lost_after_s=max(mav.link_lost_after_s,
+                                         MIN_WALL_LINK_LOST_S * speedup))
 
 
 def _load_users(path: str | None, config: ScenarioConfig, area: OperatingArea) -> Any:
