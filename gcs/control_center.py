@@ -84,6 +84,27 @@ class DroneStatus:
     error: str | None
 
 
+def swept_fraction(path_m: Sequence[Vec], index: int, position_m: Vec | None) -> float:
+    """Share of a path's length flown: the legs before waypoint ``index`` and the drone's
+    progress (projected) along the leg to it."""
+    if len(path_m) < 2:
+        return 1.0 if index >= len(path_m) else 0.0
+    legs = [math.dist(a, b) for a, b in zip(path_m, path_m[1:], strict=False)]
+    total = sum(legs)
+    if index >= len(path_m) or total <= 0:
+        return 1.0
+    if index <= 0:
+        return 0.0
+    done = sum(legs[:index - 1])
+    if position_m is not None:
+        (ax, ay), (bx, by) = path_m[index - 1], path_m[index]
+        leg = legs[index - 1]
+        if leg > 0:
+            t = ((position_m[0] - ax) * (bx - ax) + (position_m[1] - ay) * (by - ay)) / leg
+            done += min(max(t, 0.0), leg)
+    return done / total
+
+
 class ControlCenter:
     """One run over already-connected vehicles (``None`` for a drone that could not be reached).
 
@@ -202,10 +223,13 @@ class ControlCenter:
             phase = rec.phase if k in self._lost or agent is None else agent.phase
             bat = v.telemetry.battery.remaining_pct if v is not None and v.telemetry.battery \
                 else None
+            if agent is not None:
+                swept = swept_fraction(agent.path_m, idx, agent.position_m)
+            else:
+                swept = min(idx, n_path) / max(n_path, 1)
             out.append(DroneStatus(drone=k, sysid=v.sysid if v is not None else rec.sysid,
                                    phase=phase, path_index=idx, path_len=n_path,
-                                   swept_pct=100.0 * min(idx, n_path) / max(n_path, 1),
-                                   battery_pct=bat, error=rec.error))
+                                   swept_pct=100.0 * swept, battery_pct=bat, error=rec.error))
         return out
 
     @property
