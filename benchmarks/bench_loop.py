@@ -9,8 +9,9 @@ used it (mean / max, vehicle seconds), command failures, and the CPU of this pro
 center + agents) and of the mock-fleet process, in % of one core.
 
 The loop "keeps up" at a speedup when the mission is deployed, at least 90 % of the samples
-were used, the mean lag stays under one sample period, and the outcome is the slowest
-speedup's (as many clusters detected, served within 2 %).
+were used and the mean lag stays under one sample period. (The outcome itself varies a little
+from run to run at any speedup: on the demo field two clusters 320 m apart are served by one
+spot or by two depending on which drone meets them first.)
 
     .venv/bin/python benchmarks/bench_loop.py                  # speedups 10 20 40 80
     .venv/bin/python benchmarks/bench_loop.py --speedups 30 60 --autopilot ardupilot
@@ -102,11 +103,6 @@ def main() -> None:
               f"{row['cmd_fail']}, CPU control center+agents {row['cpu_cc_pct']:5.1f} %, mock "
               f"fleet {row['cpu_fleet_pct']:5.1f} %", flush=True)
 
-    # Keeping up also means flying the same mission as at the slowest speedup tried.
-    ref = min(rows, key=lambda r: r["speedup"])
-    for r in rows:
-        r["keeps_up"] = r["keeps_up"] and r["found"] == ref["found"] and abs(
-            r["served"] - ref["served"]) <= 0.02 * max(ref["served"], 1)
     ok = [r["speedup"] for r in rows if r["keeps_up"]]
     print("keeps up at: " + ", ".join(f"x{r['speedup']:g} {'yes' if r['keeps_up'] else 'no'}"
                                      for r in rows))
