@@ -24,7 +24,7 @@ from typing import Any
 
 from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
 from gcs.control_center import ControlCenter
-from gcs.link import MavLink, open_link
+from gcs.link import MavLink, open_link, parse_connection
 from gcs.live_view import LiveView
 from gcs.output_dir import check_target
 from gcs.run_state import load_state
@@ -148,8 +148,12 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
     """Connect, fly the whole mission, write result.json, the tlog and the report."""
     from sitl_mock.simulator import fleet_plan
 
-    out.mkdir(parents=True, exist_ok=True)
     plan = fleet_plan(config, area)
+    n = len(plan.drones)
+    if len(connections) not in (1, n):
+        raise InvalidInput("--connect", f"{len(connections)} connections for {n} drones",
+                           f"give one --connect per drone ({n}) or one shared link")
+    out.mkdir(parents=True, exist_ok=True)
     state = load_state(out)
     notify = view.event if view is not None else (lambda text: log.info("%s", text))
     if state is not None and state.finished:
@@ -197,6 +201,8 @@ def run(args: argparse.Namespace) -> int:
     users = _load_users(args.users, config, area)
     speedup = parse_float(args.speedup, "--speedup", unit="times real time")
     timeout = parse_float(args.connect_timeout, "--connect-timeout", unit="seconds")
+    for conn in args.connect:  # a typo is bad input (exit 2), not an unreachable drone
+        parse_connection(conn)
     view = LiveView(title=f"sweepsearch run -> {out}")
     try:
         result = asyncio.run(fly(config, area, args.connect, out, users=users,
