@@ -4,8 +4,9 @@ control center's final deployment order.
 Avoidance (seed section 3.3, corrected per DESIGN.md errata 1-5, in :mod:`mission.avoidance`):
 when a neighbour's closest approach is predicted within the horizon and closer than d_safe, the
 drone leaves its nominal command for a short GUIDED detour flown at the velocity V + d_VS / tau
-(erratum 4), held until the closest approach (tau) has passed, then resumes. The detour is a
-:class:`GoTo` target a little ahead along that velocity, so an autopilot flies it unchanged.
+(erratum 4), held until the closest approach has passed (at most the horizon, see
+:meth:`StrategyBase._avoid`), then resumes. The detour is a :class:`GoTo` target a little
+ahead along that velocity, so an autopilot flies it unchanged.
 """
 
 from __future__ import annotations
@@ -115,12 +116,29 @@ class StrategyBase:
             if av is not None and (worst is None or av.tau_s < worst.tau_s):
                 worst = av
         if worst is not None:
+            # The offset is reached, and the detour held, by min(tau, horizon), not by tau.
+            # Two drones flying alike (side by side from one launch point, or on one search arc)
+            # have c ~ 0, so tau = -(d . c) / (c . c) is huge (thousands of seconds) while d_p,
+            # and so the offsets, stay finite: V + d_VS / tau was then V itself, and holding it
+            # until t + tau froze both drones on their current velocity (their mission ignored)
+            # for most of the flight, kilometres out of the area: a mutual lock that never
+            # resolved. Reaching the offset sooner than tau only passes wider (the commanded
+            # velocities still add up to the d_safe + margin pass, eq. 18-20), a finite hold
+            # expires, and a conflict still predicted then is simply acted on again. Kept as
+            # the paper has it, and deliberately: both drones predict from the same shared
+            # tracks (their current velocities) and split the offset, so each computing alone
+            # gets its half of one plan, on opposite sides (tests/unit/mission/test_avoidance).
+            # Tried and dropped: predicting from the drone's nominal (commanded) velocity, or
+            # a right-of-way by drone index -- the neighbour cannot see my intent nor (a Track
+            # has no identity) my index, so the two halves no longer add up; with drones
+            # turning together in a tight group that came as close as 10 m.
+            tau = min(worst.tau_s, cfg.horizon_s)
             if math.hypot(*worst.offset_a_m) > 1e-9:
                 self._detour_v = avoidance_velocity(obs.velocity_m_s, worst.offset_a_m,
-                                                    worst.tau_s, self.speed_m_s)
+                                                    tau, self.speed_m_s)
             elif self._detour_v is None:  # my share is nil (I am the fast one): keep my velocity
                 self._detour_v = obs.velocity_m_s
-            self._detour_until_s = obs.t_s + worst.tau_s
+            self._detour_until_s = obs.t_s + tau
         elif obs.t_s >= self._detour_until_s:
             self._detour_v = None
         if self._detour_v is None:
