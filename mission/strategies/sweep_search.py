@@ -4,7 +4,8 @@ States:
 
 - ``sweep``: fly the uploaded zigzag in AUTO (:class:`FollowMission`). Every USERS sample is
   compared with the one taken T_s before; an increase above eps_th is an encounter (eq. 11).
-  An encounter whose cluster is already detected is ignored (see :func:`explained_by`).
+  An encounter whose cluster is already detected is ignored (see :func:`explained_by`), and
+  so is one on the way to the first waypoint (the transit from the launch point).
 - ``arc``: remember the breakpoint (position and path index), then fly the search path of Fig. 7
   (:func:`mission.search_arc.search_arc`: out to the right side of the coverage disk, along its
   front half boundary, back from the left side to the breakpoint) as GUIDED targets a little
@@ -207,7 +208,7 @@ class SweepSearch(StrategyBase):
         consumed = 0
         for t, pos, n in zip(t_s, positions_m, users, strict=False):
             kind, budget = self._classify(t, pos, n, heading, detected)
-            if kind == "encounter":
+            if kind == "encounter" and path_index > 0:
                 break
             self._commit(t, pos, n, kind, budget)
             consumed += 1
@@ -304,7 +305,10 @@ class SweepSearch(StrategyBase):
             heading = self._heading(obs)
             kind, budget = self._classify(obs.t_s, obs.position_m, users, heading, obs.detected)
             self._commit(obs.t_s, obs.position_m, users, kind, budget)
-            if kind == "encounter":
+            # Not on the way to the first waypoint: that transit crosses the sub-areas of
+            # others, who sweep (and search) them. Searching there made drones launched
+            # together search one cluster side by side, turning into each other.
+            if kind == "encounter" and obs.path_index > 0:
                 self.detoured = False
                 return self._encounter(obs, heading)
         if rejoin is not None:
