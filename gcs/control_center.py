@@ -634,13 +634,3 @@ class ControlCenter:
         for task in [*self._agent_tasks.values(), *self._tasks]:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
-
-    def found_within(self, max_error_m: float) -> list[int]:
-        """Indices of true clusters (users field) with a detected spot within ``max_error_m``."""
-        if self.users is None:
-            return []
-        out = []
-        for i, c in enumerate(self.users.clusters_m):
-            if any(math.dist(c, s.position_m) <= max_error_m for s in self.bus.detected):
-                out.append(i)
-        return out
