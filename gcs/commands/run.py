@@ -164,7 +164,14 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
             raise InvalidInput("--out", f"the saved run has {len(state.drones)} drones, this "
                                f"one {len(plan.drones)}", "give a fresh --out folder")
         notify(f"resuming the run saved in {out} ({len(state.detected)} cluster(s) detected)")
-    tlog = TlogWriter(out / TLOG_FILE)
+    tlog_path = out / TLOG_FILE
+    if state is None and tlog_path.exists():  # a new run: keep the old log, start a new one
+        k = 1
+        while (out / f"flight-{k}.tlog").exists():
+            k += 1
+        tlog_path.rename(out / f"flight-{k}.tlog")
+        notify(f"the previous run's tlog is now flight-{k}.tlog")
+    tlog = TlogWriter(tlog_path)  # appended to when resuming
     links: list[MavLink] = []
     center: ControlCenter | None = None
     try:
