@@ -132,12 +132,25 @@ def demo_inputs(out: Path, config: ScenarioConfig) -> tuple[Any, Any, Path, Path
     return area, users, config_path, users_csv
 
 
+def set_aside_old_state(out: Path) -> None:
+    """The demo starts a new mock fleet, so it never resumes: an old state is kept aside."""
+    from gcs.run_state import STATE_FILE
+
+    old = out / STATE_FILE
+    if old.exists():
+        k = 1
+        while (out / f"run_state-{k}.json").exists():
+            k += 1
+        old.rename(out / f"run_state-{k}.json")
+
+
 def run(args: argparse.Namespace) -> int:
     from gcs.commands.run import fly, summary_line
 
     out = check_target(Path(args.out))
     speedup = parse_float(args.speedup, "--speedup", unit="times real time")
     config = default_scenario()
+    set_aside_old_state(out)
     area, users, config_path, users_csv = demo_inputs(out, config)
     # A field loaded back from the CSV (as the emulator sees it), with the drawn clusters.
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
