@@ -284,6 +284,36 @@ def test_no_detour_when_the_pass_is_wide():
     assert d.command == FollowMission(from_index=1)
 
 
+def test_a_neighbour_flying_alongside_is_left_behind_and_the_lane_is_kept():
+    # Two drones flying alike 35 m apart (as after a launch from one point): c ~ 0, so the PCA
+    # puts the closest approach ~1750 s ahead with d_p = 0. The detour must open the gap and
+    # let the drone make progress along its lane. (The lock: V + d_VS / tau was V itself and was
+    # held for tau, so both drones flew on frozen; in the simulator kilometres off their lanes.)
+    s = sweeper()
+    me, vel = (0.0, 100.0), (0.0, V)
+    other, other_v = (35.0, 100.0), (-0.02, V)  # drifting toward me at 2 cm/s
+    gaps, off_lane = [], []
+    for k in range(int(120.0 / T_S)):
+        o = obs(k * T_S, me, 0, vel=vel,
+                neighbours=(Track(position_m=other, velocity_m_s=other_v),))
+        cmd = s.step(o).command
+        target, speed = (PATH[1], V) if isinstance(cmd, FollowMission) else (
+            cmd.position_m, cmd.speed_m_s)
+        dx, dy = target[0] - me[0], target[1] - me[1]
+        dist = math.hypot(dx, dy)
+        step_m_s = min(speed, dist / T_S)  # the vehicle flies its command at once
+        vel = (0.0, 0.0) if dist == 0.0 else (dx / dist * step_m_s, dy / dist * step_m_s)
+        me = (me[0] + vel[0] * T_S, me[1] + vel[1] * T_S)
+        other = (other[0] + other_v[0] * T_S, other[1] + other_v[1] * T_S)
+        gaps.append(math.dist(me, other))
+        off_lane.append(abs(me[0]))
+    assert min(gaps) >= AVOID.d_safe_m
+    assert gaps[-1] >= AVOID.d_safe_m + AVOID.margin_m  # the gap was opened, not kept at 35 m
+    assert max(off_lane) <= AVOID.d_safe_m + AVOID.margin_m  # a bounded offset off the lane
+    assert me[1] >= 100.0 + 0.8 * V * 120.0  # and the drone made progress along it
+    assert not s.avoiding  # the detour expired (within the horizon), the mission resumed
+
+
 # --- quiet stretches consume samples exactly as step() would ----------------------------------
 
 
