@@ -336,6 +336,7 @@ class Agent:
         self._raw_current: int | None = None
         self._complete = False
         self._await_fresh_current = False
+        self._start_seq = 0
         self._stop = asyncio.Event()
         self._wake = asyncio.Event()
         self._lock = asyncio.Lock()
@@ -370,8 +371,9 @@ class Agent:
             seq = int(msg.seq) - self._offset()  # type: ignore[attr-defined]
             state = getattr(msg, "mission_state", 0)
             if self._await_fresh_current:
-                if state == MISSION_STATE_COMPLETE or seq >= len(self.items) - 1:
-                    return  # from before the new upload
+                if state == MISSION_STATE_COMPLETE or seq >= len(self.items) - 1 or (
+                        seq < self._start_seq):
+                    return  # from before the new upload, or before we set its start
                 self._await_fresh_current = False
             self._raw_current = seq
             if state == MISSION_STATE_COMPLETE or seq >= len(self.items):
@@ -499,12 +501,14 @@ class Agent:
 
     # ------------------------------------------------------------------ re-planning
     async def replace_mission(self, items: Sequence[MissionItem], path_m: Sequence[Vec],
-                              strategy: StrategyBase) -> None:
-        """Upload a new mission (confirmed by download), then fly it with ``strategy``.
+                              strategy: StrategyBase, *, start_index: int = 0) -> None:
+        """Upload a new mission (confirmed by download), then fly it with ``strategy`` from
+        path waypoint ``start_index``.
 
-        Used for a takeover: the new path is the drone's remaining waypoints followed by the
-        failed neighbour's unswept remainder. Spots this drone found stay known to the new
-        strategy through the bus's registry.
+        Used for a takeover: the new path is where the drone is, its remaining waypoints, then
+        the failed neighbour's unswept remainder, flown from waypoint 1: the drone is already
+        on its first leg, and the strategy searches only past the first waypoint. Spots this
+        drone found stay known to the new strategy through the bus's registry.
         """
         async with self._lock, self.executor.lock:
             self.executor.forget()
@@ -514,10 +518,11 @@ class Agent:
             self.executor.items = self.items
             self.executor.reset()
             self._complete = False
-            self._raw_current = None
+            self._start_seq = nav_index_of_waypoint(self.items, start_index)
+            self._raw_current = self._start_seq
             self._await_fresh_current = True
             self.strategy = strategy
-            self.path_index = 0
+            self.path_index = start_index
 
 
 def copy_found_spots(old: StrategyBase, new: StrategyBase) -> None:

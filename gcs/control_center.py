@@ -49,7 +49,7 @@ from gcs.run_state import (
 from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
 from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
-from mission.errors import SweepSearchError
+from mission.errors import LinkError, SweepSearchError
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
 from mission.strategies import SweepSearch
@@ -64,7 +64,10 @@ LOW_BATTERY_PCT = 15.0
 LOST_WALL_GRACE_S = 1.0
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
-TAKEOFF_CHECK_S = 60.0
+TAKEOFF_CHECK_S = 30.0
+"""Vehicle seconds for a drone to climb TAKEOFF_CLIMB_M after the take-off command."""
+TAKEOFF_CLIMB_M = 1.0
+TAKEOFF_ATTEMPTS = 3
 RESULT_FILE = "result.json"
 LAUNCH_ZONE_FACTOR = 1.5
 """No collision avoidance within this many (d_safe + margin) of a drone's launch point."""
@@ -275,9 +278,7 @@ class ControlCenter:
                 pos = v.telemetry.position
                 boot = (v.telemetry.time_boot_ms or 0) / 1000.0
                 self._drone(k, launch_boot_s=boot)
-                await v.takeoff(self.alt_m, into_mission=True)
-                await v.set_current(0)
-                await v.start_mission()
+                await self._take_off(k, v)
                 where = (pos.lat_deg, pos.lon_deg) if pos else None
                 self._drone(k, launched=True, position_deg=where, launch_deg=where)
         except SweepSearchError as exc:
@@ -318,6 +319,28 @@ class ControlCenter:
         self._drone(k, phase=agent.phase)
         self.notify(f"drone {k + 1} (sysid {v.sysid}): "
                     + ("resumed" if rec.launched and self.resumed else "airborne, sweeping"))
+
+    async def _take_off(self, k: int, v: Vehicle) -> None:
+        """Arm, take off into the mission, and see it climb; again if it did not.
+
+        An autopilot disarms by itself when it is armed but not flying for a few seconds
+        (PX4 COM_DISARM_PRFLT, ArduPilot DISARM_DELAY): with the mode command lost a few times
+        on a bad link, the arming can lapse before AUTO arrives.
+        """
+        for attempt in range(1, TAKEOFF_ATTEMPTS + 1):
+            await v.takeoff(self.alt_m, into_mission=True)
+            await v.set_current(0)
+            await v.start_mission()
+            try:
+                await v.wait_until(lambda t: t.armed and t.position is not None
+                                   and t.position.alt_rel_m > TAKEOFF_CLIMB_M,
+                                   timeout_s=TAKEOFF_CHECK_S, what="the climb after take-off")
+                return
+            except LinkError:
+                if attempt == TAKEOFF_ATTEMPTS:
+                    raise
+                self.notify(f"drone {k + 1}: not climbing after take-off "
+                            f"(attempt {attempt}); trying again")
 
     def _on_step(self, agent: Agent, decision: Any) -> None:
         k = agent.drone
@@ -442,19 +465,22 @@ class ControlCenter:
                 self._pending.append(failed)
                 return
             rest = list(agent.path_m[min(agent.path_index, len(agent.path_m)):])
-            start = rest[-1] if rest else agent.position_m or agent.path_m[-1]
+            here = agent.position_m or agent.path_m[-1]
+            start = rest[-1] if rest else here
             ext = takeover_path(remainder, self.plan.sweep_direction_rad,
                                 self.plan.lane_spacing_m, self.radius_m, start)
-            path_m = [*rest, *ext]
+            # From where the drone is (its leg goes on as leg 0 -> 1), its remaining
+            # waypoints, then the remainder's zigzag.
+            path_m = [here, *rest, *ext]
             path_deg = tuple(tuple(map(float, self.frame.point_to_geodetic(x, y)))
                              for x, y in path_m)
             items = sweep_mission(path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s)
             strategy = self._strategy(successor, path_m)
             copy_found_spots(agent.strategy, strategy)
-            await agent.replace_mission(items, path_m, strategy)
+            await agent.replace_mission(items, path_m, strategy, start_index=1)
             self._inherited = {**self._inherited, failed: remainder}
             rec = self.state.drone(successor)
-            self._drone(successor, path_deg=path_deg, with_takeoff=False, path_index=0,
+            self._drone(successor, path_deg=path_deg, with_takeoff=False, path_index=1,
                         inherited=(*rec.inherited, failed), breakpoint_deg=None,
                         breakpoint_index=None)
             t = self.mission_time_s()
