@@ -24,13 +24,13 @@ is the only thing it shares, so it can run on a companion computer with a bus ov
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from gcs.autopilot import Flavour
 from gcs.commands_client import command
@@ -189,6 +189,7 @@ class CommandExecutor:
         self._goto_sent_s = -math.inf
         self.current_index: Callable[[], int] | None = None  # the vehicle's path index now
         self._want: Command | None = None
+        self._stopped = False
         self._event = asyncio.Event()
         self.lock = asyncio.Lock()  # held while a command runs (and while a mission is replaced)
         self.failures = 0
@@ -208,10 +209,16 @@ class CommandExecutor:
         """Drop a command not yet sent (it was decided for a mission being replaced)."""
         self._want = None
 
+    def stop(self) -> None:
+        self._stopped = True
+        self._event.set()
+
     async def run(self) -> None:
-        while True:
+        while not self._stopped:
             await self._event.wait()
             self._event.clear()
+            if self._stopped:
+                break
             try:
                 async with self.lock:
                     cmd = self._want
@@ -420,9 +427,8 @@ class Agent:
                         self._step(obs)
         finally:
             link.remove_listener(self._on_message, sysid=self.vehicle.sysid)
-            exec_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await exec_task
+            self.executor.stop()
+            await cancel_and_wait([exec_task])
 
     def _observation(self) -> Observation | None:
         """The observation due now, or None (no new sample and none missing yet)."""
@@ -523,6 +529,27 @@ class Agent:
             self._await_fresh_current = True
             self.strategy = strategy
             self.path_index = start_index
+
+
+async def cancel_and_wait(tasks: Sequence[asyncio.Task[Any]], *,
+                          timeout_s: float = 5.0) -> None:
+    """Cancel tasks and wait for them, cancelling again while any is left.
+
+    Python 3.11's ``asyncio.wait_for`` can swallow a cancellation that arrives just as its
+    awaitable completes, so one ``cancel()`` is not always the end of a task.
+    """
+    pending = {t for t in tasks if not t.done()}
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while pending and loop.time() < deadline:
+        for t in pending:
+            t.cancel()
+        _, pending = await asyncio.wait(pending, timeout=0.2)
+    for t in pending:
+        log.warning("task %s did not stop", t.get_name())
+    for t in tasks:
+        if t.done() and not t.cancelled() and t.exception() is not None:
+            log.debug("task %s ended with %r", t.get_name(), t.exception())
 
 
 def copy_found_spots(old: StrategyBase, new: StrategyBase) -> None:

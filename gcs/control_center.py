@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.agent import Agent, FleetBus, copy_found_spots, resume_return
+from gcs.agent import Agent, FleetBus, cancel_and_wait, copy_found_spots, resume_return
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
 from gcs.run_state import (
@@ -652,11 +652,6 @@ class ControlCenter:
         return self.result_dict()
 
     async def _stop_agents(self) -> None:
-        for agent in self.agents.values():
+        for agent in self._all_agents.values():
             agent.stop()
-        for task in [*self._agent_tasks.values(), *self._tasks]:
-            if not task.done():
-                task.cancel()
-        for task in [*self._agent_tasks.values(), *self._tasks]:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await cancel_and_wait([*self._agent_tasks.values(), *self._tasks])
