@@ -17,7 +17,6 @@ import asyncio
 import contextlib
 import logging
 import os
-import socket
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from gcs.result_io import write_users_csv
 from mission.area import area_from_config
 from mission.config import ScenarioConfig
 from mission.errors import InvalidInput
+from sitl_mock.mock.fleet import free_udp_ports
 
 log = logging.getLogger(__name__)
 
@@ -49,30 +49,6 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--speedup", default=str(DEFAULT_SPEEDUP), metavar="S",
                    help=f"vehicle clock / wall clock (default {DEFAULT_SPEEDUP:g})")
     p.set_defaults(run=run)
-
-
-def free_udp_block(n: int, host: str = "127.0.0.1") -> int:
-    """A base port with ``n`` consecutive free UDP ports."""
-    for _ in range(100):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind((host, 0))
-            base = probe.getsockname()[1]
-        if base + n >= 65535:
-            continue
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise InvalidInput("ports", "no block of free UDP ports on 127.0.0.1",
-                       "close other simulators and try again")
 
 
 @dataclass
@@ -102,7 +78,11 @@ def start_mock_fleet(*, config_path: Path, users_csv: Path | None, drones: int,
                      autopilot: str, speedup: float, extra: list[str] | None = None,
                      log_path: Path | None = None) -> MockFleetProcess:
     """Start ``sweepsearch sitl`` for ``drones`` drones on free ports (not waiting for it)."""
-    base = free_udp_block(drones + 1)
+    try:
+        base = free_udp_ports(drones + 1)
+    except OSError as exc:
+        raise InvalidInput("ports", "no block of free UDP ports on 127.0.0.1",
+                           "close other simulators and try again") from exc
     cmd = [sys.executable, "-m", "gcs.cli", "sitl", "--config", str(config_path),
            "--drones", str(drones), "--autopilot", autopilot, "--speedup", f"{speedup:g}",
            "--api-port-base", str(base), "--gcs-port", str(base + drones)]

@@ -135,12 +135,11 @@ async def test_control_center_killed_and_restarted_resumes_with_the_same_cluster
 @pytest.mark.parametrize("fault", ["unreachable", "refuses-arm", "rejects-mission"])
 async def test_a_bad_peer_gets_one_clear_line_and_the_others_go_on(tmp_path, fault):
     """Drone 2 is bad; drones 1 and 3 fly, drone 2's strip is handed to a neighbour."""
-    from gcs.commands.demo import free_udp_block
     from gcs.commands.run import fly
     from sitl_mock.emulator import UserEmulator
     from sitl_mock.mock.clock import ScaledClock
     from sitl_mock.mock.flavours import PX4
-    from sitl_mock.mock.fleet import FleetPorts, MockFleet, fleet_configs
+    from sitl_mock.mock.fleet import FleetPorts, MockFleet, fleet_configs, free_udp_ports
 
     speedup = 20.0
     config = replace(loop_config(arm_attempts=2, arm_retry_s=0.5), time_limit_s=150.0)
@@ -151,7 +150,7 @@ async def test_a_bad_peer_gets_one_clear_line_and_the_others_go_on(tmp_path, fau
            "rejects-mission": replace(PX4, mission_capacity=0)}.get(fault)
     if bad is not None:
         configs[1] = replace(configs[1], flavour=bad)
-    base = free_udp_block(4)
+    base = free_udp_ports(4)
     fleet = MockFleet(configs, ports=FleetPorts(api_port_base=base, gcs_port=base + 3),
                       clock=ScaledClock(speedup))
     await fleet.start()
@@ -161,7 +160,7 @@ async def test_a_bad_peer_gets_one_clear_line_and_the_others_go_on(tmp_path, fau
     tasks = [asyncio.create_task(fleet.run()), asyncio.create_task(emulator.run(fleet._stop))]
     connections = [f"udpin:127.0.0.1:{base + i}" for i in range(3)]
     if fault == "unreachable":
-        connections[1] = f"udpin:127.0.0.1:{free_udp_block(1)}"  # nobody there
+        connections[1] = f"udpin:127.0.0.1:{free_udp_ports(1)}"  # nobody there
     out = tmp_path / "out"
     (out).mkdir()
     (out / "keep.txt").write_text("written before the run")
