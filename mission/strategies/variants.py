@@ -121,6 +121,18 @@ class _ServeEarly:
     board: ServeBoard
     _serve_to: Vec | None
     _serve_seen: int
+    _state: str
+
+    def __init__(self, *, board: ServeBoard, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self.board = board
+        self._serve_to = None
+        self._serve_seen = -1
+
+    def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        if self._state == "done":
+            return self._done(obs)
+        return super().decide(obs)  # type: ignore[misc]
 
     def _done(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         spots = obs.detected
@@ -135,31 +147,9 @@ class _ServeEarly:
 class SweepSearchEarly(_ServeEarly, SweepSearch):
     """Sweep and search whose drones serve as soon as their own strip is done."""
 
-    def __init__(self, *, board: ServeBoard, **kwargs: object) -> None:
-        super().__init__(**kwargs)  # type: ignore[arg-type]
-        self.board = board
-        self._serve_to = None
-        self._serve_seen = -1
-
-    def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        if self._state == "done":
-            return self._done(obs)
-        return super().decide(obs)
-
 
 class SweepSearchPlus(_ServeEarly, SweepSearchShortReturn):
     """Both changes: short returns after each arc, and serving as soon as the strip is done."""
-
-    def __init__(self, *, board: ServeBoard, **kwargs: object) -> None:
-        super().__init__(**kwargs)  # type: ignore[arg-type]
-        self.board = board
-        self._serve_to = None
-        self._serve_seen = -1
-
-    def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        if self._state == "done":
-            return self._done(obs)
-        return super().decide(obs)
 
 
 def _factory(cls: type[SweepSearch], *, early: bool) -> Callable[..., list[SweepSearch]]:
