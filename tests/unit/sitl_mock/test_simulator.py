@@ -18,8 +18,9 @@ from sitl_mock.user_field import generate_user_field
 
 CONFIGS = Path(__file__).resolve().parents[3] / "configs"
 # The default launch is the area's south-west corner, so the far strip's drone flies ~8.5 km
-# before sweeping: the sweep with its searches ends between ~2950 s and ~5400 s (Table 2 seeds).
-SWEEP_LIMIT_S = 6000.0
+# before sweeping: the sweep with its searches ends between ~2950 s and ~3900 s (Table 2, seeds
+# 1-60 per scenario).
+SWEEP_LIMIT_S = 4500.0
 
 
 @cache
