@@ -1,7 +1,7 @@
 """The mock under faults and bad input: lossy mission round trips, garbage, deaths, outages.
 
 The round trip with 30 % loss each way is run twice: 500 items on a fake clock over an
-in-memory link (deterministic), and 200 items over real UDP at speedup 10 with the fleet in its
+in-memory link (deterministic), and 500 items over real UDP at speedup 4 with the fleet in its
 own process (``sweepsearch sitl --loss 0.3``; at higher speedups a loaded machine's scheduling
 stalls, multiplied by the speedup, exceed the 250 ms item timeout). The client is written here
 with pymavlink's codec and follows the mission protocol's timing: 1.5 s for MISSION_COUNT /
@@ -189,13 +189,13 @@ def test_500_item_round_trip_with_30_percent_loss_each_way_on_a_fake_clock():
           f"{link.in_faults.dropped}/{link.out_faults.dropped}")
 
 
-def test_200_item_round_trip_with_30_percent_loss_each_way_over_udp_at_speedup_10():
+def test_500_item_round_trip_with_30_percent_loss_each_way_over_udp():
     """``sweepsearch sitl --loss 0.3`` in its own process, the client here on real sockets."""
     import re
     import subprocess
     import sys
 
-    speedup = 10.0
+    speedup = 4.0  # scheduling stalls x speedup must stay under the 250 ms item timeout
     base = free_udp_ports(2)
     proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", "--drones", "1",
                              "--no-emulator", "--loss", "0.3", "--seed", "5", "--speedup",
@@ -210,9 +210,9 @@ def test_200_item_round_trip_with_30_percent_loss_each_way_over_udp_at_speedup_1
         sock.setblocking(False)
         clock = ScaledClock(speedup)
         client = SpecClient(lambda b: sock.sendto(b, ("127.0.0.1", api_port)), clock.now_s)
-        items = survey(200)
+        items = survey(500)
 
-        def drive(gen, limit_wall_s=60.0):
+        def drive(gen, limit_wall_s=180.0):
             end = time.monotonic() + limit_wall_s
             while time.monotonic() < end:
                 try:
