@@ -1,0 +1,327 @@
+"""The fleet bus over MAVLink: agents on companion computers, the control center aground.
+
+An agent running as its own process (``sweepsearch agent``) uses a :class:`RemoteBus`, which
+has the interface :class:`gcs.agent.Agent` uses of :class:`gcs.agent.FleetBus` (``detected``,
+``tracks``, ``report``, ``neighbours``), so the agent itself is unchanged. The control center
+runs a :class:`BusBridge` on the link its remote agents reach it by: it feeds their reports into
+its own :class:`~gcs.agent.FleetBus` (deduplicated there, as in-process reports are) and
+broadcasts the registry and every drone's track back.
+
+Protocol: standard DEBUG_VECT messages (``name`` at most 10 characters, ``time_usec``, x, y, z;
+all positions in the area's local frame, metres, east and north; times in vehicle seconds
+* 1e6). An agent speaks with its drone's system id and component id
+``MAV_COMP_ID_ONBOARD_COMPUTER`` (191); the control center with its GCS ids (255/190).
+
+Agent -> control center (the sender's system id names the drone):
+
+- ``SPOT``: a report (seed section 3.2, the best spot of a search arc): x_m, y_m, z = users,
+  time_usec = vehicle time of the find. Preceded by ``ENC`` with the same time_usec: x, y =
+  the breakpoint where the search started, z = the path's heading there (radians) — the
+  encounter the registry's "explained by a spot already detected" test needs.
+- ``CAND``: a candidate spot, fields as ``SPOT``.
+  Reports and candidates are sent again every :data:`RESEND_PERIOD_S` wall seconds for
+  :data:`RESEND_COUNT` times (a lost packet heals); the bridge ignores a repeat it has had.
+- ``TRK``: the drone's track: x_m, y_m, z = 1 while launching (else 0), time_usec = vehicle
+  time; followed by ``TRV``: x, y = velocity m/s (east, north), same time_usec.
+
+Control center -> every agent (sent on change and every :data:`BROADCAST_PERIOD_S`):
+
+- ``DET{i}/{d}``: detected spot ``i`` (0-based registry index) found by drone ``d`` (1-based):
+  x_m, y_m, z = users, time_usec = the find's vehicle time; then ``DETN``: x = the registry's
+  size, y = its version. An agent takes the registry once it holds every index below the size.
+- ``TRK{d}`` / ``TRV{d}``: drone ``d``'s latest track (from any agent, in-process or remote),
+  fields as the agent's ``TRK`` / ``TRV``; forwarded as soon as it changes.
+
+A drone's index in the bus is 0-based (``drone``), its number in names 1-based.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs.agent import DroneTrack, FleetBus, Vec
+from gcs.link import GCS_SYSTEM_ID, MavLink
+from mission.deployment import Spot
+
+log = logging.getLogger(__name__)
+
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+RESEND_PERIOD_S = 0.5
+RESEND_COUNT = 6
+BROADCAST_PERIOD_S = 0.5
+TRACK_FORWARD_PERIOD_S = 0.02
+Message = Any
+
+
+def _usec(t_s: float) -> int:
+    return max(0, int(round(t_s * 1e6)))
+
+
+def debug_vect(name: str, t_s: float, x: float, y: float, z: float) -> Message:
+    """One DEBUG_VECT (``name`` at most 10 characters)."""
+    if len(name) > 10:
+        raise ValueError(f"DEBUG_VECT name {name!r} is longer than 10 characters")
+    return mavlink.MAVLink_debug_vect_message(name.encode(), _usec(t_s), float(x), float(y),
+                                              float(z))
+
+
+def _name(msg: Message) -> str:
+    raw = msg.name
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return raw.rstrip("\x00")
+
+
+def spot_messages(kind: str, spot: Spot, encounter: tuple[Vec, float] | None) -> list[Message]:
+    """``ENC`` (when known) and ``SPOT``/``CAND`` for one report of an agent."""
+    out = []
+    if encounter is not None:
+        (bx, by), heading = encounter
+        out.append(debug_vect("ENC", spot.t_s, bx, by, heading))
+    out.append(debug_vect(kind, spot.t_s, spot.position_m[0], spot.position_m[1], spot.users))
+    return out
+
+
+def track_messages(track: DroneTrack, number: int | None = None) -> list[Message]:
+    """``TRK``/``TRV`` for one track (``number`` appended when the control center sends)."""
+    suffix = "" if number is None else str(number)
+    return [debug_vect(f"TRK{suffix}", track.t_s, track.position_m[0], track.position_m[1],
+                       1.0 if track.launching else 0.0),
+            debug_vect(f"TRV{suffix}", track.t_s, track.velocity_m_s[0], track.velocity_m_s[1],
+                       0.0)]
+
+
+def registry_messages(detected: Sequence[Spot], version: int) -> list[Message]:
+    """Every ``DET{i}/{d}`` of the registry, then ``DETN``."""
+    out = [debug_vect(f"DET{i}/{s.drone + 1}", s.t_s, s.position_m[0], s.position_m[1], s.users)
+           for i, s in enumerate(detected)]
+    out.append(debug_vect("DETN", 0.0, len(detected), version, 0.0))
+    return out
+
+
+class _OwnTracks(dict[int, DroneTrack]):
+    """The remote bus's tracks: setting the agent's own track sends it to the control center."""
+
+    def __init__(self, on_own: Callable[[DroneTrack], None], drone: int) -> None:
+        super().__init__()
+        self._on_own = on_own
+        self._drone = drone
+
+    def __setitem__(self, key: int, value: DroneTrack) -> None:
+        super().__setitem__(key, value)
+        if key == self._drone:
+            self._on_own(value)
+
+
+class RemoteBus(FleetBus):
+    """The agent side of the bus: what :class:`gcs.agent.Agent` uses of a FleetBus, over MAVLink.
+
+    ``link`` reaches the control center and sends with the drone's system id and component 191
+    (see :func:`open_agent_link`). Reports go out as ``SPOT`` (repeated, a lost packet heals);
+    ``detected`` is the control center's registry as last broadcast; ``tracks`` are every
+    drone's latest track (own one sent on every step).
+    """
+
+    def __init__(self, link: MavLink, *, drone: int, dedupe_m: float) -> None:
+        super().__init__(dedupe_m=dedupe_m)
+        self.link = link
+        self.drone = drone
+        self.tracks = _OwnTracks(self._send_track, drone)
+        self._pending: list[tuple[list[Message], int]] = []  # messages, sends left
+        self._det: dict[int, Spot] = {}
+        self._tasks: list[asyncio.Task[None]] = []
+        self.sent_reports = 0
+
+    def start(self) -> RemoteBus:
+        self.link.add_listener(self._on_message, sysid=GCS_SYSTEM_ID)
+        self._tasks.append(asyncio.create_task(self._resend(), name="remote bus resend"))
+        return self
+
+    async def close(self) -> None:
+        self.link.remove_listener(self._on_message, sysid=GCS_SYSTEM_ID)
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        self._tasks.clear()
+
+    def _send(self, msgs: Sequence[Message]) -> None:
+        for m in msgs:
+            try:
+                self.link.send(m)
+            except Exception as exc:  # noqa: BLE001 - a link error: the resend tries again
+                log.warning("remote bus: cannot send %s (%s)", _name(m), exc)
+                return
+
+    def _send_track(self, track: DroneTrack) -> None:
+        self._send(track_messages(track))
+
+    def report(self, drone: int, spots: Sequence[Spot], candidates: Sequence[Spot], *,
+               encounter: tuple[Vec, float] | None = None) -> None:
+        """Send reports (and candidates) to the control center; they come back as ``DET``."""
+        for spot in spots:
+            self.reports.append(spot)
+            self._queue(spot_messages("SPOT", spot, encounter))
+        for spot in candidates:
+            self.candidates.append(spot)
+            self._queue(spot_messages("CAND", spot, None))
+
+    def _queue(self, msgs: list[Message]) -> None:
+        self._send(msgs)
+        self.sent_reports += 1
+        self._pending.append((msgs, RESEND_COUNT - 1))
+
+    async def _resend(self) -> None:
+        while True:
+            await asyncio.sleep(RESEND_PERIOD_S)
+            left = []
+            for msgs, n in self._pending:
+                self._send(msgs)
+                if n > 1:
+                    left.append((msgs, n - 1))
+            self._pending = left
+
+    def _on_message(self, msg: Message) -> None:
+        if msg.get_type() != "DEBUG_VECT":
+            return
+        name = _name(msg)
+        t_s = msg.time_usec / 1e6
+        if name.startswith("DET") and name != "DETN" and "/" in name:
+            idx, _, number = name[3:].partition("/")
+            try:
+                i, d = int(idx), int(number) - 1
+            except ValueError:
+                return
+            self._det[i] = Spot(position_m=(float(msg.x), float(msg.y)),
+                                users=int(round(msg.z)), drone=d, t_s=t_s)
+        elif name == "DETN":
+            n = int(round(msg.x))
+            if all(i in self._det for i in range(n)):
+                new = tuple(self._det[i] for i in range(n))
+                if new != self.detected:
+                    self.detected = new
+                    self.version += 1
+                    if self.on_change is not None:
+                        self.on_change()
+            self._det = {i: s for i, s in self._det.items() if i < n}
+        elif name.startswith(("TRK", "TRV")) and len(name) > 3:
+            try:
+                d = int(name[3:]) - 1
+            except ValueError:
+                return
+            if d == self.drone:
+                return
+            _apply_track(self.tracks, d, name[:3], msg)
+
+
+def _apply_track(tracks: dict[int, DroneTrack], d: int, kind: str, msg: Message) -> None:
+    t_s = msg.time_usec / 1e6
+    old = tracks.get(d)
+    if kind == "TRK":
+        vel = old.velocity_m_s if old is not None and old.t_s == t_s else (0.0, 0.0)
+        dict.__setitem__(tracks, d, DroneTrack(position_m=(float(msg.x), float(msg.y)),
+                                               velocity_m_s=vel, t_s=t_s,
+                                               launching=msg.z > 0.5,
+                                               received_s=time.monotonic()))
+    elif old is not None and old.t_s == t_s:
+        dict.__setitem__(tracks, d, DroneTrack(position_m=old.position_m,
+                                               velocity_m_s=(float(msg.x), float(msg.y)),
+                                               t_s=t_s, launching=old.launching,
+                                               received_s=old.received_s))
+
+
+class BusBridge:
+    """The control center's side: remote agents' reports into ``bus``, the registry and tracks out.
+
+    ``link`` is where the remote agents reach the control center; ``drones`` maps a remote
+    drone's system id to its 0-based index. A remote drone's track is put into ``bus.tracks``
+    (so in-process agents avoid it too) and every track is forwarded to every agent.
+    """
+
+    def __init__(self, link: MavLink, bus: FleetBus, drones: Mapping[int, int]) -> None:
+        self.link = link
+        self.bus = bus
+        self.drones = dict(drones)
+        self._seen: set[tuple[int, str, int, float, float]] = set()
+        self._encounters: dict[int, tuple[int, tuple[Vec, float]]] = {}
+        self._sent_version = -1
+        self._sent_tracks: dict[int, float] = {}
+        self._tasks: list[asyncio.Task[None]] = []
+        self.reports_received = 0
+        self.last_heard_s: dict[int, float] = {}  # drone -> monotonic time of its last message
+
+    def start(self) -> BusBridge:
+        self.link.add_listener(self._on_message)
+        self._tasks.append(asyncio.create_task(self._broadcast(), name="bus bridge"))
+        return self
+
+    async def close(self) -> None:
+        self.link.remove_listener(self._on_message)
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        self._tasks.clear()
+
+    def _on_message(self, msg: Message) -> None:
+        if msg.get_type() != "DEBUG_VECT" or msg.get_srcComponent() != \
+                MAV_COMP_ID_ONBOARD_COMPUTER:
+            return
+        k = self.drones.get(msg.get_srcSystem())
+        if k is None:
+            return
+        self.last_heard_s[k] = time.monotonic()
+        name = _name(msg)
+        if name == "ENC":
+            self._encounters[k] = (msg.time_usec, ((float(msg.x), float(msg.y)), float(msg.z)))
+        elif name in ("SPOT", "CAND"):
+            key = (k, name, int(msg.time_usec), round(float(msg.x), 2), round(float(msg.y), 2))
+            if key in self._seen:
+                return
+            self._seen.add(key)
+            self.reports_received += 1
+            spot = Spot(position_m=(float(msg.x), float(msg.y)), users=int(round(msg.z)),
+                        drone=k, t_s=msg.time_usec / 1e6)
+            if name == "SPOT":
+                enc = self._encounters.get(k)
+                encounter = enc[1] if enc is not None and enc[0] == msg.time_usec else None
+                self.bus.report(k, [spot], [], encounter=encounter)
+            else:
+                self.bus.report(k, [], [spot])
+            self.send_registry()
+        elif name in ("TRK", "TRV"):
+            _apply_track(self.bus.tracks, k, name, msg)
+
+    def send_registry(self) -> None:
+        for m in registry_messages(self.bus.detected, self.bus.version):
+            self.link.send(m)
+        self._sent_version = self.bus.version
+
+    def _forward_tracks(self) -> None:
+        for k, tr in list(self.bus.tracks.items()):
+            if self._sent_tracks.get(k) == tr.t_s:
+                continue
+            self._sent_tracks[k] = tr.t_s
+            for m in track_messages(tr, k + 1):
+                self.link.send(m)
+
+    async def _broadcast(self) -> None:
+        loop = asyncio.get_running_loop()
+        next_registry = 0.0
+        while True:
+            with contextlib.suppress(Exception):
+                self._forward_tracks()
+                now = loop.time()
+                if self.bus.version != self._sent_version or now >= next_registry:
+                    self.send_registry()
+                    next_registry = now + BROADCAST_PERIOD_S
+            await asyncio.sleep(TRACK_FORWARD_PERIOD_S)

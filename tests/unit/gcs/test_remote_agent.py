@@ -1,0 +1,92 @@
+"""The bus over MAVLink: a remote agent's reports reach the registry, the registry comes back."""
+
+from __future__ import annotations
+
+import asyncio
+
+from gcs.agent import DroneTrack, FleetBus
+from gcs.link import MavLink, memory_pair
+from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, BusBridge, RemoteBus
+from mission.deployment import Spot
+
+
+async def _pair(drop_first: int = 0):
+    ground_t, air_t = memory_pair("bus")
+    dropped = {"n": 0}
+    if drop_first:
+        def drop(_data: bytes) -> bool:
+            dropped["n"] += 1
+            return dropped["n"] <= drop_first
+        air_t.drop = drop
+    ground = MavLink(ground_t, heartbeat_period_s=None).start()
+    air = MavLink(air_t, source_system=2, source_component=MAV_COMP_ID_ONBOARD_COMPUTER,
+                  heartbeat_period_s=None).start()
+    fleet = FleetBus(dedupe_m=100.0)
+    bridge = BusBridge(ground, fleet, {2: 1}).start()
+    remote = RemoteBus(air, drone=1, dedupe_m=100.0).start()
+    return ground, air, fleet, bridge, remote
+
+
+async def _until(pred, timeout_s: float = 3.0) -> bool:
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while loop.time() < end:
+        if pred():
+            return True
+        await asyncio.sleep(0.02)
+    return pred()
+
+
+async def _close(ground, air, bridge, remote):
+    await remote.close()
+    await bridge.close()
+    await air.close()
+    await ground.close()
+
+
+async def test_a_remote_report_is_detected_once_and_shared_back():
+    ground, air, fleet, bridge, remote = await _pair()
+    try:
+        spot = Spot(position_m=(120.5, -40.25), users=17, drone=1, t_s=33.5)
+        remote.report(1, [spot], [], encounter=((100.0, -40.0), 0.0))
+        assert await _until(lambda: len(fleet.detected) == 1)
+        got = fleet.detected[0]
+        assert got.drone == 1 and got.users == 17 and abs(got.t_s - 33.5) < 1e-6
+        assert abs(got.position_m[0] - 120.5) < 1e-3 and abs(got.position_m[1] + 40.25) < 1e-3
+        assert await _until(lambda: len(remote.detected) == 1)
+        assert remote.detected[0].drone == 1 and remote.detected[0].users == 17
+        # repeats of one report (the loss healing) are not reports of their own
+        await asyncio.sleep(1.2)
+        assert len(fleet.reports) == 1
+        # a cluster another drone detected reaches this agent too
+        fleet.report(0, [Spot(position_m=(900.0, 900.0), users=30, drone=0, t_s=50.0)], [])
+        assert await _until(lambda: len(remote.detected) == 2)
+        assert {s.drone for s in remote.detected} == {0, 1}
+    finally:
+        await _close(ground, air, bridge, remote)
+
+
+async def test_a_lost_report_heals_by_repetition():
+    ground, air, fleet, bridge, remote = await _pair(drop_first=2)  # ENC and SPOT lost
+    try:
+        remote.report(1, [Spot(position_m=(5.0, 6.0), users=9, drone=1, t_s=2.0)], [])
+        assert await _until(lambda: len(fleet.detected) == 1)
+    finally:
+        await _close(ground, air, bridge, remote)
+
+
+async def test_tracks_go_both_ways_for_collision_avoidance():
+    ground, air, fleet, bridge, remote = await _pair()
+    try:
+        remote.tracks[1] = DroneTrack(position_m=(10.0, 20.0), velocity_m_s=(3.0, -1.0), t_s=4.0)
+        assert await _until(lambda: 1 in fleet.tracks
+                            and fleet.tracks[1].velocity_m_s == (3.0, -1.0))
+        assert fleet.tracks[1].position_m == (10.0, 20.0)
+        fleet.tracks[0] = DroneTrack(position_m=(30.0, 20.0), velocity_m_s=(-2.0, 0.0), t_s=4.1)
+        assert await _until(lambda: 0 in remote.tracks
+                            and remote.tracks[0].velocity_m_s == (-2.0, 0.0))
+        near = remote.neighbours(1, (10.0, 20.0), 50.0)
+        assert len(near) == 1 and near[0].position_m == (30.0, 20.0)
+        assert remote.neighbours(1, (10.0, 20.0), 5.0) == ()
+    finally:
+        await _close(ground, air, bridge, remote)
