@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from mission.errors import SweepSearchError
 
-SUBCOMMANDS = ("plan", "simulate", "campaign", "sitl", "emulate", "run", "demo")
+SUBCOMMANDS = ("plan", "simulate", "campaign", "sitl", "emulate", "run", "demo", "agent")
 EXIT_BAD_INPUT = 2
 
 

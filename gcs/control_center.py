@@ -120,7 +120,8 @@ class ControlCenter:
                  vehicles: Sequence[Vehicle | None], out: Path, users: Any = None,
                  errors: Sequence[str | None] | None = None, state: RunState | None = None,
                  notify: Callable[[str], None] | None = None,
-                 time_limit_s: float | None = None) -> None:
+                 time_limit_s: float | None = None, remote_agents: Sequence[int] = (),
+                 agents_link: Any = None) -> None:
         self.config = config
         self.plan = plan
         self.frame = plan.area.frame
@@ -176,6 +177,11 @@ class ControlCenter:
                 self._fail(k, err)
         self._oracle: int | None = None
         self._inherited: dict[int, Any] = {}  # failed drone -> remainder handed over
+        # Drones whose agent runs on its companion computer (gcs.remote_agent), reached
+        # through ``agents_link``: mirrored by a proxy, their reports fed into the bus.
+        self.remote_agents = frozenset(remote_agents)
+        self.agents_link = agents_link
+        self.bridge: Any = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -303,11 +309,19 @@ class ControlCenter:
             dx, dy = self.frame.point_to_local(*rec.deploy_deg)
             strategy.deploy((float(dx), float(dy)))
             self._deploy_targets[k] = (float(dx), float(dy))
-        agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=self.frame, items=items,
-                      path_m=path_m, alt_m=self.alt_m, cruise_speed_m_s=self.speed_m_s,
-                      sample_period_s=self.config.search.sample_period_s, bus=self.bus,
-                      neighbour_range_m=self.neighbour_range_m,
-                      launch_zone_m=self.launch_zone_m)
+        if k in self.remote_agents and self.bridge is not None:
+            from gcs.remote_agent import RemoteAgentProxy
+
+            agent: Any = RemoteAgentProxy(drone=k, items=items, path_m=path_m)
+            if rec.deploy_deg is not None:
+                agent.strategy.deploy(self._deploy_targets[k])
+            self.bridge.add_proxy(agent)
+        else:
+            agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=self.frame, items=items,
+                          path_m=path_m, alt_m=self.alt_m, cruise_speed_m_s=self.speed_m_s,
+                          sample_period_s=self.config.search.sample_period_s, bus=self.bus,
+                          neighbour_range_m=self.neighbour_range_m,
+                          launch_zone_m=self.launch_zone_m)
         launch = self.state.drone(k).launch_deg
         if launch is not None:
             lx, ly = self.frame.point_to_local(*launch)
@@ -405,7 +419,8 @@ class ControlCenter:
         for failed in list(self._pending):
             if failed in self._takeover_busy:
                 continue
-            alive = [a for a in self._alive() if a not in self._takeover_busy]
+            alive = [a for a in self._alive() if a not in self._takeover_busy
+                     and not getattr(self.agents[a], "remote", False)]
             if not alive:
                 if not self.agents and all(self.vehicles[k] is None or k in self._lost
                                            for k in range(self.n)):
@@ -611,6 +626,12 @@ class ControlCenter:
         self.store.update(self.state)
         if self.state.deploying:
             self.deploying = True
+        if self.remote_agents and self.agents_link is not None:
+            from gcs.remote_agent import BusBridge
+
+            self.bridge = BusBridge(self.agents_link, self.bus, {
+                v.sysid: k for k, v in enumerate(self.vehicles)
+                if v is not None and k in self.remote_agents}).start()
         await asyncio.gather(*(self._prepare(k) for k in range(self.n)))
         try:
             while True:
@@ -641,6 +662,8 @@ class ControlCenter:
                     break
         finally:
             await self._stop_agents()
+            if self.bridge is not None:
+                await self.bridge.close()
         self.ended_s = self.mission_time_s() or self.ended_s
         self._deployment_version = -1
         self._timeline_point(self.ended_s)

@@ -23,16 +23,26 @@ Agent -> control center (the sender's system id names the drone):
   :data:`RESEND_COUNT` times (a lost packet heals); the bridge ignores a repeat it has had.
 - ``TRK``: the drone's track: x_m, y_m, z = 1 while launching (else 0), time_usec = vehicle
   time; followed by ``TRV``: x, y = velocity m/s (east, north), same time_usec.
+- ``STATE`` after every step: x_m, y_m = where the drone is, z = 1000 * phase code
+  (:data:`PHASES`) + path index, time_usec = the step's vehicle time; then ``BP``: x, y = the
+  breakpoint of the search in flight, z = its path index (-1: none); then ``STATS``: x = steps,
+  y = steps on a USERS sample, z = steps without one. The control center mirrors them in a
+  :class:`RemoteAgentProxy` (phase, progress, the state saved for a resume).
 
 Control center -> every agent (sent on change and every :data:`BROADCAST_PERIOD_S`):
 
 - ``DET{i}/{d}``: detected spot ``i`` (0-based registry index) found by drone ``d`` (1-based):
   x_m, y_m, z = users, time_usec = the find's vehicle time; then ``DETN``: x = the registry's
   size, y = its version. An agent takes the registry once it holds every index below the size.
+- ``DEPLOY{d}``: drone ``d`` goes to its deployment spot x_m, y_m (seed section 3.2, the end
+  of the sweep); sent every :data:`BROADCAST_PERIOD_S` once decided.
 - ``TRK{d}`` / ``TRV{d}``: drone ``d``'s latest track (from any agent, in-process or remote),
   fields as the agent's ``TRK`` / ``TRV``; forwarded as soon as it changes.
 
 A drone's index in the bus is 0-based (``drone``), its number in names 1-based.
+
+Not over this bus (yet): a takeover by a remote agent (the control center hands a failed
+drone's remainder only to an in-process agent) and a control-center restart's resume state.
 """
 
 from __future__ import annotations
@@ -58,6 +68,8 @@ RESEND_COUNT = 6
 BROADCAST_PERIOD_S = 0.5
 TRACK_FORWARD_PERIOD_S = 0.02
 Message = Any
+PHASES = ("sweep", "arc", "return", "done", "deploying", "deployed")
+"""Phase codes of ``STATE`` (an unknown phase is sent as len(PHASES))."""
 
 
 def _usec(t_s: float) -> int:
@@ -138,6 +150,8 @@ class RemoteBus(FleetBus):
         self._det: dict[int, Spot] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self.sent_reports = 0
+        self.deploy_to: Vec | None = None
+        self.on_deploy: Callable[[Vec], None] | None = None
 
     def start(self) -> RemoteBus:
         self.link.add_listener(self._on_message, sysid=GCS_SYSTEM_ID)
@@ -173,6 +187,23 @@ class RemoteBus(FleetBus):
         for spot in candidates:
             self.candidates.append(spot)
             self._queue(spot_messages("CAND", spot, None))
+
+    def send_state(self, agent: Any) -> None:
+        """``STATE``, ``BP`` and ``STATS`` of one agent step (an :class:`gcs.agent.Agent`)."""
+        if agent.position_m is None or agent.last_t_s is None:
+            return
+        t = agent.last_t_s
+        phase = agent.phase
+        code = PHASES.index(phase) if phase in PHASES else len(PHASES)
+        bp = getattr(agent.strategy, "breakpoint", None)
+        x, y = agent.position_m
+        msgs = [debug_vect("STATE", t, x, y, 1000 * code + agent.path_index)]
+        if bp is not None and phase in ("arc", "return"):
+            msgs.append(debug_vect("BP", t, bp[0][0], bp[0][1], bp[1]))
+        else:
+            msgs.append(debug_vect("BP", t, 0.0, 0.0, -1))
+        msgs.append(debug_vect("STATS", t, agent.steps, agent.samples, agent.missing))
+        self._send(msgs)
 
     def _queue(self, msgs: list[Message]) -> None:
         self._send(msgs)
@@ -220,6 +251,13 @@ class RemoteBus(FleetBus):
             if d == self.drone:
                 return
             _apply_track(self.tracks, d, name[:3], msg)
+        elif name == f"DEPLOY{self.drone + 1}":
+            target = (float(msg.x), float(msg.y))
+            if self.deploy_to != target:
+                self.deploy_to = target
+                log.info("deploying to (%.0f, %.0f) m", target[0], target[1])
+                if self.on_deploy is not None:
+                    self.on_deploy(target)
 
 
 def _apply_track(tracks: dict[int, DroneTrack], d: int, kind: str, msg: Message) -> None:
@@ -236,6 +274,84 @@ def _apply_track(tracks: dict[int, DroneTrack], d: int, kind: str, msg: Message)
                                                velocity_m_s=(float(msg.x), float(msg.y)),
                                                t_s=t_s, launching=old.launching,
                                                received_s=old.received_s))
+
+
+class _ProxyStrategy:
+    """What the control center asks of a remote agent's strategy: phase, breakpoint, deploy."""
+
+    def __init__(self) -> None:
+        self.phase = "sweep"
+        self.breakpoint: tuple[Vec, int] | None = None
+        self.deploy_to: Vec | None = None
+        self.on_deploy: Callable[[], None] | None = None
+
+    def deploy(self, position_m: Vec) -> None:
+        self.deploy_to = (float(position_m[0]), float(position_m[1]))
+        if self.on_deploy is not None:
+            self.on_deploy()
+
+
+class _NoExecutor:
+    failures = 0
+
+
+class RemoteAgentProxy:
+    """The control center's stand-in for an agent running on the drone's companion computer.
+
+    It has what the control center reads of an in-process :class:`gcs.agent.Agent` (phase,
+    ``path_index``, ``position_m``, ``last_t_s``, ``strategy.deploy``, the step statistics),
+    mirrored from the agent's ``STATE``/``BP``/``STATS`` by a :class:`BusBridge`.
+    """
+
+    remote = True
+
+    def __init__(self, *, drone: int, items: Sequence[Any], path_m: Sequence[Vec]) -> None:
+        self.drone = drone
+        self.items = list(items)
+        self.path_m = tuple(path_m)
+        self.strategy = _ProxyStrategy()
+        self.executor = _NoExecutor()
+        self.path_index = 0
+        self.position_m: Vec | None = None
+        self.last_t_s: float | None = None
+        self.launch_m: Vec | None = None
+        self.steps = self.samples = self.missing = 0
+        self.lag_ms_sum = self.lag_ms_max = 0
+        self.on_step: Callable[[Any, Any], None] | None = None
+        self._stop = asyncio.Event()
+        self._bp: tuple[int, tuple[Vec, int] | None] | None = None
+
+    @property
+    def phase(self) -> str:
+        return self.strategy.phase
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def run(self) -> None:
+        await self._stop.wait()
+
+    async def replace_mission(self, *args: Any, **kwargs: Any) -> None:
+        from mission.errors import CommandRejected
+
+        raise CommandRejected("takeover", "the drone's agent runs on its companion computer",
+                              "hand the remainder to a drone whose agent runs in-process")
+
+    def update(self, name: str, msg: Message) -> None:
+        t_s = msg.time_usec / 1e6
+        if name == "STATE":
+            code, index = divmod(int(round(msg.z)), 1000)
+            self.strategy.phase = PHASES[code] if code < len(PHASES) else "unknown"
+            self.path_index = index
+            self.position_m = (float(msg.x), float(msg.y))
+            self.last_t_s = t_s
+        elif name == "BP":
+            self.strategy.breakpoint = None if msg.z < 0 else (
+                (float(msg.x), float(msg.y)), int(round(msg.z)))
+        elif name == "STATS":
+            self.steps, self.samples, self.missing = (int(msg.x), int(msg.y), int(msg.z))
+            if self.on_step is not None:
+                self.on_step(self, None)
 
 
 class BusBridge:
@@ -257,6 +373,7 @@ class BusBridge:
         self._tasks: list[asyncio.Task[None]] = []
         self.reports_received = 0
         self.last_heard_s: dict[int, float] = {}  # drone -> monotonic time of its last message
+        self.proxies: dict[int, RemoteAgentProxy] = {}  # drone -> its stand-in
 
     def start(self) -> BusBridge:
         self.link.add_listener(self._on_message)
@@ -300,11 +417,24 @@ class BusBridge:
             self.send_registry()
         elif name in ("TRK", "TRV"):
             _apply_track(self.bus.tracks, k, name, msg)
+        elif name in ("STATE", "BP", "STATS") and k in self.proxies:
+            self.proxies[k].update(name, msg)
 
     def send_registry(self) -> None:
         for m in registry_messages(self.bus.detected, self.bus.version):
             self.link.send(m)
         self._sent_version = self.bus.version
+
+    def add_proxy(self, proxy: RemoteAgentProxy) -> None:
+        """Mirror ``proxy``'s remote agent; its deployment is sent at once when decided."""
+        self.proxies[proxy.drone] = proxy
+        proxy.strategy.on_deploy = self._send_deployments
+
+    def _send_deployments(self) -> None:
+        for k, proxy in self.proxies.items():
+            target = proxy.strategy.deploy_to
+            if target is not None:
+                self.link.send(debug_vect(f"DEPLOY{k + 1}", 0.0, target[0], target[1], 0.0))
 
     def _forward_tracks(self) -> None:
         for k, tr in list(self.bus.tracks.items()):
@@ -323,5 +453,6 @@ class BusBridge:
                 now = loop.time()
                 if self.bus.version != self._sent_version or now >= next_registry:
                     self.send_registry()
+                    self._send_deployments()
                     next_registry = now + BROADCAST_PERIOD_S
             await asyncio.sleep(TRACK_FORWARD_PERIOD_S)

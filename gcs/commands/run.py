@@ -59,8 +59,32 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--speedup", default="1", metavar="S",
                    help="the vehicles' clock runs S times real time (a sped-up simulator); "
                         "protocol timeouts then run in vehicle seconds (default 1)")
+    p.add_argument("--remote-agents", dest="remote_agents", metavar="LINK",
+                   help="listen on LINK (e.g. udpin:0.0.0.0:14600) for agents running as their "
+                        "own process (sweepsearch agent); those drones get no in-process agent")
+    p.add_argument("--remote", metavar="K1,K2,..",
+                   help="with --remote-agents: the drones (1-based) whose agent is remote "
+                        "(default: every drone)")
     add_common_flags(p)
     p.set_defaults(run=run)
+
+
+def parse_remote(text: str | None, drones: int) -> list[int]:
+    """0-based drones of ``--remote`` (every drone when not given)."""
+    if text is None:
+        return list(range(drones))
+    out = []
+    for part in text.split(","):
+        try:
+            k = int(part)
+        except ValueError:
+            raise InvalidInput("--remote", f"{part!r} is not a drone number",
+                               "give drone numbers like --remote 1,3") from None
+        if not 1 <= k <= drones:
+            raise InvalidInput("--remote", f"drone {k} of {drones}",
+                               f"give numbers in 1..{drones}")
+        out.append(k - 1)
+    return out
 
 
 async def connect_fleet(connections: Sequence[str], drones: int, *, config: ScenarioConfig,
@@ -143,7 +167,8 @@ def _load_users(path: str | None, config: ScenarioConfig, area: OperatingArea) -
 async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence[str],
               out: Path, *, users: Any = None, speedup: float = 1.0,
               view: LiveView | None = None, time_limit_s: float | None = None,
-              connect_timeout_s: float = CONNECT_TIMEOUT_S, report: bool = True
+              connect_timeout_s: float = CONNECT_TIMEOUT_S, report: bool = True,
+              agents_connection: str | None = None, remote_agents: Sequence[int] | None = None
               ) -> dict[str, Any]:
     """Connect, fly the whole mission, write result.json, the tlog and the report."""
     from sitl_mock.simulator import fleet_plan
@@ -178,9 +203,16 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
         vehicles, errors, links = await connect_fleet(
             connections, len(plan.drones), config=config, tlog=tlog, speedup=speedup,
             timeout_s=connect_timeout_s)
+        agents_link = None
+        if agents_connection is not None:  # agents on companion computers (gcs.remote_agent)
+            agents_link = await open_link(agents_connection, tlog=tlog)
+            links.append(agents_link)
+        remote = (list(range(n)) if remote_agents is None else list(remote_agents)) \
+            if agents_link is not None else []
         center = ControlCenter(config=config, plan=plan, vehicles=vehicles, out=out,
                                users=users, errors=errors, state=state, notify=notify,
-                               time_limit_s=time_limit_s)
+                               time_limit_s=time_limit_s, remote_agents=remote,
+                               agents_link=agents_link)
         if view is not None:
             view.start(center)
         result = await center.run()
@@ -210,10 +242,16 @@ def run(args: argparse.Namespace) -> int:
     timeout = parse_float(args.connect_timeout, "--connect-timeout", unit="seconds")
     for conn in args.connect:  # a typo is bad input (exit 2), not an unreachable drone
         parse_connection(conn)
+    remote = None
+    if args.remote_agents is not None:
+        parse_connection(args.remote_agents)
+        remote = parse_remote(args.remote, config.fleet.drones)
     view = LiveView(title=f"sweepsearch run -> {out}")
     try:
         result = asyncio.run(fly(config, area, args.connect, out, users=users,
-                                 speedup=speedup, view=view, connect_timeout_s=timeout))
+                                 speedup=speedup, view=view, connect_timeout_s=timeout,
+                                 agents_connection=args.remote_agents,
+                                 remote_agents=remote))
     except LinkError:
         raise
     view.console.print(summary_line(result, out))

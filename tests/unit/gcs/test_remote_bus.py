@@ -90,3 +90,42 @@ async def test_tracks_go_both_ways_for_collision_avoidance():
         assert remote.neighbours(1, (10.0, 20.0), 5.0) == ()
     finally:
         await _close(ground, air, bridge, remote)
+
+
+class _FakeStrategy:
+    phase = "arc"
+    breakpoint = ((40.0, -10.0), 3)
+
+
+class _FakeAgent:
+    strategy = _FakeStrategy()
+    phase = "arc"
+    position_m = (55.0, -12.0)
+    last_t_s = 81.25
+    path_index = 4
+    steps, samples, missing = 300, 290, 10
+
+
+async def test_the_control_center_mirrors_a_remote_agent_and_deploys_it():
+    from gcs.remote_agent import RemoteAgentProxy
+
+    ground, air, fleet, bridge, remote = await _pair()
+    try:
+        proxy = RemoteAgentProxy(drone=1, items=[], path_m=[(0.0, 0.0), (100.0, 0.0)])
+        steps = []
+        proxy.on_step = lambda a, _d: steps.append(a.steps)
+        bridge.add_proxy(proxy)
+        remote.send_state(_FakeAgent())
+        assert await _until(lambda: proxy.steps == 300)
+        assert proxy.phase == "arc" and proxy.path_index == 4
+        assert proxy.position_m == (55.0, -12.0) and proxy.last_t_s == 81.25
+        assert proxy.strategy.breakpoint == ((40.0, -10.0), 3)
+        assert (proxy.samples, proxy.missing) == (290, 10) and steps == [300]
+        targets = []
+        remote.on_deploy = targets.append
+        proxy.strategy.deploy((700.0, 120.0))
+        assert await _until(lambda: targets == [(700.0, 120.0)])
+        await asyncio.sleep(0.7)  # re-sent periodically, acted on once
+        assert targets == [(700.0, 120.0)]
+    finally:
+        await _close(ground, air, bridge, remote)
