@@ -425,6 +425,11 @@ class ControlCenter:
                 if not self.agents and all(self.vehicles[k] is None or k in self._lost
                                            for k in range(self.n)):
                     self._pending.remove(failed)
+                elif self.agents and not self._takeover_busy and all(
+                        getattr(a, "remote", False) for a in self.agents.values()):
+                    self._pending.remove(failed)  # no takeover over the remote bus (yet)
+                    self.notify(f"drone {failed + 1}: its remainder is not taken over (every "
+                                f"drone left runs its agent on its companion computer)")
                 continue
             remainder = self._remainder(failed)
             if remainder is None or remainder.is_empty:
