@@ -8,7 +8,7 @@ resource.getrusage), and the paper's claims: the served ratio at the end of the 
 crossover, the ratios at 1x, 1.25x, 1.5x the sweep lower bound.
 
     .venv/bin/python benchmarks/bench_campaign.py [--seeds 50] [--workers 2] [--start strips]
-        [--algorithms sweep-search,random,attractive] [--out /tmp/bench-campaign]
+        [--algorithms sweep-search,random,attractive] [--out runs/bench-campaign]
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def main() -> int:
     parser.add_argument("--start", choices=("launch", "strips"), default="strips")
     parser.add_argument("--algorithms", default=",".join(PAPER_ALGORITHMS))
     parser.add_argument("--time-limit", type=float, default=None)
-    parser.add_argument("--out", type=Path, default=Path("/tmp/bench-campaign"))
+    parser.add_argument("--out", type=Path, default=Path("runs/bench-campaign"))
     args = parser.parse_args()
     algorithms = tuple(a for a in args.algorithms.split(",") if a)
     scs = scenarios(args.start, args.time_limit)

@@ -21,6 +21,7 @@ import argparse
 import cProfile
 import pstats
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +29,8 @@ from gcs.config_io import load_scenario
 from mission.area import area_from_config
 from sitl_mock.simulator import fleet_plan, simulate
 from sitl_mock.user_field import generate_user_field
+
+PROFILE_PATH = str(Path(tempfile.gettempdir()) / "bench_sim.prof")
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SCENARIOS = ("table2-2clusters", "table2-5clusters")
@@ -107,8 +110,8 @@ def main() -> int:
         return quality(args.runs, args.limit)
     if args.profile:
         cProfile.runctx("one_run('table2-5clusters', 'sweep-search', 1, args.limit, True)",
-                        globals(), {"args": args, "one_run": one_run}, "/tmp/bench_sim.prof")
-        pstats.Stats("/tmp/bench_sim.prof").sort_stats("tottime").print_stats(15)
+                        globals(), {"args": args, "one_run": one_run}, PROFILE_PATH)
+        pstats.Stats(PROFILE_PATH).sort_stats("tottime").print_stats(15)
         return 0
     print(f"fast simulator, Table 2, time limit {args.limit:g} s, {args.runs} seeds each")
     print(f"{'scenario':18} {'algorithm':13} {'cpu/run s':>10} {'worst s':>8} "

@@ -1,4 +1,4 @@
-"""Independent clients (/work/shared/probes) judge ``sweepsearch sitl`` on free ports.
+"""Independent clients (shared/probes, beside the repository) judge ``sweepsearch sitl``.
 
 PX4 flavour: the MAVSDK probe (native API, 13 checks), the pymavlink probe (26 checks against
 the mission protocol spec) and the MAVProxy probe (wp load / wp list / modes) must pass every
@@ -23,7 +23,8 @@ from sitl_mock.mock.fleet import free_udp_ports
 
 pytestmark = pytest.mark.integration
 
-PROBES = Path(os.environ.get("SWEEPSEARCH_PROBES", "/work/shared/probes"))
+PROBES = Path(os.environ.get("SWEEPSEARCH_PROBES",
+                             Path(__file__).resolve().parents[3] / "shared" / "probes"))
 SITL = [sys.executable, "-m", "gcs.cli", "sitl"]
 ARDUPILOT_DEVIATIONS = {"telemetry_streams", "mission_upload", "upload_abandoned_keeps_previous",
                         "gcs_cancel_upload", "takeoff"}
