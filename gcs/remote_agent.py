@@ -56,7 +56,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs.agent import DroneTrack, FleetBus, Vec
+from gcs.agent import DroneTrack, FleetBus, Vec, cancel_and_wait
 from gcs.link import GCS_SYSTEM_ID, MavLink
 from mission.deployment import Spot
 
@@ -160,11 +160,7 @@ class RemoteBus(FleetBus):
 
     async def close(self) -> None:
         self.link.remove_listener(self._on_message, sysid=GCS_SYSTEM_ID)
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
+        await cancel_and_wait(self._tasks)
         self._tasks.clear()
 
     def _send(self, msgs: Sequence[Message]) -> None:
@@ -382,11 +378,7 @@ class BusBridge:
 
     async def close(self) -> None:
         self.link.remove_listener(self._on_message)
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
+        await cancel_and_wait(self._tasks)
         self._tasks.clear()
 
     def _on_message(self, msg: Message) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 
 import pytest
 
@@ -34,29 +33,6 @@ ALT_M = 30.0
 CFG = MavlinkConfig(link_lost_after_s=10.0)  # spec timing, run on the mock's vehicle clock
 
 
-def free_udp_block(n: int) -> int:
-    """A base port with ``n`` consecutive free UDP ports on 127.0.0.1."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind(("127.0.0.1", 0))
-            base = probe.getsockname()[1]
-        if base + n >= 65535:
-            continue
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports")
-
-
 def path_near(home, n=6, step_m=60.0):
     frame = LocalFrame(*home)
     return [frame.point_to_geodetic(step_m * (k % 2), step_m * (k + 1)) for k in range(n)]
@@ -64,7 +40,7 @@ def path_near(home, n=6, step_m=60.0):
 
 @contextlib.asynccontextmanager
 async def fleet(flavour: str, drones: int):
-    base = free_udp_block(drones + 1)
+    base = mock.free_udp_ports(drones + 1)
     ports = mock.FleetPorts(api_port_base=base, gcs_port=base + drones)
     configs = mock.fleet_configs(drones=drones, flavour=FLAVOURS[flavour], launch_deg=LAUNCH)
     f = mock.MockFleet(configs, ports=ports, clock=ScaledClock(SPEEDUP))
@@ -159,7 +135,7 @@ async def test_one_shared_link_carries_every_system_id(flavour):
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 async def test_20_percent_loss_duplicates_and_reordering_on_the_link(flavour):
     faults = mock.FleetFaults(link=mock.LinkFaults(loss=0.2, duplicate=0.05, reorder=0.05))
-    base = free_udp_block(2)
+    base = mock.free_udp_ports(2)
     f = mock.MockFleet(mock.fleet_configs(drones=1, flavour=FLAVOURS[flavour], launch_deg=LAUNCH),
                        ports=mock.FleetPorts(api_port_base=base, gcs_port=base + 1),
                        faults=faults, clock=ScaledClock(SPEEDUP))
@@ -190,7 +166,7 @@ async def test_20_percent_loss_duplicates_and_reordering_on_the_link(flavour):
 
 
 async def test_a_dead_drone_is_a_link_error_for_it_alone():
-    base = free_udp_block(3)
+    base = mock.free_udp_ports(3)
     f = mock.MockFleet(mock.fleet_configs(drones=2, flavour=FLAVOURS["ardupilot"],
                                           launch_deg=LAUNCH),
                        ports=mock.FleetPorts(api_port_base=base, gcs_port=base + 2),
