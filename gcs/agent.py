@@ -42,7 +42,7 @@ from mission.frame import LocalFrame
 from mission.mission_items import DO_CHANGE_SPEED, NAV_WAYPOINT, MissionItem, nav_index_of_waypoint
 from mission.strategies import Command, Decision, FollowMission, Hold, Observation
 from mission.strategies.base import StrategyBase
-from mission.strategies.sweep_search import SweepSearch, explained_by
+from mission.strategies.sweep_search import explained_by
 
 log = logging.getLogger(__name__)
 
@@ -550,20 +550,3 @@ async def cancel_and_wait(tasks: Sequence[asyncio.Task[Any]], *,
     for t in tasks:
         if t.done() and not t.cancelled() and t.exception() is not None:
             log.debug("task %s ended with %r", t.get_name(), t.exception())
-
-
-def copy_found_spots(old: StrategyBase, new: StrategyBase) -> None:
-    """Carry the spots a sweep-and-search drone found over to its replacement strategy."""
-    if isinstance(old, SweepSearch) and isinstance(new, SweepSearch):
-        new._own = list(old._own)  # noqa: SLF001 - same algorithm, continued on a new path
-        new._sweep_best = old._sweep_best  # noqa: SLF001
-
-
-def resume_return(strategy: SweepSearch, breakpoint_m: Vec, index: int) -> None:
-    """Resume a sweep-and-search drone that was off its path: back to the breakpoint first.
-
-    After a control-center restart the arc in flight is lost; the drone flies back to the
-    breakpoint and sweeps on from there (it meets the same cluster again and searches it).
-    """
-    strategy._breakpoint = (breakpoint_m, index)  # noqa: SLF001
-    strategy._state = "return"  # noqa: SLF001

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.agent import Agent, FleetBus, cancel_and_wait, copy_found_spots, resume_return
+from gcs.agent import Agent, FleetBus, cancel_and_wait
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
 from gcs.run_state import (
@@ -293,18 +293,18 @@ class ControlCenter:
         path_m = self._path_m(self.state.drone(k))
         strategy = self._strategy(k, path_m)
         rec = self.state.drone(k)
-        strategy._own = [s for s in self.bus.detected if s.drone == k]  # noqa: SLF001
+        strategy.adopt_found([s for s in self.bus.detected if s.drone == k])
         if self.resumed and rec.launched and rec.deploy_deg is None:
             # The agent's state died with the control center. A search in flight is flown
             # again from its breakpoint; a sweep goes on from the last saved position, so
             # what the drone flew unattended since then is swept (and searched) again.
             if rec.breakpoint_deg is not None and rec.breakpoint_index is not None:
                 bx, by = self.frame.point_to_local(*rec.breakpoint_deg)
-                resume_return(strategy, (float(bx), float(by)), rec.breakpoint_index)
+                strategy.resume_via((float(bx), float(by)), rec.breakpoint_index)
             elif rec.phase == "sweep" and rec.position_deg is not None and (
                     rec.path_index < len(path_m)):
                 px, py = self.frame.point_to_local(*rec.position_deg)
-                resume_return(strategy, (float(px), float(py)), rec.path_index)
+                strategy.resume_via((float(px), float(py)), rec.path_index)
         if rec.deploy_deg is not None:
             dx, dy = self.frame.point_to_local(*rec.deploy_deg)
             strategy.deploy((float(dx), float(dy)))
@@ -496,7 +496,8 @@ class ControlCenter:
                              for x, y in path_m)
             items = sweep_mission(path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s)
             strategy = self._strategy(successor, path_m)
-            copy_found_spots(agent.strategy, strategy)
+            if isinstance(agent.strategy, SweepSearch) and isinstance(strategy, SweepSearch):
+                strategy.continue_from(agent.strategy)
             await agent.replace_mission(items, path_m, strategy, start_index=1)
             self._inherited = {**self._inherited, failed: remainder}
             rec = self.state.drone(successor)

@@ -199,6 +199,23 @@ class SweepSearch(StrategyBase):
     def arc(self) -> SearchArc | None:
         return self._arc
 
+    def resume_via(self, breakpoint_m: Vec, path_index: int) -> None:
+        """Continue a sweep that was left off the path: back to ``breakpoint_m`` first, then
+        the path from ``path_index`` (a restarted control center resumes its drones so)."""
+        self._breakpoint = (breakpoint_m, path_index)
+        self._state = "return"
+
+    def adopt_found(self, found: Sequence[Spot]) -> None:
+        """Spots this drone reported before a restart count as its own again."""
+        # After a restart the registry's records may be plain Spots (no cluster estimate); the
+        # skip test then falls back to the spot itself.
+        self._own = list(found)  # type: ignore[arg-type]
+
+    def continue_from(self, old: SweepSearch) -> None:
+        """Carry what ``old`` (this drone, on its previous path) found over to this strategy."""
+        self._own = list(old._own)
+        self._sweep_best = old._sweep_best
+
     def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
         """Sweep samples up to (not including) the next encounter that is searched."""
