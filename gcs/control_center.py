@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from gcs.agent import Agent, FleetBus, cancel_and_wait
+from gcs.commands_client import CommandTimeout
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
 from gcs.run_state import (
@@ -339,12 +340,20 @@ class ControlCenter:
 
         An autopilot disarms by itself when it is armed but not flying for a few seconds
         (PX4 COM_DISARM_PRFLT, ArduPilot DISARM_DELAY): with the mode command lost a few times
-        on a bad link, the arming can lapse before AUTO arrives.
+        on a bad link, the arming can lapse before AUTO arrives. A command unanswered after
+        all its retries is tried again with the sequence while the vehicle's heartbeat goes on.
         """
         for attempt in range(1, TAKEOFF_ATTEMPTS + 1):
-            await v.takeoff(self.alt_m, into_mission=True)
-            await v.set_current(0)
-            await v.start_mission()
+            try:
+                await v.takeoff(self.alt_m, into_mission=True)
+                await v.set_current(0)
+                await v.start_mission()
+            except CommandTimeout as exc:
+                if attempt == TAKEOFF_ATTEMPTS or v.is_lost:
+                    raise
+                self.notify(f"drone {k + 1}: {exc.field} {exc.problem} (attempt {attempt}); "
+                            "trying again")
+                continue
             try:
                 await v.wait_until(lambda t: t.armed and t.position is not None
                                    and t.position.alt_rel_m > TAKEOFF_CLIMB_M,

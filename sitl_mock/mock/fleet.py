@@ -206,13 +206,27 @@ class FleetThread:
         return fut.result(10.0)
 
 
+def _ephemeral_port_low() -> int:
+    """The first port the kernel hands out as an automatic source port (Linux's default 32768)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range", encoding="ascii") as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_udp_ports(n: int, host: str = "127.0.0.1") -> int:
-    """A base port such that base .. base+n-1 are all free for UDP right now (tests)."""
+    """A base port such that base .. base+n-1 are all free for UDP right now (tests, the demo).
+
+    Chosen below the kernel's ephemeral range: a port in it can be taken by any socket's
+    automatic source port between this check and the caller's bind.
+    """
     import random
     import socket
 
+    high = max(20000 + n, min(_ephemeral_port_low(), 60000)) - n
     for _ in range(200):
-        base = random.randint(20000, 60000 - n)
+        base = random.randint(20000, high)
         socks = []
         try:
             for k in range(n):

@@ -31,6 +31,9 @@ LAUNCH = (-33.91, 151.23)
 SPEEDUP = 10.0
 ALT_M = 30.0
 CFG = MavlinkConfig(link_lost_after_s=10.0)  # spec timing, run on the mock's vehicle clock
+# 20 % loss each way: a command's round trip gets through 64 % of the time, so 6 sends all fail
+# 0.2 % of the time; a link this bad is configured with more retries (0.36 ** 11 ~ 1e-5).
+LOSSY_CFG = MavlinkConfig(link_lost_after_s=10.0, command_retries=10)
 
 
 def path_near(home, n=6, step_m=60.0):
@@ -141,7 +144,7 @@ async def test_20_percent_loss_duplicates_and_reordering_on_the_link(flavour):
                        faults=faults, clock=ScaledClock(SPEEDUP))
     await f.start()
     task = asyncio.create_task(f.run())
-    v = await connect_vehicle(f"udpin:127.0.0.1:{base}", config=CFG, timeout_s=5.0,
+    v = await connect_vehicle(f"udpin:127.0.0.1:{base}", config=LOSSY_CFG, timeout_s=5.0,
                               clock=f.clock.now_s, clock_rate=SPEEDUP)
     try:
         await v.request_streams()
