@@ -129,6 +129,11 @@ class CommandTransaction:
         self._error: Exception | None = None
         self._ack: Message = None
 
+    @property
+    def answered(self) -> bool:
+        """Whether the vehicle acknowledged anything (an IN_PROGRESS counts)."""
+        return self._in_progress or self._ack is not None
+
     def _send(self, now_s: float) -> list[Message]:
         self.sends += 1
         self.deadline_s = now_s + self.config.command_timeout_s

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from gcs.agent import Agent, FleetBus, cancel_and_wait
-from gcs.commands_client import CommandTimeout
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
 from gcs.run_state import (
@@ -65,6 +64,8 @@ LOW_BATTERY_PCT = 15.0
 LOST_WALL_GRACE_S = 1.0
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
+AGENT_SILENT_HEARTBEATS = 3
+"""Heartbeat periods (wall) a remote agent may be silent before the ground runs it."""
 TAKEOFF_CHECK_S = 30.0
 """Vehicle seconds for a drone to climb TAKEOFF_CLIMB_M after the take-off command."""
 TAKEOFF_CLIMB_M = 1.0
@@ -160,6 +161,9 @@ class ControlCenter:
         self._pending: list[int] = []  # failed drones whose remainder awaits a successor
         self._takeover_busy: set[int] = set()
         self._last_hb_wall: dict[int, tuple[float | None, float]] = {}
+        # remote drone -> (bridge's last-heard stamp, vehicle time, wall time it changed)
+        self._agent_heard: dict[int, tuple[float | None, float, float]] = {}
+        self.agent_failovers: list[dict[str, Any]] = []  # remote agents run from the ground
         self._timeline: list[dict[str, Any]] = list(state.timeline)
         self._next_timeline_s = (
             TIMELINE_PERIOD_S * (math.floor(self._timeline[-1]["t"] / TIMELINE_PERIOD_S) + 1)
@@ -291,14 +295,27 @@ class ControlCenter:
         except SweepSearchError as exc:
             self._fail(k, f"{exc}; the others go on")
             return
+        self._start_agent(k, items, resume=self.resumed and rec.launched,
+                          remote=k in self.remote_agents and self.bridge is not None)
+        self.notify(f"drone {k + 1} (sysid {v.sysid}): "
+                    + ("resumed" if rec.launched and self.resumed else "airborne, sweeping"))
+
+    def _start_agent(self, k: int, items: Sequence[MissionItem], *, resume: bool,
+                     remote: bool) -> None:
+        """Start drone ``k``'s agent (or the proxy of its remote one) on the flying vehicle.
+
+        ``resume``: the drone flew without this agent; it goes on from the saved state.
+        """
+        v = self.vehicles[k]
+        assert v is not None
         path_m = self._path_m(self.state.drone(k))
         strategy = self._strategy(k, path_m)
         rec = self.state.drone(k)
         strategy.adopt_found([s for s in self.bus.detected if s.drone == k])
-        if self.resumed and rec.launched and rec.deploy_deg is None:
-            # The agent's state died with the control center. A search in flight is flown
-            # again from its breakpoint; a sweep goes on from the last saved position, so
-            # what the drone flew unattended since then is swept (and searched) again.
+        if resume and rec.deploy_deg is None:
+            # The agent's state died with it (or with the control center). A search in
+            # flight is flown again from its breakpoint; a sweep goes on from the last saved
+            # position, so what the drone flew unattended since then is swept again.
             if rec.breakpoint_deg is not None and rec.breakpoint_index is not None:
                 bx, by = self.frame.point_to_local(*rec.breakpoint_deg)
                 strategy.resume_via((float(bx), float(by)), rec.breakpoint_index)
@@ -310,7 +327,7 @@ class ControlCenter:
             dx, dy = self.frame.point_to_local(*rec.deploy_deg)
             strategy.deploy((float(dx), float(dy)))
             self._deploy_targets[k] = (float(dx), float(dy))
-        if k in self.remote_agents and self.bridge is not None:
+        if remote:
             from gcs.remote_agent import RemoteAgentProxy
 
             agent: Any = RemoteAgentProxy(drone=k, items=items, path_m=path_m)
@@ -332,28 +349,18 @@ class ControlCenter:
         self._all_agents[k] = agent
         self._agent_tasks[k] = asyncio.create_task(agent.run(), name=f"agent drone {k + 1}")
         self._drone(k, phase=agent.phase)
-        self.notify(f"drone {k + 1} (sysid {v.sysid}): "
-                    + ("resumed" if rec.launched and self.resumed else "airborne, sweeping"))
 
     async def _take_off(self, k: int, v: Vehicle) -> None:
         """Arm, take off into the mission, and see it climb; again if it did not.
 
         An autopilot disarms by itself when it is armed but not flying for a few seconds
         (PX4 COM_DISARM_PRFLT, ArduPilot DISARM_DELAY): with the mode command lost a few times
-        on a bad link, the arming can lapse before AUTO arrives. A command unanswered after
-        all its retries is tried again with the sequence while the vehicle's heartbeat goes on.
+        on a bad link, the arming can lapse before AUTO arrives.
         """
         for attempt in range(1, TAKEOFF_ATTEMPTS + 1):
-            try:
-                await v.takeoff(self.alt_m, into_mission=True)
-                await v.set_current(0)
-                await v.start_mission()
-            except CommandTimeout as exc:
-                if attempt == TAKEOFF_ATTEMPTS or v.is_lost:
-                    raise
-                self.notify(f"drone {k + 1}: {exc.field} {exc.problem} (attempt {attempt}); "
-                            "trying again")
-                continue
+            await v.takeoff(self.alt_m, into_mission=True)
+            await v.set_current(0)
+            await v.start_mission()
             try:
                 await v.wait_until(lambda t: t.armed and t.position is not None
                                    and t.position.alt_rel_m > TAKEOFF_CLIMB_M,
@@ -406,6 +413,39 @@ class ControlCenter:
                         bat.remaining_pct < LOW_BATTERY_PCT) and not self.deploying:
                     self._lose(k, f"battery at {bat.remaining_pct:.0f} %: returning to launch")
                     self._tasks.append(asyncio.create_task(self._rtl(v)))
+
+    def _check_remote_agents(self) -> None:
+        """A remote agent silent while its drone flies: the control center runs it instead.
+
+        Silent: no message from the agent (heartbeats included) for ``link_lost_after_s`` of
+        the vehicle's time and :data:`AGENT_SILENT_HEARTBEATS` of its heartbeat periods. The
+        drone would otherwise sweep on in AUTO without searching.
+        """
+        if self.bridge is None:
+            return
+        loop = asyncio.get_running_loop()
+        for k, agent in list(self.agents.items()):
+            v = self.vehicles[k]
+            if not getattr(agent, "remote", False) or v is None or agent.phase == "deployed":
+                continue  # a deployed drone's agent has ended its work
+            heard = self.bridge.last_heard_s.get(k)
+            seen = self._agent_heard.get(k)
+            if seen is None or seen[0] != heard:
+                self._agent_heard[k] = seen = (heard, v.now_s(), loop.time())
+            silent_s = v.now_s() - seen[1]
+            if silent_s > v.config.link_lost_after_s and loop.time() - seen[2] > (
+                    AGENT_SILENT_HEARTBEATS * self.config.mavlink.heartbeat_period_s):
+                self._ground_agent(k, silent_s)
+
+    def _ground_agent(self, k: int, silent_s: float) -> None:
+        proxy = self.agents.pop(k)
+        proxy.stop()
+        self.bridge.ground(k)
+        self.remote_agents = self.remote_agents - {k}
+        self.agent_failovers.append({"drone": k + 1, "t": round(self.mission_time_s(), 3)})
+        self._start_agent(k, proxy.items, resume=True, remote=False)
+        self.notify(f"drone {k + 1}: its onboard agent is silent ({silent_s:.0f} s); the "
+                    "control center runs it from the ground")
 
     async def _rtl(self, v: Vehicle) -> None:
         with contextlib.suppress(SweepSearchError):
@@ -617,6 +657,7 @@ class ControlCenter:
             "failed": [{"drone": r.drone + 1, "error": r.error} for r in self.state.drones
                        if r.phase in ("failed", "lost")],
             "restarts": self.state.restarts,
+            "agent_failovers": self.agent_failovers,
             "agents": {str(k + 1): {"steps": a.steps, "users_samples": a.samples,
                                     "steps_without_users": a.missing,
                                     "command_failures": a.executor.failures,
@@ -653,6 +694,7 @@ class ControlCenter:
                 await asyncio.sleep(SUPERVISE_PERIOD_S)
                 t = self.mission_time_s()
                 self._check_lost()
+                self._check_remote_agents()
                 if self._pending:
                     await self._process_takeovers()
                 if not self.agents and not self._takeover_busy:

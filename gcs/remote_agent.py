@@ -36,6 +36,9 @@ Control center -> every agent (sent on change and every :data:`BROADCAST_PERIOD_
   size, y = its version. An agent takes the registry once it holds every index below the size.
 - ``DEPLOY{d}``: drone ``d`` goes to its deployment spot x_m, y_m (seed section 3.2, the end
   of the sweep); sent every :data:`BROADCAST_PERIOD_S` once decided.
+- ``GROUND{d}``: drone ``d``'s agent was silent for the link-lost time, and the control
+  center runs that drone's agent itself now; should the remote agent still be alive, it
+  stops commanding the drone. Sent every :data:`BROADCAST_PERIOD_S` from then on.
 - ``TRK{d}`` / ``TRV{d}``: drone ``d``'s latest track (from any agent, in-process or remote),
   fields as the agent's ``TRK`` / ``TRV``; forwarded as soon as it changes.
 
@@ -152,6 +155,7 @@ class RemoteBus(FleetBus):
         self.sent_reports = 0
         self.deploy_to: Vec | None = None
         self.on_deploy: Callable[[Vec], None] | None = None
+        self.grounded = False  # the control center runs this drone's agent now
 
     def start(self) -> RemoteBus:
         self.link.add_listener(self._on_message, sysid=GCS_SYSTEM_ID)
@@ -247,6 +251,11 @@ class RemoteBus(FleetBus):
             if d == self.drone:
                 return
             _apply_track(self.tracks, d, name[:3], msg)
+        elif name == f"GROUND{self.drone + 1}":
+            if not self.grounded:
+                log.warning("drone %d: the control center runs this drone's agent now",
+                            self.drone + 1)
+            self.grounded = True
         elif name == f"DEPLOY{self.drone + 1}":
             target = (float(msg.x), float(msg.y))
             if self.deploy_to != target:
@@ -370,6 +379,7 @@ class BusBridge:
         self.reports_received = 0
         self.last_heard_s: dict[int, float] = {}  # drone -> monotonic time of its last message
         self.proxies: dict[int, RemoteAgentProxy] = {}  # drone -> its stand-in
+        self.grounded: set[int] = set()  # drones whose agent the control center took over
 
     def start(self) -> BusBridge:
         self.link.add_listener(self._on_message)
@@ -382,13 +392,14 @@ class BusBridge:
         self._tasks.clear()
 
     def _on_message(self, msg: Message) -> None:
-        if msg.get_type() != "DEBUG_VECT" or msg.get_srcComponent() != \
-                MAV_COMP_ID_ONBOARD_COMPUTER:
+        if msg.get_srcComponent() != MAV_COMP_ID_ONBOARD_COMPUTER:
             return
         k = self.drones.get(msg.get_srcSystem())
         if k is None:
             return
-        self.last_heard_s[k] = time.monotonic()
+        self.last_heard_s[k] = time.monotonic()  # its heartbeats too: the agent is alive
+        if msg.get_type() != "DEBUG_VECT" or k in self.grounded:
+            return
         name = _name(msg)
         if name == "ENC":
             self._encounters[k] = (msg.time_usec, ((float(msg.x), float(msg.y)), float(msg.z)))
@@ -422,6 +433,16 @@ class BusBridge:
         self.proxies[proxy.drone] = proxy
         proxy.strategy.on_deploy = self._send_deployments
 
+    def ground(self, k: int) -> None:
+        """Drone ``k``'s agent is run by the control center now: its remote one stands down."""
+        self.grounded.add(k)
+        self.proxies.pop(k, None)
+        self._send_grounded()
+
+    def _send_grounded(self) -> None:
+        for k in sorted(self.grounded):
+            self.link.send(debug_vect(f"GROUND{k + 1}", 0.0, 0.0, 0.0, 0.0))
+
     def _send_deployments(self) -> None:
         for k, proxy in self.proxies.items():
             target = proxy.strategy.deploy_to
@@ -446,5 +467,6 @@ class BusBridge:
                 if self.bus.version != self._sent_version or now >= next_registry:
                     self.send_registry()
                     self._send_deployments()
+                    self._send_grounded()
                     next_registry = now + BROADCAST_PERIOD_S
             await asyncio.sleep(TRACK_FORWARD_PERIOD_S)

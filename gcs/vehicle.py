@@ -28,7 +28,13 @@ from gcs.autopilot import (
     arm_backoff_s,
     flavour_from_heartbeat,
 )
-from gcs.commands_client import CommandRefused, CommandSpec, CommandTransaction
+from gcs.commands_client import (
+    CommandRefused,
+    CommandSpec,
+    CommandTimeout,
+    CommandTransaction,
+    command_name,
+)
 from gcs.link import MAV_AUTOPILOT_INVALID, MavLink, open_link
 from gcs.mission_client import (
     MissionClear,
@@ -52,6 +58,11 @@ AUTOPILOT_COMPONENT_ID = 1
 USERS_NAME = "USERS"
 MAV_SEVERITY_INFO = 6
 DEFAULT_STREAM_RATE_HZ = 4.0
+UNANSWERED_ATTEMPTS = 3
+"""Times a command or mission transfer the vehicle never answered is run, all its protocol
+retries each, while the vehicle's heartbeat goes on: at 20 % loss each way six sends all fail
+0.2 % of the time, which a whole mission's hundred transactions would otherwise meet. A
+vehicle whose heartbeat stopped fails at once."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -311,7 +322,17 @@ class Vehicle:
         config = self.config if retries is None else replace(self.config,
                                                              command_retries=retries)
         async with self._command_lock:
-            return await self._run(CommandTransaction(spec, config=config, **self._targets()))
+            for attempt in range(1, UNANSWERED_ATTEMPTS + 1):
+                tx = CommandTransaction(spec, config=config, **self._targets())
+                try:
+                    return await self._run(tx)
+                except CommandTimeout:
+                    if (retries is not None or tx.answered or self.is_lost
+                            or attempt == UNANSWERED_ATTEMPTS):
+                        raise
+                    log.info("%s: %s never answered; sending it again", self.name,
+                             command_name(spec.command))
+            raise AssertionError("unreachable")
 
     async def upload_mission(self, items: Sequence[MissionItem], *,
                              confirm: bool = True) -> UploadStatus:
@@ -341,17 +362,16 @@ class Vehicle:
         return status
 
     async def _upload_locked(self, wire: Sequence[Any]) -> UploadStatus:
-        """Upload; a transfer that timed out after the vehicle took part is tried again.
-
-        A vehicle that never answers fails at once (after the protocol's own retries).
-        """
+        """Upload; a transfer that timed out is tried again (see :meth:`_give_up`)."""
+        unanswered = 0
         for attempt in range(self.config.mission_retries + 1):
             tx = MissionUpload(wire, config=self.config, **self._targets())
             try:
                 status: UploadStatus = await self._run(tx)
                 return status
             except UploadTimeout:
-                if not tx.progressed or attempt == self.config.mission_retries:
+                unanswered += not tx.progressed
+                if attempt == self.config.mission_retries or self._give_up(tx, unanswered):
                     raise
                 log.info("%s: upload stalled; starting it again", self.name)
         raise AssertionError("unreachable")
@@ -359,13 +379,15 @@ class Vehicle:
     async def _download_locked(self) -> list[MissionItem]:
         ap = self._need_autopilot()
         previous: MissionDownload | None = None
+        unanswered = 0
         for attempt in range(self.config.mission_retries + 1):
             tx = MissionDownload(config=self.config, resume=previous, **self._targets())
             try:
                 wire = await self._run(tx)
                 break
             except UploadTimeout:
-                if not tx.progressed or attempt == self.config.mission_retries:
+                unanswered += not tx.progressed
+                if attempt == self.config.mission_retries or self._give_up(tx, unanswered):
                     raise
                 log.info("%s: download stalled at item %d; resuming", self.name,
                          len(tx.items))
@@ -373,6 +395,11 @@ class Vehicle:
         if ap.home_at_zero and wire and (wire[0].x or wire[0].y) and self.home_deg is None:
             self.home_deg = (wire[0].x / 1e7, wire[0].y / 1e7, wire[0].z)
         return decode_mission(wire, home_at_zero=ap.home_at_zero)
+
+    def _give_up(self, tx: MissionUpload | MissionDownload, unanswered: int) -> bool:
+        """After a timed-out transfer: a vehicle that took part is tried again (up to the
+        retries); one that never answered only while its heartbeat goes on."""
+        return not tx.progressed and (self.is_lost or unanswered >= UNANSWERED_ATTEMPTS)
 
     async def download_mission(self) -> list[MissionItem]:
         async with self._mission_lock:

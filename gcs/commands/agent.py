@@ -9,7 +9,8 @@ AUTO, downloads that mission and rebuilds the sweep path in the area's local fra
 config and area give the same frame), then runs the same sweep-and-search strategy as an
 in-process agent. It talks to the control center over GCS_LINK with the bus of
 :mod:`gcs.remote_agent` (system id S, component 191). It ends once its drone is deployed (or
-when the autopilot stops answering).
+when the autopilot stops answering, or when the control center, having not heard from it
+for the link-lost time, runs this drone's agent itself).
 """
 
 from __future__ import annotations
@@ -130,6 +131,10 @@ async def run_agent(args: argparse.Namespace) -> int:
                 await asyncio.sleep(0.1)
                 if v.is_lost or ap_link.error is not None:
                     log.warning("drone %d: the autopilot stopped answering", k + 1)
+                    break
+                if bus.grounded:
+                    log.warning("drone %d: stopping; the control center flies its agent",
+                                k + 1)
                     break
                 if agent.phase == "deployed":
                     deployed_at = deployed_at or loop.time()

@@ -12,12 +12,16 @@ control center uploaded and talks to the control center over MAVLink (:mod:`gcs.
   ground-station link, with no agent of its own.
 
 Every cluster must still be found exactly once, by a remote agent among others, and the final
-deployment serve at least 99 % of the best placement.
+deployment serve at least 99 % of the best placement. And when a remote agent dies mid-sweep,
+the control center notices its silence and runs that drone's agent itself: the sweep stays
+complete and every cluster is still found once.
 """
 
 from __future__ import annotations
 
+import asyncio
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -28,19 +32,27 @@ from gcs.commands.demo import start_mock_fleet
 from gcs.commands.run import fly
 from sitl_mock.mock.fleet import free_udp_ports
 from tests.integration.loop_harness import (
-    SPEEDUP,
     LoopRun,
     best_served,
     clusters_found_once,
+    coverage_fraction,
     loop_config,
     write_inputs,
 )
 
 pytestmark = pytest.mark.integration
+# Slower than the in-process loop's 30x: with every agent its own process, five Python
+# processes share this machine's two cores, and at 30x a starved agent misses USERS samples.
+SPEEDUP = 20.0
 
 
-@pytest.mark.parametrize("remote", [(1,), (1, 2, 3)], ids=["one-remote", "all-remote"])
-async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
+async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
+                                 kill_after_s: float | None = None):
+    """The closed loop with agents ``remote`` (1-based) as subprocesses.
+
+    ``kill_after_s``: SIGKILL the first remote agent that many wall seconds after it starts
+    flying its drone. Returns the run, each agent's exit code and the tail of its log.
+    """
     config = loop_config()
     area, field, clusters, users_csv, config_path = write_inputs(tmp_path, config)
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
@@ -66,6 +78,16 @@ async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
                  "--gcs", f"udpout:127.0.0.1:{bus_port}", "--drone", str(d),
                  "--config", str(config_path), "--speedup", f"{SPEEDUP:g}"],
                 stdout=log_file, stderr=subprocess.STDOUT, env=env)
+
+    async def kill_when_flying(d: int, after_s: float) -> None:
+        log_path = tmp_path / f"agent{d}.log"
+        while b"agent running" not in log_path.read_bytes():
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(after_s)
+        procs[d].send_signal(signal.SIGKILL)
+
+    killer = (asyncio.create_task(kill_when_flying(remote[0], kill_after_s))
+              if kill_after_s is not None else None)
     out = tmp_path / "out"
     try:
         result = await fly(config, area, center_links, out, users=field, speedup=SPEEDUP,
@@ -74,6 +96,8 @@ async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
                            remote_agents=[d - 1 for d in remote])
         rcs = {d: p.wait(timeout=30) for d, p in procs.items()}
     finally:
+        if killer is not None:
+            killer.cancel()
         for p in procs.values():
             if p.poll() is None:
                 p.terminate()
@@ -82,12 +106,35 @@ async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
     run = LoopRun(out=out, result=result, users=field, clusters_m=clusters, area=area,
                   config=config)
     logs = {d: (tmp_path / f"agent{d}.log").read_text(errors="replace")[-1500:] for d in procs}
+    return run, rcs, logs
+
+
+@pytest.mark.parametrize("remote", [(1,), (1, 2, 3)], ids=["one-remote", "all-remote"])
+async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
+    run, rcs, logs = await fly_with_remote_agents(tmp_path, remote)
+    result = run.result
     assert result["outcome"] == "deployed", (result.get("failed"), logs)
     assert rcs == {d: 0 for d in remote}, logs  # every remote agent saw its drone deployed
     assert clusters_found_once(run) == [1, 1, 1]
     assert len(result["detected"]) == 3
+    assert result["agent_failovers"] == []
     # the remote drones did their part: their steps and reports reached the control center
     assert all(result["agents"][str(d)]["steps"] > 100 for d in remote)
     assert any(s["drone"] in remote for s in result["detected"]), result["detected"]
+    best = best_served(run)
+    assert result["served"] >= 0.99 * best, (result["served"], best)
+
+
+async def test_a_killed_remote_agent_is_run_from_the_ground(tmp_path):
+    """Drone 1's companion computer dies mid-sweep: the control center runs its agent."""
+    run, rcs, logs = await fly_with_remote_agents(tmp_path, (1,), kill_after_s=1.5)
+    result = run.result
+    assert rcs == {1: -signal.SIGKILL}, logs
+    assert result["outcome"] == "deployed", (result.get("failed"), logs)
+    assert [f["drone"] for f in result["agent_failovers"]] == [1]
+    assert result["failed"] == []  # the drone flew on; only its agent moved
+    assert clusters_found_once(run) == [1, 1, 1]
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, miss[:10]
     best = best_served(run)
     assert result["served"] >= 0.99 * best, (result["served"], best)

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from gcs.autopilot import Flavour
 from gcs.link import MavLink, memory_pair
 from gcs.mission_client import UploadStatus, decode_mission, same_mission
-from gcs.vehicle import Vehicle, connect_vehicle
+from gcs.vehicle import UNANSWERED_ATTEMPTS, Vehicle, connect_vehicle
 from mission.config import MavlinkConfig
 from mission.errors import CommandRejected, LinkError, UploadRejected, UploadTimeout
 from mission.mission_items import sweep_mission
@@ -213,12 +213,42 @@ async def test_a_download_stalled_by_a_burst_of_loss_is_resumed():
     await teardown(ap, link)
 
 
-async def test_a_vehicle_that_never_answers_a_transfer_fails_without_extra_attempts():
+async def test_a_transfer_a_heartbeating_vehicle_never_answers_is_run_again_then_fails():
     ap, link, v = await rig()
     ap.drop_in = lambda m: m.get_type().startswith("MISSION_")
     with pytest.raises(UploadTimeout, match="never requested"):
         await v.upload_mission(ITEMS)
+    counts = sum(m.get_type() == "MISSION_COUNT" for m in ap.received)
+    assert counts == UNANSWERED_ATTEMPTS * (FAST.mission_retries + 1)
+    await teardown(ap, link)
+
+
+async def test_a_transfer_to_a_vehicle_whose_heartbeat_stopped_is_not_run_again():
+    ap, link, v = await rig()
+    ap.silent = True  # no heartbeat, no answer: lost before the protocol's retries run out
+    with pytest.raises(UploadTimeout, match="never requested"):
+        await v.upload_mission(ITEMS)
     assert sum(m.get_type() == "MISSION_COUNT" for m in ap.received) == FAST.mission_retries + 1
+    await teardown(ap, link)
+
+
+async def test_a_command_lost_on_every_resend_is_sent_again_while_the_heartbeat_goes_on():
+    ap, link, v = await rig()
+    lost = []
+    ap.drop_in = lambda m: (m.get_type() == "COMMAND_LONG" and m.command == 400
+                            and len(lost) <= FAST.command_retries and not lost.append(m))
+    await v.arm()
+    assert v.telemetry.armed
+    assert len(lost) == FAST.command_retries + 1  # the first transaction, every send lost
+    await teardown(ap, link)
+
+
+async def test_a_command_to_a_vehicle_whose_heartbeat_stopped_fails_after_one_transaction():
+    ap, link, v = await rig()
+    ap.silent = True
+    with pytest.raises(LinkError, match="never answered"):
+        await v.arm()
+    assert sum(m.get_type() == "COMMAND_LONG" for m in ap.received) == FAST.command_retries + 1
     await teardown(ap, link)
 
 
