@@ -181,7 +181,9 @@ class ControlCenter:
             if err is not None:
                 self._fail(k, err)
         self._oracle: int | None = None
-        self._inherited: dict[int, Any] = {}  # failed drone -> remainder handed over
+        # failed drone -> the remainder handed over (local metres), kept across a restart
+        self._inherited: dict[int, Any] = {t.failed: self._polygon_m(t.remainder_deg)
+                                           for t in state.takeovers if t.remainder_deg}
         # Drones whose agent runs on its companion computer (gcs.remote_agent), reached
         # through ``agents_link``: mirrored by a proxy, their reports fed into the bus.
         self.remote_agents = frozenset(remote_agents)
@@ -527,6 +529,16 @@ class ControlCenter:
     def _inherited_polygon(self, other: int) -> Any:
         return self._inherited.get(other)
 
+    def _polygon_m(self, outline_deg: Sequence[tuple[float, float]]) -> Any:
+        from shapely.geometry import Polygon
+
+        return Polygon([tuple(map(float, self.frame.point_to_local(lat, lon)))
+                        for lat, lon in outline_deg])
+
+    def _outline_deg(self, polygon_m: Any) -> tuple[tuple[float, float], ...]:
+        return tuple((round(float(lat), 8), round(float(lon), 8)) for lat, lon in (
+            self.frame.point_to_geodetic(x, y) for x, y in polygon_m.exterior.coords[:-1]))
+
     async def _takeover(self, failed: int, successor: int, remainder: Any) -> None:
         agent = self.agents.get(successor)
         try:
@@ -556,7 +568,8 @@ class ControlCenter:
             t = self.mission_time_s()
             self._save(takeovers=(*self.state.takeovers, TakeoverRecord(
                 failed=failed, successor=successor, t_s=round(t, 3),
-                remainder_m2=round(float(remainder.area), 1))))
+                remainder_m2=round(float(remainder.area), 1),
+                remainder_deg=self._outline_deg(remainder))))
             self.notify(f"drone {successor + 1} takes over drone {failed + 1}'s unswept "
                         f"{remainder.area / 1e6:.2f} km^2 ({len(ext)} waypoints added)")
         except SweepSearchError as exc:

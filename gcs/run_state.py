@@ -79,6 +79,8 @@ class TakeoverRecord:
     successor: int
     t_s: float
     remainder_m2: float
+    # the remainder handed over, its outline (lat, lon): swept again should the successor fail
+    remainder_deg: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -130,7 +132,9 @@ def state_from_dict(data: dict[str, Any]) -> RunState:
             version=STATE_VERSION, scenario=str(data.get("scenario", "")), drones=drones,
             detected=tuple(SpotRecord(**s) for s in data["detected"]),
             candidates=tuple(SpotRecord(**s) for s in data["candidates"]),
-            takeovers=tuple(TakeoverRecord(**t) for t in data["takeovers"]),
+            takeovers=tuple(TakeoverRecord(**{**t, "remainder_deg": tuple(
+                (float(a), float(b)) for a, b in t.get("remainder_deg", ()))})
+                for t in data["takeovers"]),
             timeline=tuple(data["timeline"]), sweep_done_s=data.get("sweep_done_s"),
             deploying=bool(data.get("deploying", False)),
             finished=bool(data.get("finished", False)), restarts=int(data.get("restarts", 0)),
