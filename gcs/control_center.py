@@ -437,17 +437,19 @@ class ControlCenter:
             silent_s = v.now_s() - seen[1]
             if silent_s > v.config.link_lost_after_s and loop.time() - seen[2] > (
                     AGENT_SILENT_HEARTBEATS * self.config.mavlink.heartbeat_period_s):
-                self._ground_agent(k, silent_s)
+                self._ground_agent(k, f"its onboard agent is silent ({silent_s:.0f} s); the "
+                                   "control center runs it from the ground", reason="silent")
 
-    def _ground_agent(self, k: int, silent_s: float) -> None:
+    def _ground_agent(self, k: int, why: str, *, reason: str) -> None:
+        """Run drone ``k``'s agent here instead of on its companion computer (told to stop)."""
         proxy = self.agents.pop(k)
         proxy.stop()
         self.bridge.ground(k)
         self.remote_agents = self.remote_agents - {k}
-        self.agent_failovers.append({"drone": k + 1, "t": round(self.mission_time_s(), 3)})
+        self.agent_failovers.append({"drone": k + 1, "t": round(self.mission_time_s(), 3),
+                                     "reason": reason})
         self._start_agent(k, proxy.items, resume=True, remote=False)
-        self.notify(f"drone {k + 1}: its onboard agent is silent ({silent_s:.0f} s); the "
-                    "control center runs it from the ground")
+        self.notify(f"drone {k + 1}: {why}")
 
     async def _rtl(self, v: Vehicle) -> None:
         with contextlib.suppress(SweepSearchError):
@@ -470,17 +472,11 @@ class ControlCenter:
         for failed in list(self._pending):
             if failed in self._takeover_busy:
                 continue
-            alive = [a for a in self._alive() if a not in self._takeover_busy
-                     and not getattr(self.agents[a], "remote", False)]
+            alive = [a for a in self._alive() if a not in self._takeover_busy]
             if not alive:
                 if not self.agents and all(self.vehicles[k] is None or k in self._lost
                                            for k in range(self.n)):
                     self._pending.remove(failed)
-                elif self.agents and not self._takeover_busy and all(
-                        getattr(a, "remote", False) for a in self.agents.values()):
-                    self._pending.remove(failed)  # no takeover over the remote bus (yet)
-                    self.notify(f"drone {failed + 1}: its remainder is not taken over (every "
-                                f"drone left runs its agent on its companion computer)")
                 continue
             remainder = self._remainder(failed)
             if remainder is None or remainder.is_empty:
@@ -491,6 +487,13 @@ class ControlCenter:
             agent = self.agents[successor]
             if agent.phase not in ("sweep", "done"):
                 continue  # wait until its search is over; then move the dividing line
+            if getattr(agent, "remote", False):
+                # The bus hands no new mission to a remote agent: this drone's agent runs
+                # here from now on, and takes the remainder over once it is back on its path.
+                self._ground_agent(successor, f"to take over drone {failed + 1}'s strip, the "
+                                   "control center runs its agent from the ground",
+                                   reason="takeover")
+                continue
             self._pending.remove(failed)
             self._takeover_busy.add(successor)
             self._tasks.append(asyncio.create_task(

@@ -44,8 +44,9 @@ Control center -> every agent (sent on change and every :data:`BROADCAST_PERIOD_
 
 A drone's index in the bus is 0-based (``drone``), its number in names 1-based.
 
-Not over this bus (yet): a takeover by a remote agent (the control center hands a failed
-drone's remainder only to an in-process agent) and a control-center restart's resume state.
+Not over this bus (yet): a new mission for a remote agent (a remote drone that takes over a
+failed drone's remainder is grounded first: its agent runs in the control center from then on)
+and a control-center restart's resume state.
 """
 
 from __future__ import annotations

@@ -143,7 +143,7 @@ async def run_agent(args: argparse.Namespace) -> int:
         finally:
             agent.stop()
             await cancel_and_wait([task])
-        return 0 if agent.phase == "deployed" else 1
+        return 0 if agent.phase == "deployed" or bus.grounded else 1
     finally:
         await bus.close()
         await gcs_link.close()

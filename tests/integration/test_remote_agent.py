@@ -47,17 +47,20 @@ SPEEDUP = 20.0
 
 
 async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
-                                 kill_after_s: float | None = None):
+                                 kill_after_s: float | None = None,
+                                 sitl_args: list[str] | None = None,
+                                 time_limit_s: float | None = None):
     """The closed loop with agents ``remote`` (1-based) as subprocesses.
 
     ``kill_after_s``: SIGKILL the first remote agent that many wall seconds after it starts
-    flying its drone. Returns the run, each agent's exit code and the tail of its log.
+    flying its drone; ``sitl_args``: the mock fleet's faults. Returns the run, each agent's
+    exit code and the tail of its log.
     """
     config = loop_config()
     area, field, clusters, users_csv, config_path = write_inputs(tmp_path, config)
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
                              drones=config.fleet.drones, autopilot="px4", speedup=SPEEDUP,
-                             log_path=tmp_path / "sitl.log")
+                             extra=sitl_args, log_path=tmp_path / "sitl.log")
     all_remote = len(remote) == config.fleet.drones
     shared = f"udpin:127.0.0.1:{fleet.gcs_port}"
     if all_remote:  # agents on the API ports, the control center on the shared GCS link
@@ -91,7 +94,7 @@ async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
     out = tmp_path / "out"
     try:
         result = await fly(config, area, center_links, out, users=field, speedup=SPEEDUP,
-                           connect_timeout_s=30.0, report=False,
+                           connect_timeout_s=30.0, report=False, time_limit_s=time_limit_s,
                            agents_connection=f"udpin:127.0.0.1:{bus_port}",
                            remote_agents=[d - 1 for d in remote])
         rcs = {d: p.wait(timeout=30) for d, p in procs.items()}
@@ -131,10 +134,29 @@ async def test_a_killed_remote_agent_is_run_from_the_ground(tmp_path):
     result = run.result
     assert rcs == {1: -signal.SIGKILL}, logs
     assert result["outcome"] == "deployed", (result.get("failed"), logs)
-    assert [f["drone"] for f in result["agent_failovers"]] == [1]
+    assert [(f["drone"], f["reason"]) for f in result["agent_failovers"]] == [(1, "silent")]
     assert result["failed"] == []  # the drone flew on; only its agent moved
     assert clusters_found_once(run) == [1, 1, 1]
     covered, miss = coverage_fraction(run)
     assert covered == 1.0, miss[:10]
     best = best_served(run)
     assert result["served"] >= 0.99 * best, (result["served"], best)
+
+
+async def test_a_remote_drone_takes_over_a_dead_drones_strip_with_its_agent_grounded(tmp_path):
+    """Every agent remote; drone 2 dies mid-sweep. The bus cannot hand a remote agent a new
+    mission, so the successor's agent is run from the ground, which then hands it the strip."""
+    run, rcs, logs = await fly_with_remote_agents(tmp_path, (1, 2, 3),
+                                                  sitl_args=["--kill", "2@150"],
+                                                  time_limit_s=1500.0)
+    result = run.result
+    assert result["outcome"] == "deployed", (result.get("failed"), logs)
+    assert [f["drone"] for f in result["failed"]] == [2]
+    [takeover] = result["takeovers"]
+    assert takeover["failed"] == 2 and takeover["successor"] in (1, 3)
+    assert [(f["drone"], f["reason"]) for f in result["agent_failovers"]] == [
+        (takeover["successor"], "takeover")]
+    assert rcs[takeover["successor"]] == 0, logs  # stood down when told, not failed
+    assert clusters_found_once(run) == [1, 1, 1]
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, miss[:10]
