@@ -178,6 +178,7 @@ class SweepSearch(StrategyBase):
         self._candidates: tuple[Spot, ...] = ()
         self._skip_budget: float | None = None  # users the skipped clusters can explain
         self._skip_peak = 0
+        self._transit_jump_users: int | None = None  # a jump seen on the way to the path
         self._rejoin: Vec | None = None  # where to rejoin the leg after a detour
         self.encounters = 0
         self.skipped = 0
@@ -219,13 +220,14 @@ class SweepSearch(StrategyBase):
     def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
         """Sweep samples up to (not including) the next encounter that is searched."""
-        if self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m):
+        if (self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m)
+                or self._transit_jump_users is not None):
             return 0
         heading = math.atan2(velocity_m_s[1], velocity_m_s[0])
         consumed = 0
         for t, pos, n in zip(t_s, positions_m, users, strict=False):
             kind, budget = self._classify(t, pos, n, heading, detected)
-            if kind == "encounter" and path_index > 0:
+            if kind == "encounter":  # searched, or kept for the path's start: a full step
                 break
             self._commit(t, pos, n, kind, budget)
             consumed += 1
@@ -322,15 +324,39 @@ class SweepSearch(StrategyBase):
             heading = self._heading(obs)
             kind, budget = self._classify(obs.t_s, obs.position_m, users, heading, obs.detected)
             self._commit(obs.t_s, obs.position_m, users, kind, budget)
-            # Not on the way to the first waypoint: that transit crosses the sub-areas of
-            # others, who sweep (and search) them. Searching there made drones launched
-            # together search one cluster side by side, turning into each other.
-            if kind == "encounter" and obs.path_index > 0:
+            if not self._may_search(obs.position_m, obs.path_index):
+                if kind == "encounter":
+                    self._transit_jump_users = users
+            elif kind == "encounter" or self._transit_cluster_in_view(obs, users):
                 self.detoured = False
                 return self._encounter(obs, heading)
         if rejoin is not None:
             return GoTo(position_m=rejoin, speed_m_s=self.speed_m_s), ()
         return FollowMission(from_index=obs.path_index), ()
+
+    def _may_search(self, position_m: Vec, path_index: int) -> bool:
+        """Whether an encounter here is this drone's to search.
+
+        Not on the way to the first waypoint: that transit crosses the sub-areas of others,
+        who sweep (and search) them; searching there made drones launched together search one
+        cluster side by side, turning into each other. Within R_d of that waypoint the drone
+        is at the start of its own sweep.
+        """
+        return path_index > 0 or (
+            bool(self.path_m) and math.dist(position_m, self.path_m[0]) <= self.radius_m)
+
+    def _transit_cluster_in_view(self, obs: Observation, users: int) -> bool:
+        """A jump seen on the way that is still in view where the sweep starts (once).
+
+        A cluster at the start of the drone's own sweep rises into view during the transit;
+        from the path on no jump is left to notice it. Searched unless a detected cluster
+        within 2 R_d can be what the drone sees.
+        """
+        jump, self._transit_jump_users = self._transit_jump_users, None
+        if jump is None or users < jump:
+            return False
+        return not any(math.dist(obs.position_m, spot.position_m) <= 2.0 * self.radius_m
+                       for spot in (*obs.detected, *self._own))
 
     def _rejoin_point(self, obs: Observation) -> Vec | None:
         """After a PCA detour: the point of the current leg to fly back to, None once there.

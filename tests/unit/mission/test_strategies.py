@@ -81,6 +81,46 @@ def test_samples_further_apart_than_t_s_are_not_compared():
     assert d.command == FollowMission(from_index=1)
 
 
+def transit(s: SweepSearch, *, until_y: float, detected=()):
+    """Fly north toward the first waypoint (0, 0) from y = -2000 (path index 0), 5 m a sample,
+    past a cluster that rises into view by 15 users a sample between y = -1100 and -900."""
+    decisions = []
+    t, y = 0.0, -2000.0
+    while y <= until_y:
+        users = 3 + int(15 * min(max(y + 1100.0, 0.0), 200.0) / 5.0)
+        decisions.append(s.step(obs(t, (0.0, y), users, index=0, detected=detected)))
+        t, y = t + T_S, y + V * T_S
+    return decisions, users
+
+
+def test_a_jump_on_the_way_to_the_path_is_not_searched_far_from_its_start():
+    s = sweeper()
+    decisions, _ = transit(s, until_y=-700.0)  # the jump ended 900 m before the path
+    assert all(d.command == FollowMission(from_index=0) for d in decisions)
+    assert s.phase == "sweep"
+    # ... and once within R_d of the path's start, that cluster (long out of view: no users
+    # left of it) is not searched either.
+    d = s.step(obs(1000.0, (0.0, -400.0), 3, index=0))
+    assert d.command == FollowMission(from_index=0) and s.phase == "sweep"
+
+
+def test_a_cluster_at_the_start_of_the_sweep_seen_on_the_way_is_searched_there():
+    s = sweeper()
+    _, users = transit(s, until_y=-600.0)
+    assert s.phase == "sweep"
+    d = s.step(obs(1000.0, (0.0, -495.0), users, index=0))  # within R_d of (0, 0), in view
+    assert s.phase == "arc" and isinstance(d.command, GoTo)
+    assert s.breakpoint == ((0.0, -495.0), 0)
+
+
+def test_a_cluster_at_the_start_of_the_sweep_already_detected_is_not_searched_again():
+    found = (Spot(position_m=(0.0, -900.0), users=3000, drone=1, t_s=0.0),)
+    s = sweeper()
+    _, users = transit(s, until_y=-600.0, detected=found)
+    s.step(obs(1000.0, (0.0, -495.0), users, index=0, detected=found))
+    assert s.phase == "sweep"
+
+
 # --- arc, best spot, return, resume ------------------------------------------------------------
 
 
