@@ -239,9 +239,11 @@ class SweepSearch(StrategyBase):
 
         Encounter: more than eps_th users more than T_s ago (eq. 11) and not explained by the
         clusters already detected (:meth:`_budget`), or, after a skip, more users than those
-        clusters can hold (another cluster is coming in next to a detected one).
+        clusters can hold (another cluster is coming in next to a detected one), or than those
+        of them still in view hold (the drone left them behind, but not the users).
         """
-        if self._skip_budget is not None and users > self._skip_budget:
+        if self._skip_budget is not None and users > min(
+                self._skip_budget, self._in_view_budget(position_m, detected)):
             return "encounter", 0.0
         prev = self._prev_users
         if (prev is None or t_s - self._prev_t_s > 1.5 * self.sample_period_s
@@ -287,6 +289,24 @@ class SweepSearch(StrategyBase):
             if hit:
                 can += spot.users
         return can + 2.0 * self.threshold_users if can > 0 else None
+
+    def _in_view_budget(self, position_m: Vec, detected: tuple[Spot, ...]) -> float:
+        """Users the detected clusters that can be in view from here hold, plus 2 eps_th.
+
+        In view: a cluster estimate within 1.5 R_d (+ its tolerance), a plain spot within
+        2 R_d (it covers its cluster, so the cluster lies within R_d of it).
+        """
+        r = self.radius_m
+        can = 0
+        own = [o for o in self._own if o not in detected]
+        for spot in (*detected, *own):
+            if isinstance(spot, ClusterSpot):
+                near = math.dist(position_m, spot.cluster_m) <= 1.5 * r + CLUSTER_TOLERANCE_M
+            else:
+                near = math.dist(position_m, spot.position_m) <= 2.0 * r
+            if near:
+                can += spot.users
+        return can + 2.0 * self.threshold_users
 
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         if self._state == "sweep":

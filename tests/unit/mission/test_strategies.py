@@ -265,6 +265,25 @@ def test_reported_spots_carry_a_cluster_estimate_near_the_true_centre():
     assert math.dist(spot.cluster_m, centre) <= CLUSTER_TOLERANCE_M
 
 
+def test_a_cluster_as_big_as_a_detected_one_left_behind_is_searched():
+    """The rise was explained by a detected cluster beside the lane; the drone flies on, that
+    cluster drops out of reach (its estimate 1.5 R_d + tolerance away), but the users stay:
+    another cluster of the same size came in as the first went out."""
+    beside = ClusterSpot(position_m=(300.0, 500.0), users=3900, drone=3, t_s=5.0,
+                         cluster_m=(400.0, 650.0))
+    s = sweeper()
+    s.step(obs(10.0, (0.0, 100.0), 300, detected=(beside,)))
+    s.step(obs(10.5, (0.0, 105.0), 400, detected=(beside,)))
+    assert s.phase == "sweep" and s.skipped == 1
+    t, y = 11.0, 110.0
+    while math.dist((0.0, y), beside.cluster_m) <= 1.5 * R_D + CLUSTER_TOLERANCE_M:
+        s.step(obs(t, (0.0, y), 3900, detected=(beside,)))  # as many as the detected holds
+        assert s.phase == "sweep"
+        t, y = t + T_S, y + V * T_S
+    s.step(obs(t, (0.0, y), 3900, detected=(beside,)))
+    assert s.phase == "arc"
+
+
 def test_a_cluster_next_to_a_detected_one_is_searched_once_the_count_exceeds_it():
     near = ClusterSpot(position_m=(300.0, 500.0), users=3900, drone=3, t_s=5.0,
                        cluster_m=(400.0, 650.0))
