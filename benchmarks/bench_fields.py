@@ -1,11 +1,14 @@
 """How close sweep-and-search gets to the full-knowledge placement on many user fields.
 
     .venv/bin/python benchmarks/bench_fields.py [--config configs/demo.toml] [--seeds 300]
+        [--scattered]
 
-Each seed draws the config's user field (``generate_user_field``: clusters anywhere, their disks
-disjoint) and simulates the fleet from its launch point. Prints served / best-placement at the
-end of the run over all seeds, and over the seeds whose clusters all lie >= 2.5 R_d apart (the
-method's premise: seed eq. 7 bounds a cluster's own size only), with the worst seeds.
+Each seed draws the config's user field (``generate_user_field``: cluster disks inside the area
+and disjoint; with ``--scattered``, ``scattered_user_field``: centres anywhere in the area, even
+on its edge, >= 2.5 R_d apart) and simulates the fleet from its launch point. Prints served /
+best-placement at the end of the run over all seeds, and over the seeds whose clusters all lie
+>= 2.5 R_d apart (the method's premise: seed eq. 7 bounds a cluster's own size only), with the
+worst seeds.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from gcs.config_io import load_scenario
 from mission.area import area_from_config
 from mission.deployment import best_placement, served_users
 from sitl_mock.simulator import fleet_plan, simulate
-from sitl_mock.user_field import generate_user_field
+from sitl_mock.user_field import generate_user_field, scattered_user_field
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,6 +42,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(ROOT / "configs" / "demo.toml"))
     parser.add_argument("--seeds", type=int, default=300)
+    parser.add_argument("--scattered", action="store_true",
+                        help="cluster centres anywhere in the area, >= 2.5 R_d apart")
     args = parser.parse_args()
     config = load_scenario(Path(args.config))
     area = area_from_config(config.area)
@@ -48,7 +53,8 @@ def main() -> None:
     every, separated = {}, {}
     start = time.monotonic()
     for seed in range(1, args.seeds + 1):
-        field = generate_user_field(area, config.users, seed)
+        field = (scattered_user_field(area, config.users, seed, min_separation_m=2.5 * radius)
+                 if args.scattered else generate_user_field(area, config.users, seed))
         result = simulate(config, area, field, seed=seed, plan=plan)
         users = field.users_m
         best = served_users(users, best_placement(users, n, radius), radius)
@@ -57,7 +63,9 @@ def main() -> None:
         if all(math.dist(a, b) >= 2.5 * radius for a, b in itertools.combinations(centres, 2)):
             separated[seed] = every[seed]
     took_s = time.monotonic() - start
-    print(f"{config.name}: {n} drones, R_d {radius:g} m, {args.seeds} seeds in {took_s:.1f} s")
+    kind = "scattered" if args.scattered else "generated"
+    print(f"{config.name}: {n} drones, R_d {radius:g} m, {args.seeds} {kind} fields in "
+          f"{took_s:.1f} s")
     print(summary("every field", every))
     if separated:
         print(summary("clusters >= 2.5 R_d apart", separated))

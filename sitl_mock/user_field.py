@@ -116,8 +116,10 @@ def _uniform_in(poly: BaseGeometry, n: int, rng: np.random.Generator) -> FloatAr
 
 
 def _cluster_centres(poly: BaseGeometry, k: int, radius_m: float,
-                     rng: np.random.Generator) -> FloatArray:
-    inner = poly.buffer(-radius_m)
+                     rng: np.random.Generator, *, inset_m: float | None = None,
+                     min_separation_m: float | None = None) -> FloatArray:
+    inner = poly.buffer(-(radius_m if inset_m is None else inset_m))
+    separation = 2.0 * radius_m if min_separation_m is None else min_separation_m
     if k == 0:
         return np.zeros((0, 2))
     if inner.is_empty or inner.area <= 0:
@@ -127,7 +129,7 @@ def _cluster_centres(poly: BaseGeometry, k: int, radius_m: float,
     centres: list[FloatArray] = []
     for _ in range(_MAX_CENTRE_DRAWS):
         c = _uniform_in(inner, 1, rng)[0]
-        if all(math.dist(c, o) >= 2.0 * radius_m for o in centres):
+        if all(math.dist(c, o) >= separation for o in centres):
             centres.append(c)
             if len(centres) == k:
                 return np.asarray(centres)
@@ -144,10 +146,26 @@ def generate_user_field(area: Any, users_cfg: UsersConfig,
     inside the area, and redrawn until the disks are disjoint (so each cluster is one disk of
     lambda_c as in the paper, and eq. 7 holds for each).
     """
+    return _draw_field(area, users_cfg, rng)
+
+
+def scattered_user_field(area: Any, users_cfg: UsersConfig, rng: np.random.Generator | int,
+                         *, min_separation_m: float) -> UserField:
+    """Like :func:`generate_user_field`, but the cluster centres anywhere in the area, at least
+    ``min_separation_m`` apart: a cluster may straddle the border (its users outside are not
+    drawn). For fields beyond the paper's generator: clusters at an edge, by the launch point,
+    at the start of a drone's sweep."""
+    return _draw_field(area, users_cfg, rng, inset_m=0.0, min_separation_m=min_separation_m)
+
+
+def _draw_field(area: Any, users_cfg: UsersConfig, rng: np.random.Generator | int, *,
+                inset_m: float | None = None,
+                min_separation_m: float | None = None) -> UserField:
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     poly = area_polygon_m(area)
     radius = users_cfg.cluster_radius_m
-    centres = _cluster_centres(poly, users_cfg.clusters, radius, gen)
+    centres = _cluster_centres(poly, users_cfg.clusters, radius, gen, inset_m=inset_m,
+                               min_separation_m=min_separation_m)
     parts = []
     mean_cluster = users_cfg.cluster_density_per_m2 * math.pi * radius * radius
     for c in centres:
@@ -158,6 +176,8 @@ def generate_user_field(area: Any, users_cfg: UsersConfig,
     n_bg = int(gen.poisson(users_cfg.background_density_per_m2 * poly.area))
     parts.append(_uniform_in(poly, n_bg, gen))
     users = np.concatenate(parts) if parts else np.zeros((0, 2))
+    if inset_m is not None and inset_m < radius:
+        users = users[shapely.contains_xy(poly, users[:, 0], users[:, 1])]
     return UserField(users_m=users, frame=area.frame, clusters_m=centres, cluster_radius_m=radius)
 
 

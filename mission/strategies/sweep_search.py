@@ -406,6 +406,7 @@ class SweepSearch(StrategyBase):
     def _encounter(self, obs: Observation, heading: float) -> tuple[Command, tuple[Spot, ...]]:
         self._skip_budget = None
         self._skip_peak = 0
+        self._transit_jump_users = None
         self.encounters += 1
         self._breakpoint = (obs.position_m, obs.path_index)
         self._arc = search_arc(obs.position_m, heading, self.radius_m, self.arc_step_m)
