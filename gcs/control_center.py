@@ -535,12 +535,14 @@ class ControlCenter:
     def _polygon_m(self, outline_deg: Sequence[tuple[float, float]]) -> Any:
         from shapely.geometry import Polygon
 
-        return Polygon([tuple(map(float, self.frame.point_to_local(lat, lon)))
-                        for lat, lon in outline_deg])
+        lats, lons = zip(*outline_deg, strict=True)
+        return Polygon(np.column_stack(self.frame.to_local(lats, lons)))
 
     def _outline_deg(self, polygon_m: Any) -> tuple[tuple[float, float], ...]:
-        return tuple((round(float(lat), 8), round(float(lon), 8)) for lat, lon in (
-            self.frame.point_to_geodetic(x, y) for x, y in polygon_m.exterior.coords[:-1]))
+        xs, ys = polygon_m.exterior.xy
+        lats, lons = self.frame.to_geodetic(xs[:-1], ys[:-1])
+        return tuple((round(float(a), 8), round(float(b), 8))
+                     for a, b in zip(lats, lons, strict=True))
 
     async def _takeover(self, failed: int, successor: int, remainder: Any) -> None:
         agent = self.agents.get(successor)

@@ -280,8 +280,7 @@ class SweepSearch(StrategyBase):
         """
         r = self.radius_m
         can = 0
-        own = [o for o in self._own if o not in detected]  # not yet broadcast back
-        for spot in (*detected, *own):
+        for spot in self._known(detected):
             if isinstance(spot, ClusterSpot):
                 hit = cluster_explains(spot.cluster_m, position_m, heading_rad, r)
             else:
@@ -289,6 +288,15 @@ class SweepSearch(StrategyBase):
             if hit:
                 can += spot.users
         return can + 2.0 * self.threshold_users if can > 0 else None
+
+    def _known(self, detected: tuple[Spot, ...]) -> list[Spot]:
+        """The registry's clusters and this drone's own reports not yet broadcast back."""
+        return [*detected, *(o for o in self._own if o not in detected)]
+
+    def _near_known(self, position_m: Vec, detected: tuple[Spot, ...]) -> bool:
+        """Whether a known cluster's spot lies within 2 R_d (its cluster can be in view)."""
+        return any(math.dist(position_m, spot.position_m) <= 2.0 * self.radius_m
+                   for spot in self._known(detected))
 
     def _in_view_budget(self, position_m: Vec, detected: tuple[Spot, ...]) -> float:
         """Users the detected clusters that can be in view from here hold, plus 2 eps_th.
@@ -298,8 +306,7 @@ class SweepSearch(StrategyBase):
         """
         r = self.radius_m
         can = 0
-        own = [o for o in self._own if o not in detected]
-        for spot in (*detected, *own):
+        for spot in self._known(detected):
             if isinstance(spot, ClusterSpot):
                 near = math.dist(position_m, spot.cluster_m) <= 1.5 * r + CLUSTER_TOLERANCE_M
             else:
@@ -333,8 +340,7 @@ class SweepSearch(StrategyBase):
             if self._sweep_best is not None:
                 n, pos, _ = self._sweep_best
                 # Offered only away from every detected cluster (there its spot is the answer).
-                if not any(math.dist(pos, spot.position_m) <= 2.0 * self.radius_m
-                           for spot in (*obs.detected, *self._own)):
+                if not self._near_known(pos, obs.detected):
                     self._candidates = (Spot(position_m=pos, users=n, drone=self.drone,
                                              t_s=obs.t_s),)
             return Hold(), ()
@@ -375,8 +381,7 @@ class SweepSearch(StrategyBase):
         jump, self._transit_jump_users = self._transit_jump_users, None
         if jump is None or users < jump:
             return False
-        return not any(math.dist(obs.position_m, spot.position_m) <= 2.0 * self.radius_m
-                       for spot in (*obs.detected, *self._own))
+        return not self._near_known(obs.position_m, obs.detected)
 
     def _rejoin_point(self, obs: Observation) -> Vec | None:
         """After a PCA detour: the point of the current leg to fly back to, None once there.
