@@ -78,12 +78,9 @@ def check_killed_and_stopped(fleet: RealFleet) -> None:
     assert fleet.pids == {}
 
 
-def test_ardupilot_fleet(ardupilot_binary, real_fleet):
-    fleet = real_fleet("ardupilot", ardupilot_binary, 2,
-                       params=[{}, {"SIM_BATT_CAP_AH": 5.0}])
-    assert [i.drone for i in fleet.instances] == [1, 2]
-    assert len({i.index for i in fleet.instances}) == 2
-    assert "BATT_CAPACITY 5000" in (fleet.instances[1].workdir / "sweepsearch.parm").read_text()
+def check_links(fleet: RealFleet, autopilot_kind: int) -> None:
+    """Each instance heartbeats with its own sysid on its GCS link, and forwards what a payload
+    sends into its payload link there."""
     links = []
     try:
         for inst in fleet.instances:
@@ -91,7 +88,8 @@ def test_ardupilot_fleet(ardupilot_binary, real_fleet):
             links.append(gcs)
             hb = wait_for(gcs, autopilot_heartbeat(inst.drone), HEARTBEAT_TIMEOUT_S)
             assert hb is not None, f"no HEARTBEAT from sysid {inst.drone} on {inst.gcs_connect}"
-            # SERIAL1 listens once SERIAL0 has its client.
+            assert hb.autopilot == autopilot_kind
+            # ArduPilot's SERIAL1 listens only once SERIAL0 has its client.
             assert wait_listening(inst.payload_connect, 30.0), inst.payload_connect
             payload = open_link(inst.payload_connect, inst.drone, PAYLOAD_COMPID)
             links.append(payload)
@@ -99,28 +97,22 @@ def test_ardupilot_fleet(ardupilot_binary, real_fleet):
     finally:
         for link in links:
             link.close()
+
+
+def test_ardupilot_fleet(ardupilot_binary, real_fleet):
+    fleet = real_fleet("ardupilot", ardupilot_binary, 2,
+                       params=[{}, {"SIM_BATT_CAP_AH": 5.0}])
+    assert [i.drone for i in fleet.instances] == [1, 2]
+    assert len({i.index for i in fleet.instances}) == 2
+    assert "BATT_CAPACITY 5000" in (fleet.instances[1].workdir / "sweepsearch.parm").read_text()
+    check_links(fleet, mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
     check_killed_and_stopped(fleet)
 
 
 def test_px4_fleet(px4_launcher, real_fleet):
     fleet = real_fleet("px4", px4_launcher, 2)
     assert [i.drone for i in fleet.instances] == [1, 2]
-    links = []
-    try:
-        for inst in fleet.instances:
-            gcs = open_link(inst.gcs_connect)
-            links.append(gcs)
-            hb = wait_for(gcs, autopilot_heartbeat(inst.drone), HEARTBEAT_TIMEOUT_S)
-            assert hb is not None, f"no HEARTBEAT from sysid {inst.drone} on {inst.gcs_connect}"
-            assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
-            payload = open_link(inst.payload_connect, inst.drone, PAYLOAD_COMPID)
-            links.append(payload)
-            hb = wait_for(payload, autopilot_heartbeat(inst.drone), HEARTBEAT_TIMEOUT_S)
-            assert hb is not None, f"nothing from sysid {inst.drone} on {inst.payload_connect}"
-            check_forwarded(inst, gcs, payload)
-    finally:
-        for link in links:
-            link.close()
+    check_links(fleet, mavutil.mavlink.MAV_AUTOPILOT_PX4)
     check_killed_and_stopped(fleet)
 
 
