@@ -1,11 +1,15 @@
 """``sweepsearch demo``: the whole closed loop on one machine, on the embedded default scenario.
 
-    sweepsearch demo [--out DIR] [--autopilot px4|ardupilot] [--speedup S]
+    sweepsearch demo [--out DIR] [--autopilot px4|ardupilot|ardupilot-sitl|px4-sitl]
+                     [--sitl PATH] [--speedup S]
 
 Draws the scenario's user field (written to ``DIR/users.csv``), starts the mock autopilot
 fleet and the user-field emulator as a ``sweepsearch sitl`` subprocess on free ports, then
 the control center and the onboard agents (``sweepsearch run``'s machinery) with live progress
-in the terminal. It ends when the drones hover over the best spots found, and writes
+in the terminal. With ``ardupilot-sitl`` or ``px4-sitl`` the fleet is real SITL autopilots
+(:class:`sitl_mock.real_sitl.RealFleet`: the binary from ``--sitl``, else ``ARDUPILOT_SITL`` /
+``PX4_SITL``) and the emulator runs in threads on each instance's payload link. It ends when
+the drones hover over the best spots found, and writes
 ``result.json``, ``flight.tlog``, ``run_state.json`` and the report (``report.md``,
 ``report.html``, the map and the served-users plot) into ``DIR``.
 """
@@ -19,6 +23,7 @@ import logging
 import os
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +41,20 @@ log = logging.getLogger(__name__)
 
 DEFAULT_SPEEDUP = 5.0
 SITL_READY_TIMEOUT_S = 30.0
+PAYLOAD_WAIT_S = 600.0  # wall seconds an emulator thread waits for ArduPilot's SERIAL1
+
+
+@dataclass(frozen=True)
+class RealAutopilot:
+    fleet: str  # RealFleet's autopilot name
+    env: str  # the variable naming the binary
+    what: str
+
+
+REAL_AUTOPILOTS = {
+    "ardupilot-sitl": RealAutopilot("ardupilot", "ARDUPILOT_SITL", "ArduCopter SITL binary"),
+    "px4-sitl": RealAutopilot("px4", "PX4_SITL", "px4-sitl launcher"),
+}
 
 
 def add_parser(subparsers: Any) -> None:
@@ -44,8 +63,13 @@ def add_parser(subparsers: Any) -> None:
                               description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/demo", metavar="DIR",
                    help="output folder (default runs/demo)")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
-                   help="which autopilot the mock fleet imitates (default px4)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot") + tuple(REAL_AUTOPILOTS),
+                   default="px4",
+                   help="px4 / ardupilot: the mock fleet imitating that autopilot (default "
+                        "px4); ardupilot-sitl / px4-sitl: real SITL autopilots")
+    p.add_argument("--sitl", metavar="PATH",
+                   help="the ArduCopter SITL binary or the px4-sitl launcher (default: "
+                        "$ARDUPILOT_SITL / $PX4_SITL)")
     p.add_argument("--speedup", default=str(DEFAULT_SPEEDUP), metavar="S",
                    help=f"vehicle clock / wall clock (default {DEFAULT_SPEEDUP:g})")
     p.set_defaults(run=run)
@@ -124,11 +148,99 @@ def set_aside_old_state(out: Path) -> None:
         old.rename(out / f"run_state-{k}.json")
 
 
+def sitl_binary(autopilot: str, flag: str | None) -> Path:
+    """The real autopilot's binary: ``--sitl``, else its environment variable."""
+    real = REAL_AUTOPILOTS[autopilot]
+    value = flag or os.environ.get(real.env)
+    if not value:
+        raise InvalidInput("--sitl", f"no {real.what} given for --autopilot {autopilot}",
+                           f"pass --sitl PATH or set {real.env} to the {real.what}")
+    return Path(value)
+
+
+class PayloadEmulators:
+    """The user-field emulator on each real instance's payload link, one thread per drone
+    (ArduPilot's SERIAL1 listens only once the control center is on SERIAL0)."""
+
+    def __init__(self, field: Any, connections: list[str], *, radius_m: float,
+                 period_s: float) -> None:
+        self.field = field
+        self.radius_m = radius_m
+        self.period_s = period_s
+        self.stop_event = threading.Event()
+        self.threads = [threading.Thread(target=self._run, args=(conn,), daemon=True,
+                                         name=f"emulator-{k + 1}")
+                        for k, conn in enumerate(connections)]
+
+    def start(self) -> None:
+        for t in self.threads:
+            t.start()
+
+    def _run(self, conn: str) -> None:
+        from sitl_mock.emulator import run_mavutil
+        from sitl_mock.real_sitl import wait_listening
+
+        if not wait_listening(conn, PAYLOAD_WAIT_S, stop=self.stop_event):
+            return
+        try:
+            run_mavutil(self.field, [conn], radius_m=self.radius_m, period_s=self.period_s,
+                        stop=self.stop_event)
+        except Exception as exc:  # noqa: BLE001 - one drone's payload gone, the run goes on
+            log.warning("emulator on %s stopped: %s", conn, exc)
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        for t in self.threads:
+            t.join(5.0)
+
+
+def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
+    """The demo on real SITL autopilots (``--autopilot ardupilot-sitl|px4-sitl``)."""
+    from gcs.commands.run import fly, summary_line
+    from gcs.commands.sitl import _launch
+    from sitl_mock.emulator import radius_of
+    from sitl_mock.real_sitl import RealFleet
+
+    real = REAL_AUTOPILOTS[args.autopilot]
+    binary = sitl_binary(args.autopilot, args.sitl)
+    config = default_scenario()
+    set_aside_old_state(out)
+    area, users, _, _ = demo_inputs(out, config)
+    fleet = RealFleet(real.fleet, binary, config.fleet.drones, speedup=speedup,
+                      launch_deg=_launch(config, area), log_dir=out / "sitl")
+    view = LiveView(title=f"sweepsearch demo ({args.autopilot}, x{speedup:g}) -> {out}")
+    emulators = None
+    try:
+        instances = fleet.start()
+        view.event(f"{args.autopilot}: {len(instances)} instances up ("
+                   + ", ".join(i.gcs_connect for i in instances) + f"); logs in {out / 'sitl'}; "
+                   f"{users.size} users in {len(users.clusters_m)} clusters")
+        emulators = PayloadEmulators(users, [i.payload_connect for i in instances],
+                                     radius_m=radius_of(config),
+                                     period_s=config.search.sample_period_s)
+        emulators.start()
+        result = asyncio.run(fly(config, area, [i.gcs_connect for i in instances], out,
+                                 users=users, speedup=speedup, view=view,
+                                 connect_timeout_s=SITL_READY_TIMEOUT_S))
+    finally:
+        if emulators is not None:
+            emulators.stop()
+        fleet.stop()
+    view.console.print(summary_line(result, out))
+    view.console.print(f"report: {out / 'report.md'}")
+    return 0 if result.get("outcome") == "deployed" else 1
+
+
 def run(args: argparse.Namespace) -> int:
     from gcs.commands.run import fly, summary_line
 
     out = check_target(Path(args.out))
     speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    if args.autopilot in REAL_AUTOPILOTS:
+        return run_real(args, out, speedup)
+    if args.sitl:
+        raise InvalidInput("--sitl", f"a binary for the mock fleet ({args.autopilot})",
+                           "use --autopilot ardupilot-sitl or px4-sitl with --sitl")
     config = default_scenario()
     set_aside_old_state(out)
     area, users, config_path, users_csv = demo_inputs(out, config)
