@@ -183,7 +183,11 @@ class CommandExecutor:
         self.items: list[MissionItem] = []
         self.mode: str | None = None  # what we last commanded: "AUTO", "GUIDED"
         self.auto_index: int | None = None
-        self.speed_m_s: float | None = cruise_speed_m_s
+        # None: unknown, so the first FollowMission sends DO_CHANGE_SPEED (PX4 flies the
+        # mission at MPC_XY_CRUISE whatever its DO_CHANGE_SPEED item says)
+        ap = vehicle.autopilot
+        self.speed_m_s: float | None = (cruise_speed_m_s if ap is None
+                                        or ap.mission_speed_item_applies else None)
         self.goto_target: Vec | None = None
         self._auto_since_s = -math.inf
         self._goto_sent_s = -math.inf
@@ -291,7 +295,8 @@ class CommandExecutor:
             if not moved and fresh and self.mode == "GUIDED" and self.speed_m_s is not None \
                     and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
                 return
-            await v.command(ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s))
+            await v.command(ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s,
+                                                  home_amsl_m=v.home_amsl_m))
             self._goto_sent_s = v.now_s()
             self.speed_m_s = speed_m_s
         else:

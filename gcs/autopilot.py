@@ -10,8 +10,14 @@
   altitude), or straight into the mission;
 - "GUIDED" targets: ArduPilot GUIDED with SET_POSITION_TARGET_GLOBAL_INT; PX4 has no GUIDED,
   so it is AUTO.LOITER (Hold) and a target goes as DO_REPOSITION (what QGroundControl does);
+  PX4 takes a COMMAND_INT DO_REPOSITION only in MAV_FRAME_GLOBAL_INT, i.e. with an AMSL
+  altitude (every other frame, GLOBAL_RELATIVE_ALT_INT included, is answered
+  MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME; measured on PX4 SITL, as MAVSDK's goto sends it);
 - telemetry: ArduPilot sends almost nothing until asked (REQUEST_DATA_STREAM, plus
-  SET_MESSAGE_INTERVAL where supported); PX4 takes SET_MESSAGE_INTERVAL.
+  SET_MESSAGE_INTERVAL where supported); PX4 takes SET_MESSAGE_INTERVAL, and its onboard
+  (API) link streams some 360 messages a second unasked (ATTITUDE at 100 Hz, HIGHRES_IMU,
+  ODOMETRY, ...), times the simulator's speed factor: the ones we never read are turned off
+  (:data:`PX4_UNUSED_STREAM_IDS`), or three sped-up drones swamp the control center.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.commands_client import CommandSpec, command
-from mission.errors import InvalidInput
+from mission.errors import InvalidInput, LinkError
 
 Message = Any
 
@@ -40,6 +46,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_MISSION_START = 300
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
+FRAME_GLOBAL_INT = 5
 FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 # SET_POSITION_TARGET type_mask: ignore velocity, acceleration, yaw, yaw rate (position only)
 POSITION_ONLY_TYPE_MASK = 0b0000_1101_1111_1000
@@ -79,6 +86,16 @@ STREAM_MESSAGE_IDS = (33, 42, 1, 147, 242, 245)
 # ArduPilot's legacy groups: EXTENDED_STATUS (SYS_STATUS, MISSION_CURRENT), POSITION
 # (GLOBAL_POSITION_INT), EXTRA1 (ATTITUDE), EXTRA2 (VFR_HUD)
 ARDUPILOT_DATA_STREAMS = (2, 6, 10, 11)
+# PX4's onboard-mode streams (mavlink_main.cpp, MAVLINK_MODE_ONBOARD) at 5 Hz or more that the
+# control center never reads: TIMESYNC, HIGHRES_IMU, LOCAL_POSITION_NED, ATTITUDE, ALTITUDE,
+# DISTANCE_SENSOR, ESC_INFO, ESC_STATUS, MOUNT_ORIENTATION, OBSTACLE_DISTANCE, ODOMETRY,
+# ATTITUDE_QUATERNION, ATTITUDE_TARGET, GPS_RAW_INT, NAV_CONTROLLER_OUTPUT, OPTICAL_FLOW_RAD,
+# POSITION_TARGET_GLOBAL_INT, POSITION_TARGET_LOCAL_NED, RAW_RPM, RC_CHANNELS,
+# SERVO_OUTPUT_RAW, VFR_HUD, WIND_COV, ORBIT_EXECUTION_STATUS, TRAJECTORY_REPRESENTATION_
+# WAYPOINTS, DEBUG, DEBUG_FLOAT_ARRAY, DEBUG_VECT, NAMED_VALUE_FLOAT (PX4's own, not forwarded)
+PX4_UNUSED_STREAM_IDS = (111, 105, 32, 30, 141, 132, 290, 291, 265, 330, 331, 31, 83, 24, 62,
+                         106, 87, 85, 339, 65, 36, 74, 231, 360, 332, 254, 350, 250, 251)
+STREAM_OFF_INTERVAL_US = -1.0  # SET_MESSAGE_INTERVAL: -1 disables the stream
 
 
 class Flavour(enum.Enum):
@@ -201,10 +218,32 @@ class Autopilot:
     def goto_uses_reposition(self) -> bool:
         return self.flavour is Flavour.PX4
 
-    @staticmethod
-    def reposition_command(lat_deg: float, lon_deg: float, alt_rel_m: float, *,
-                           speed_m_s: float = -1.0) -> CommandSpec:
-        """DO_REPOSITION as COMMAND_INT in GLOBAL_RELATIVE_ALT_INT, switching to hold/guided."""
+    @property
+    def mission_speed_item_applies(self) -> bool:
+        """Whether the mission's DO_CHANGE_SPEED item sets the speed the mission is flown at.
+
+        Not on PX4 (measured on SITL): after the take-off item it flew the whole sweep at
+        MPC_XY_CRUISE (5 m/s by default); a DO_CHANGE_SPEED command sent in flight (or
+        DO_REPOSITION's speed) is applied and kept across Hold and Mission.
+        """
+        return self.flavour is not Flavour.PX4
+
+    def reposition_command(self, lat_deg: float, lon_deg: float, alt_rel_m: float, *,
+                           speed_m_s: float = -1.0,
+                           home_amsl_m: float | None = None) -> CommandSpec:
+        """DO_REPOSITION as COMMAND_INT, switching to hold/guided; param1 the ground speed.
+
+        PX4 accepts it only in GLOBAL_INT (AMSL altitude: ``alt_rel_m`` + ``home_amsl_m``, the
+        home's AMSL altitude, required); ArduPilot in GLOBAL_RELATIVE_ALT_INT.
+        """
+        if self.flavour is Flavour.PX4:
+            if home_amsl_m is None:
+                raise LinkError("DO_REPOSITION", "PX4 wants its altitude AMSL and the home "
+                                "altitude is not known yet",
+                                "wait for the vehicle's position telemetry")
+            return command(MAV_CMD_DO_REPOSITION, speed_m_s,
+                           MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat_deg, lon_deg,
+                           alt_rel_m + home_amsl_m, use_int=True, frame=FRAME_GLOBAL_INT)
         return command(MAV_CMD_DO_REPOSITION, speed_m_s, MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0,
                        math.nan, lat_deg, lon_deg, alt_rel_m, use_int=True,
                        frame=FRAME_GLOBAL_RELATIVE_ALT_INT)
@@ -225,6 +264,13 @@ class Autopilot:
                                   ) -> list[CommandSpec]:
         interval_us = 1e6 / rate_hz
         return [command(MAV_CMD_SET_MESSAGE_INTERVAL, mid, interval_us) for mid in message_ids]
+
+    def unused_stream_commands(self) -> list[CommandSpec]:
+        """SET_MESSAGE_INTERVAL -1 for PX4's high-rate streams nobody here reads (PX4 only)."""
+        if self.flavour is not Flavour.PX4:
+            return []
+        return [command(MAV_CMD_SET_MESSAGE_INTERVAL, mid, STREAM_OFF_INTERVAL_US)
+                for mid in PX4_UNUSED_STREAM_IDS]
 
     def data_stream_requests(self, rate_hz: float, *, target_system: int,
                              target_component: int) -> list[Message]:

@@ -159,6 +159,15 @@ class Vehicle:
         return self.autopilot.flavour if self.autopilot else None
 
     @property
+    def home_amsl_m(self) -> float | None:
+        """The home's AMSL altitude: from the position telemetry (AMSL minus the altitude above
+        home), else HOME_POSITION; None before either arrived."""
+        pos = self.telemetry.position
+        if pos is not None:
+            return pos.alt_amsl_m - pos.alt_rel_m
+        return self.home_deg[2] if self.home_deg is not None else None
+
+    @property
     def is_lost(self) -> bool:
         """No autopilot heartbeat for ``link_lost_after_s`` (or none ever)."""
         last = self.telemetry.last_heartbeat_s
@@ -422,7 +431,8 @@ class Vehicle:
         ap = self._need_autopilot()
         timeout = self.config.link_lost_after_s if timeout_s is None else timeout_s
         deadline = self.now_s() + timeout
-        specs = ap.message_interval_commands(rate_hz)
+        # PX4: also off with the high-rate streams nobody reads (they swamp a sped-up fleet)
+        specs = ap.message_interval_commands(rate_hz) + ap.unused_stream_commands()
         first = self.telemetry.position
         while True:
             for msg in ap.data_stream_requests(rate_hz, **self._targets()):
@@ -518,7 +528,8 @@ class Vehicle:
         if method not in ("auto", "setpoint", "reposition"):
             raise ValueError(f"unknown goto method {method!r}")
         if method == "reposition" or (method == "auto" and ap.goto_uses_reposition()):
-            await self.command(ap.reposition_command(lat_deg, lon_deg, alt_m))
+            await self.command(ap.reposition_command(lat_deg, lon_deg, alt_m,
+                                                     home_amsl_m=self.home_amsl_m))
             return
         if self.telemetry.custom_mode is None or not ap.is_mode(self.telemetry.custom_mode,
                                                                 "GUIDED"):

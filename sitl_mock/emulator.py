@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -31,6 +32,10 @@ PAYLOAD_COMPID = 25  # MAV_COMP_ID_USER1
 USERS_NAME = b"USERS"
 HEARTBEAT_PERIOD_S = 1.0  # wall seconds: before a drone is heard there is no vehicle clock
 REQUEST_RETRY_S = 2.0
+KEEP_MESSAGES = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "COMMAND_ACK", "STATUSTEXT",
+                           "MISSION_CURRENT", "MISSION_ITEM_REACHED"})  # the last two: no streams
+STREAM_OFF_RETRY_S = 5.0
+"""Wall seconds before a stream turned off but still arriving is turned off again."""
 
 
 def radius_of(config: Any) -> float:
@@ -58,6 +63,8 @@ class DroneCounter:
         self.last_count: int | None = None
         self._last_hb_s = -1e9
         self._last_request_s = -1e9
+        self.px4 = False
+        self._off_sent_s: dict[int, float] = {}  # message id -> when it was turned off
 
     @property
     def src_sysid(self) -> int:
@@ -75,11 +82,14 @@ class DroneCounter:
                     and msg.autopilot != mav.MAV_AUTOPILOT_INVALID
                     and msg.type != mav.MAV_TYPE_GCS):
                 self.sysid = src_sys
+                self.px4 = msg.autopilot == mav.MAV_AUTOPILOT_PX4
                 log.info("emulator: drone sysid %d heard", src_sys)
                 return self._requests(wall_s)
             return []
-        if kind != "GLOBAL_POSITION_INT" or src_sys != self.sysid or src_comp != 1:
+        if src_sys != self.sysid or src_comp != 1:
             return []
+        if kind != "GLOBAL_POSITION_INT":
+            return self._stream_off(msg, wall_s) if self.px4 and kind not in KEEP_MESSAGES else []
         self.positions += 1
         t_ms = int(msg.time_boot_ms)
         if self.next_due_ms is None or t_ms < self.last_boot_ms:  # first fix, or a reboot
@@ -95,6 +105,21 @@ class DroneCounter:
         self.last_count = count
         self.sent += 1
         return [mav.MAVLink_named_value_int_message(t_ms, USERS_NAME, count)]
+
+    def _stream_off(self, msg: Any, wall_s: float) -> list[Any]:
+        """Turn off a stream this payload does not read (PX4).
+
+        PX4 runs its onboard payload link at 4000 B/s, shared by some forty streams in
+        proportion: with them all on, GLOBAL_POSITION_INT comes every second or two instead of
+        every T_s / 4, and USERS samples more than 1.5 T_s apart detect no encounter.
+        """
+        mid = msg.get_msgId()
+        if wall_s - self._off_sent_s.get(mid, -math.inf) < STREAM_OFF_RETRY_S:
+            return []
+        self._off_sent_s[mid] = wall_s
+        assert self.sysid is not None
+        return [mav.MAVLink_command_long_message(self.sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                                 0, mid, -1, 0, 0, 0, 0, 0)]
 
     def on_tick(self, wall_s: float) -> list[Any]:
         out: list[Any] = []

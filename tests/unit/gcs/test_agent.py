@@ -126,6 +126,7 @@ async def test_goto_on_ardupilot_is_guided_and_a_position_target_every_time():
 async def test_goto_on_px4_is_a_reposition_sent_again_only_when_the_target_moves():
     ap, link, v, ex = await executor_rig(PX4)
     try:
+        await v.request_streams(timeout_s=1.0)  # the home altitude: PX4 repositions go AMSL
         await ex.apply(GoTo(position_m=(100.0, 50.0), speed_m_s=10.0))
         await ex.apply(GoTo(position_m=(100.3, 50.0), speed_m_s=10.0))  # < 1 m: same target
         await ex.apply(GoTo(position_m=(130.0, 50.0), speed_m_s=10.0))

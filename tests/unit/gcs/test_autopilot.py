@@ -14,7 +14,7 @@ from gcs.autopilot import (
     flavour_from_heartbeat,
     flavour_from_name,
 )
-from mission.errors import InvalidInput
+from mission.errors import InvalidInput, LinkError
 
 APM = Autopilot(Flavour.ARDUPILOT)
 PX4 = Autopilot(Flavour.PX4)
@@ -88,8 +88,15 @@ def test_goto_encodings():
     assert (msg.lat_int, msg.lon_int, msg.alt, msg.coordinate_frame) == \
         (-339000000, 1512000000, 60.0, 6)
     assert msg.type_mask & 0b111 == 0 and msg.type_mask & 0b111_111_000 == 0b111_111_000
-    spec = PX4.reposition_command(-33.9, 151.2, 60.0)
+    # Real PX4 answers a COMMAND_INT DO_REPOSITION in any frame but MAV_FRAME_GLOBAL_INT (5)
+    # with MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME: the altitude goes AMSL (home + relative).
+    spec = PX4.reposition_command(-33.9, 151.2, 60.0, speed_m_s=12.0, home_amsl_m=584.0)
     assert spec.use_int and spec.command == 192 and spec.params[1] == 1.0
+    assert spec.frame == 5 and spec.params[6] == 644.0 and spec.params[0] == 12.0
+    with pytest.raises(LinkError):
+        PX4.reposition_command(-33.9, 151.2, 60.0)  # no home altitude yet: nothing to send
+    assert APM.reposition_command(-33.9, 151.2, 60.0).frame == 6  # ArduPilot: relative, as before
+    assert not PX4.mission_speed_item_applies and APM.mission_speed_item_applies
 
 
 def test_stream_requests():
@@ -98,6 +105,12 @@ def test_stream_requests():
     assert PX4.data_stream_requests(4.0, target_system=1, target_component=1) == []
     specs = PX4.message_interval_commands(5.0, [33])
     assert specs[0].command == 511 and specs[0].params[:2] == (33.0, 200_000.0)
+    # PX4's onboard link streams ATTITUDE at 100 Hz and more unasked: those streams go off
+    off = PX4.unused_stream_commands()
+    assert {s.params[0] for s in off} >= {30.0, 105.0, 31.0, 331.0}
+    assert APM.unused_stream_commands() == []
+    assert all(s.command == 511 and s.params[1] == -1.0 for s in off)
+    assert not {s.params[0] for s in off} & {33.0, 1.0, 147.0, 242.0, 245.0}
 
 
 def test_arm_backoff_doubles_then_caps():

@@ -144,10 +144,13 @@ async def test_goto_ardupilot_position_target_in_guided_px4_reposition():
     assert (target.lat_int, target.lon_int, target.alt) == (-339500000, 1512500000, 70.0)
     await teardown(ap, link)
     ap, link, v = await rig(PX4)
+    await v.request_streams()  # PX4's reposition altitude is AMSL: the home altitude first
     await v.goto(-33.95, 151.25, 70.0)
     cmd = ap.commands_seen[-1]
     assert cmd.get_type() == "COMMAND_INT" and cmd.command == 192
-    assert (cmd.x, cmd.y, cmd.z) == (-339500000, 1512500000, 70.0)
+    # real PX4 takes it only in MAV_FRAME_GLOBAL_INT (AMSL); relative frames are refused
+    assert (cmd.x, cmd.y, cmd.frame) == (-339500000, 1512500000, 5)
+    assert cmd.z == pytest.approx(70.0 + v.home_amsl_m, abs=0.01)
     await teardown(ap, link)
 
 
