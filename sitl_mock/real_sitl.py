@@ -19,7 +19,9 @@ What :class:`RealFleet` does, in order:
    (read from ``/proc/net``), or raises :class:`SitlStartFailed` with the log's last line.
 5. :meth:`RealFleet.stop` sends SIGTERM to every group, SIGKILL after a grace period, reaps,
    removes temporary working directories and releases the locks. It is idempotent and also
-   runs from ``__exit__`` and from an ``atexit`` hook for fleets still running at exit.
+   runs from ``__exit__`` and from an ``atexit`` hook for fleets still running at exit. An
+   instance started from the main thread also gets SIGKILL from the kernel should this process
+   die without cleaning up (SIGKILL, an unhandled SIGTERM): ``PR_SET_PDEATHSIG``, on Linux.
 
 Homes follow the mock fleet's convention (:func:`sitl_mock.mock.fleet.homes_deg`): drone 1 on
 the launch point, the others a few metres apart eastwards. Drone K has system id K.
@@ -40,7 +42,7 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -230,6 +232,25 @@ class _Running:
         self.lock.close()
 
 
+def _death_signal() -> Callable[[], None] | None:
+    """A ``preexec_fn`` asking the kernel to SIGKILL the child when its parent thread dies, or
+    None off Linux. Looked up here, in the parent: the child only calls it before exec."""
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    pr_set_pdeathsig = 1
+
+    def preexec() -> None:
+        prctl(pr_set_pdeathsig, signal.SIGKILL)
+
+    return preexec
+
+
+_PDEATHSIG = _death_signal() if os.uname().sysname == "Linux" else None
+
 _LIVE: set[RealFleet] = set()  # started and not yet stopped, for the atexit hook
 
 
@@ -336,10 +357,14 @@ class RealFleet:
                                     payload_connect=f"udpin:127.0.0.1:{14030 + index}")
         log.info("starting %s drone %d (instance %d): %s", self.autopilot, k, index,
                  " ".join(cmd))
+        # The parent-death signal fires when the thread that started the child ends: only the
+        # main thread lives as long as the process.
+        on_main = threading.current_thread() is threading.main_thread()
         try:
             proc = subprocess.Popen(cmd, cwd=workdir, env=env, stdin=subprocess.DEVNULL,
                                     stdout=log_file, stderr=subprocess.STDOUT,
-                                    start_new_session=True)
+                                    start_new_session=True,
+                                    preexec_fn=_PDEATHSIG if on_main else None)
         except OSError as exc:
             log_file.close()
             raise InvalidInput(str(self.binary), f"cannot be started ({exc.strerror})",

@@ -21,6 +21,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -194,6 +195,10 @@ class PayloadEmulators:
             t.join(5.0)
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
     """The demo on real SITL autopilots (``--autopilot ardupilot-sitl|px4-sitl``)."""
     from gcs.commands.run import fly, summary_line
@@ -210,6 +215,7 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
                       launch_deg=_launch(config, area), log_dir=out / "sitl")
     view = LiveView(title=f"sweepsearch demo ({args.autopilot}, x{speedup:g}) -> {out}")
     emulators = None
+    old_sigterm = signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM stops the fleet too
     try:
         instances = fleet.start()
         view.event(f"{args.autopilot}: {len(instances)} instances up ("
@@ -226,6 +232,7 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
         if emulators is not None:
             emulators.stop()
         fleet.stop()
+        signal.signal(signal.SIGTERM, old_sigterm)
     view.console.print(summary_line(result, out))
     view.console.print(f"report: {out / 'report.md'}")
     return 0 if result.get("outcome") == "deployed" else 1
