@@ -257,9 +257,9 @@ class CommandExecutor:
                 1 for it in self.items if it.command == NAV_WAYPOINT) else len(self.items) - 1
             log.debug("%s: AUTO from path waypoint %d (mission item %d)", v.name,
                       cmd.from_index, seq)
-            await self._speed(self.cruise_speed_m_s)
             await v.set_current(seq)
-            await v.set_mode("AUTO")
+            await self._set_mode("AUTO")
+            await self._speed(self.cruise_speed_m_s)
             self.mode = "AUTO"
             self._auto_since_s = v.now_s()
             self.auto_index = cmd.from_index
@@ -275,6 +275,12 @@ class CommandExecutor:
             await self._goto((float(target[0]), float(target[1])), self.cruise_speed_m_s)
             return
         await self._goto(cmd.position_m, cmd.speed_m_s)
+
+    async def _set_mode(self, mode: str) -> None:
+        await self.vehicle.set_mode(mode)
+        ap = self.vehicle.autopilot
+        if ap is not None and ap.mode_change_resets_speed:
+            self.speed_m_s = None
 
     async def _speed(self, speed_m_s: float) -> None:
         if self.speed_m_s is not None and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
@@ -295,13 +301,22 @@ class CommandExecutor:
             if not moved and fresh and self.mode == "GUIDED" and self.speed_m_s is not None \
                     and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
                 return
-            await v.command(ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s,
-                                                  home_amsl_m=v.home_amsl_m))
+            spec = ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s,
+                                         home_amsl_m=v.home_amsl_m)
+            held = v.telemetry.custom_mode is not None and ap.is_mode(v.telemetry.custom_mode,
+                                                                       "GUIDED")
+            if self.mode == "GUIDED" and held:
+                # Already in Hold: a moving target (an arc's carrot) is a stream of updates,
+                # not acknowledged one by one. Waiting for each ACK (late when PX4 is busy)
+                # left PX4 at each target, stopped: arcs at 1-4 m/s instead of ~9 measured.
+                v.send(spec.to_message(v.sysid, v.compid, 0))
+            else:
+                await v.command(spec)  # the switch into Hold: acknowledged
             self._goto_sent_s = v.now_s()
             self.speed_m_s = speed_m_s
         else:
             if self.mode != "GUIDED":
-                await v.set_mode("GUIDED")
+                await self._set_mode("GUIDED")
             await self._speed(speed_m_s)
             v.send(ap.position_target(lat, lon, self.alt_m,
                                       time_boot_ms=v.telemetry.time_boot_ms or 0,

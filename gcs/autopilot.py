@@ -219,6 +219,22 @@ class Autopilot:
         return self.flavour is Flavour.PX4
 
     @property
+    def mode_change_resets_speed(self) -> bool:
+        """ArduCopter starts AUTO and GUIDED at WPNAV_SPEED whatever DO_CHANGE_SPEED said
+        before (measured on SITL; its waypoint controller is set up anew on each mode entry)."""
+        return self.flavour is Flavour.ARDUPILOT
+
+    @property
+    def download_resumes(self) -> bool:
+        """Whether a stalled mission download may go on from the item it stopped at.
+
+        Not on PX4: a new MISSION_REQUEST_LIST restarts its transfer at item 0, and a request
+        for any other item is refused ("WPM: REJ. CMD: Req. WP was unexpected",
+        MAV_MISSION_ERROR), so it downloads from the start again.
+        """
+        return self.flavour is not Flavour.PX4
+
+    @property
     def mission_speed_item_applies(self) -> bool:
         """Whether the mission's DO_CHANGE_SPEED item sets the speed the mission is flown at.
 

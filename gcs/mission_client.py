@@ -31,6 +31,8 @@ from mission.mission_items import (
     FRAME_GLOBAL,
     FRAME_GLOBAL_RELATIVE_ALT,
     FRAME_MISSION,
+    NAV_COMMANDS,
+    NAV_RETURN_TO_LAUNCH,
     NAV_WAYPOINT,
     MissionItem,
 )
@@ -42,6 +44,7 @@ Message = Any  # pymavlink MAVLink_message
 MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_NO_SPACE = 4
+MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_MISSION_OPERATION_CANCELLED = 15
 # MAV_FRAME *_INT variants, used on the wire with MISSION_ITEM_INT
 FRAME_GLOBAL_INT = 5
@@ -147,24 +150,30 @@ def _param_same(a: float, b: float) -> bool:
     return _f32(a) == _f32(b)
 
 
-def same_mission(sent: Sequence[MissionItem], got: Sequence[MissionItem]) -> bool:
-    """Whether a downloaded mission is the uploaded one, at wire precision.
+# Commands whose x/y/z are a place; every other item's frame and x/y/z carry no meaning
+# (ArduPilot downloads DO items in frame 0 and RTL with zeros whatever was uploaded).
+_POSITIONAL = NAV_COMMANDS - {NAV_RETURN_TO_LAUNCH}
 
-    Commands, frames, lat/lon (int x1e7), altitude (float32) and every parameter that was
-    set (not NaN) must match.
+
+def same_mission(sent: Sequence[MissionItem], got: Sequence[MissionItem]) -> bool:
+    """Whether a downloaded mission means what was uploaded, at wire precision.
+
+    Compares what the autopilot will do, not the bytes it echoes: commands, autocontinue and
+    every parameter that was set (not NaN; an unset one may come back as 0 or a default);
+    for items that go somewhere, the frame (``*_INT`` or not), lat/lon (int x1e7) and the
+    altitude (float32, to 1 cm: ArduPilot stores centimetres). A DO item's frame and its
+    unused x/y/z are ignored.
     """
     if len(sent) != len(got):
         return False
     for i, (a, b) in enumerate(zip(sent, got, strict=True)):
         wa, wb = encode_item(a, i), encode_item(b, i)
-        if (wa.command, wa.frame, wa.x, wa.y, wa.autocontinue) != \
-                (wb.command, wb.frame, wb.x, wb.y, wb.autocontinue):
+        if (wa.command, wa.autocontinue) != (wb.command, wb.autocontinue):
             return False
-        if abs(wa.z - wb.z) > 0.01:
+        if wa.command in _POSITIONAL and ((wa.frame, wa.x, wa.y) != (wb.frame, wb.x, wb.y)
+                                          or abs(wa.z - wb.z) > 0.01):
             return False
-        pa = (wa.param1, wa.param2, wa.param3, wa.param4)
-        pb = (wb.param1, wb.param2, wb.param3, wb.param4)
-        if not all(_param_same(x, y) for x, y in zip(pa, pb, strict=True)):
+        if not all(_param_same(x, y) for x, y in zip(a.params, b.params, strict=True)):
             return False
     return True
 
@@ -325,6 +334,12 @@ class MissionUpload(_Transaction):
             log.info("%s answered %s to a resent last item", self.vehicle,
                      mission_result_name(code))
             return self._finish(UploadStatus.ACK_LOST)
+        if code == MAV_MISSION_INVALID_SEQUENCE and self._phase != "count":
+            # ArduPilot's answer to a repeated item it already has (our resend crossed its
+            # next request); the transfer stays open and its next request follows
+            log.info("%s refused a repeated item (MAV_MISSION_INVALID_SEQUENCE); going on",
+                     self.vehicle)
+            return []
         if code == MAV_MISSION_NO_SPACE and self._phase == "count":
             self.no_space_answers += 1
             if not self._retry(now_s, self.config.mission_timeout_s):

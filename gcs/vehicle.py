@@ -47,6 +47,7 @@ from gcs.mission_client import (
     same_mission,
 )
 from gcs.tlog import TlogWriter
+from gcs.vehicle_clock import VehicleClock
 from mission.config import MavlinkConfig
 from mission.errors import CommandRejected, LinkError, UploadRejected, UploadTimeout
 from mission.mission_items import MissionItem
@@ -96,6 +97,10 @@ class UsersSample:
     received_s: float  # monotonic
 
 
+STREAMS_MIN_WALL_S = 20.0
+"""The shortest wall time :meth:`Vehicle.request_streams` waits for the first position."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class Telemetry:
     position: Position | None = None
@@ -132,6 +137,11 @@ class Vehicle:
         self.config = config or MavlinkConfig()
         self.autopilot: Autopilot | None = Autopilot(flavour) if flavour else None
         self.name = name or f"vehicle {sysid}"
+        self._measured: VehicleClock | None = None
+        if clock is None and clock_rate != 1.0:
+            # a sped-up simulator: its clock is measured from its own time_boot_ms
+            self._measured = VehicleClock(clock_rate, asyncio.get_running_loop().time)
+            clock = self._measured
         self._clock = clock or asyncio.get_running_loop().time
         # seconds of ``clock`` per wall second: a sped-up simulator's vehicle clock runs faster
         self._clock_rate = clock_rate
@@ -148,7 +158,12 @@ class Vehicle:
         return self._clock()
 
     def _wall_s(self, clock_s: float) -> float:
-        return max(clock_s, 0.0) / self._clock_rate
+        return max(clock_s, 0.0) / self.clock_rate
+
+    @property
+    def clock_rate(self) -> float:
+        """Vehicle seconds per wall second (measured against a sped-up simulator)."""
+        return self._measured.rate if self._measured is not None else self._clock_rate
 
     async def sleep(self, clock_s: float) -> None:
         """Sleep ``clock_s`` seconds of this vehicle's clock."""
@@ -183,6 +198,8 @@ class Vehicle:
         boot = getattr(msg, "time_boot_ms", None)
         if boot is not None and from_autopilot:
             t = replace(t, time_boot_ms=int(boot))
+            if self._measured is not None:
+                self._measured.observe(int(boot))
         if kind == "HEARTBEAT":
             if msg.autopilot != MAV_AUTOPILOT_INVALID and from_autopilot:
                 if self.autopilot is None:
@@ -400,7 +417,7 @@ class Vehicle:
                     raise
                 log.info("%s: download stalled at item %d; resuming", self.name,
                          len(tx.items))
-                previous = tx
+                previous = tx if ap.download_resumes else None
         if ap.home_at_zero and wire and (wire[0].x or wire[0].y) and self.home_deg is None:
             self.home_deg = (wire[0].x / 1e7, wire[0].y / 1e7, wire[0].z)
         return decode_mission(wire, home_at_zero=ap.home_at_zero)
@@ -430,6 +447,9 @@ class Vehicle:
         """Ask for telemetry until GLOBAL_POSITION_INT arrives; :class:`LinkError` if never."""
         ap = self._need_autopilot()
         timeout = self.config.link_lost_after_s if timeout_s is None else timeout_s
+        # a booting autopilot answers only once it is up, in wall time (ArduPilot SITL: ~5 s
+        # after its first heartbeat when several instances share the CPU)
+        timeout = max(timeout, STREAMS_MIN_WALL_S * self.clock_rate)
         deadline = self.now_s() + timeout
         # PX4: also off with the high-rate streams nobody reads (they swamp a sped-up fleet)
         specs = ap.message_interval_commands(rate_hz) + ap.unused_stream_commands()

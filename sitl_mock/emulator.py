@@ -209,17 +209,40 @@ class UserEmulator:
             link.transport.close()
 
 
+CONNECT_TIMEOUT_S = 60.0
+"""Wall seconds a connection is retried: started beside the autopilots, the emulator may try
+before an autopilot's port listens (ArduPilot SITL opens its serial ports a few seconds in)."""
+
+
+def _open(text: str, sysid: int) -> Any:
+    from pymavlink import mavutil
+
+    from mission.errors import LinkError
+
+    deadline = time.monotonic() + CONNECT_TIMEOUT_S
+    while True:
+        try:
+            return mavutil.mavlink_connection(text, source_system=sysid,
+                                              source_component=PAYLOAD_COMPID, dialect="common",
+                                              retries=0)
+        except OSError as exc:
+            if time.monotonic() >= deadline:
+                raise LinkError(text, f"cannot connect for {CONNECT_TIMEOUT_S:g} s "
+                                f"({exc.strerror or exc})",
+                                "start the autopilot first, or check the --connect string") \
+                    from None
+            time.sleep(0.5)
+
+
 def run_mavutil(field: Any, connections: Sequence[str], *, radius_m: float, period_s: float,
                 duration_s: float | None = None, stop: Any = None) -> list[DroneCounter]:
     """The emulator over pymavlink connection strings (one per drone), until ``stop`` is set."""
-    from pymavlink import mavutil
 
     conns = []
     counters = []
     for text in connections:
         counter = DroneCounter(field, radius_m=radius_m, period_s=period_s)
-        conn = mavutil.mavlink_connection(text, source_system=counter.own_sysid,
-                                          source_component=PAYLOAD_COMPID, dialect="common")
+        conn = _open(text, counter.own_sysid)
         conns.append(conn)
         counters.append(counter)
     end = None if duration_s is None else time.monotonic() + duration_s

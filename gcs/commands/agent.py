@@ -85,7 +85,6 @@ async def run_agent(args: argparse.Namespace) -> int:
     parse_connection(args.gcs)
     frame = plan.area.frame
     loop = asyncio.get_running_loop()
-    clock = None if speedup == 1.0 else (lambda: loop.time() * speedup)
     mav = floor_timeouts(config.mavlink, speedup)
     ap_link = await open_link(args.connect, source_system=GCS_SYSTEM_ID,
                               source_component=MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -96,7 +95,7 @@ async def run_agent(args: argparse.Namespace) -> int:
     bus = RemoteBus(gcs_link, drone=k, dedupe_m=plan.coverage_radius_m).start()
     try:
         v = await connect_vehicle(args.connect, config=mav, sysid=sysid, link=ap_link,
-                                  timeout_s=60.0, clock=clock, clock_rate=speedup)
+                                  timeout_s=60.0, clock_rate=speedup)
         with contextlib.suppress(Exception):
             await v.request_streams()
         log.info("drone %d: waiting for the control center to launch it", k + 1)

@@ -93,12 +93,11 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
                         ) -> tuple[list[Vehicle | None], list[str | None], list[MavLink]]:
     """One vehicle (or None and a message) per drone; links to close at the end."""
     loop = asyncio.get_running_loop()
-    clock = None if speedup == 1.0 else (lambda: loop.time() * speedup)
     mav = floor_timeouts(config.mavlink, speedup)
     if len(connections) == drones:
         async def one(conn: str) -> Vehicle:
             return await connect_vehicle(conn, config=mav, tlog=tlog, timeout_s=timeout_s,
-                                         clock=clock, clock_rate=speedup)
+                                         clock_rate=speedup)
 
         got = await asyncio.gather(*(one(c) for c in connections), return_exceptions=True)
         vehicles: list[Vehicle | None] = []
@@ -124,7 +123,7 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
         errors = []
         for k in range(drones):
             if k < len(sysids):
-                v = Vehicle(link, sysids[k], config=mav, clock=clock, clock_rate=speedup,
+                v = Vehicle(link, sysids[k], config=mav, clock_rate=speedup,
                             name=f"vehicle {sysids[k]} ({connections[0]})")
                 v._on_message(link.systems_seen[sysids[k]])  # noqa: SLF001 - its first heartbeat
                 vehicles.append(v)
@@ -141,7 +140,7 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
 MIN_WALL_TIMEOUT_S = 0.15
 """Against a sped-up simulator, protocol timeouts run on its clock, but the round trip through
 the sockets and this process takes wall time: no timeout is shorter than this in wall time."""
-MIN_WALL_LINK_LOST_S = 1.0
+MIN_WALL_LINK_LOST_S = 3.0
 
 
 def floor_timeouts(mav: MavlinkConfig, speedup: float) -> MavlinkConfig:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.mission_client import (
     MissionClear,
@@ -74,6 +76,24 @@ def test_same_mission_tells_one_unit_of_1e7_apart_and_ignores_unset_params():
     zeroed = [waypoint(10.0, 20.0, 50.0)]
     object.__setattr__(zeroed[0], "param4", 0.0)  # autopilot gave back 0 for the NaN yaw
     assert same_mission(a, zeroed)
+
+
+def test_same_mission_compares_meaning_not_the_frames_ardupilot_echoes():
+    # what ArduCopter 4.7 SITL gives back for our upload: DO items in frame 0 with x/y/z
+    # unused, nav items in GLOBAL_RELATIVE_ALT (3) instead of the _INT variant, NaN as 0
+    echoed = []
+    for item in ITEMS:
+        if item.is_nav:
+            echoed.append(replace(item, param4=0.0))
+        else:
+            echoed.append(replace(item, frame=0, lat_deg=1.0, lon_deg=2.0, alt_m=3.0))
+    wire = [encode_item(it, i) for i, it in enumerate(echoed)]
+    wire = [replace(w, frame=3) if w.frame == 6 else w for w in wire]
+    got = decode_mission(wire, home_at_zero=False)
+    assert same_mission(ITEMS, got)
+    # ... but a nav item in another frame, or a changed DO parameter, is another mission
+    assert not same_mission(ITEMS, [replace(got[0], frame=0)] + got[1:])
+    assert not same_mission(ITEMS, got[:1] + [replace(got[1], param2=7.0)] + got[2:])
 
 
 # ---------------------------------------------------------------- upload
@@ -178,6 +198,22 @@ def test_error_ack_is_rejected_naming_the_mav_mission_result(code, name):
     with pytest.raises(UploadRejected, match=name) as err:
         tx.result()
     assert err.value.field == "mission upload" and "vehicle 1" in err.value.problem
+
+
+def test_invalid_sequence_for_a_repeated_item_does_not_end_the_upload():
+    # ArduPilot answers an item it already has with MISSION_ACK INVALID_SEQUENCE and keeps
+    # requesting the next one (seen on SITL when our resend crossed its request)
+    v = MissionResponder(use_legacy_request=True)
+    tx = upload(home=True)
+    out = tx.start(0.0)
+    for m in out:
+        v.handle(m)
+    request = mavlink.MAVLink_mission_request_message(255, 0, 0, 0)
+    assert kinds(tx.on_message(request, 0.1)) == ["MISSION_ITEM_INT"]
+    ack = mavlink.MAVLink_mission_ack_message(255, 0, 13, 0)
+    assert tx.on_message(ack, 0.2) == [] and not tx.done
+    drive_rest = tx.on_message(mavlink.MAVLink_mission_request_message(255, 0, 1, 0), 0.3)
+    assert [m.seq for m in drive_rest] == [1]
 
 
 def test_silent_vehicle_times_out_after_the_configured_retries():
