@@ -93,6 +93,9 @@ def check_links(fleet: RealFleet, autopilot_kind: int) -> None:
             assert wait_listening(inst.payload_connect, 30.0), inst.payload_connect
             payload = open_link(inst.payload_connect, inst.drone, PAYLOAD_COMPID)
             links.append(payload)
+            # Heard first: a udpin link knows where to send only once the autopilot spoke.
+            hb = wait_for(payload, autopilot_heartbeat(inst.drone), HEARTBEAT_TIMEOUT_S)
+            assert hb is not None, f"nothing from sysid {inst.drone} on {inst.payload_connect}"
             check_forwarded(inst, gcs, payload)
     finally:
         for link in links:
