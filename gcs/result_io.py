@@ -66,6 +66,13 @@ def result_dict(result: SimulationResult, frame: LocalFrame, *,
         "timeline": timeline,
         "final_deployment": _latlon_pairs(frame, result.final_deployment_m),
         "served": int(result.timeline[-1].served) if result.timeline else 0,
+        # The final deployment's users: as the control center estimated them (union coverage
+        # on the density fitted to every sample; None when ranked by the spots' own counts),
+        # and in the true field.
+        "deployment_method": result.deployment_method,
+        "estimated_served": (None if result.estimated_served is None
+                             else round(float(result.estimated_served), 1)),
+        "true_served": int(result.timeline[-1].served) if result.timeline else 0,
         "clusters_found": result.clusters_found,
         "sweep_done_s": _finite_or_none(result.sweep_done_s),
         "ended_s": round(result.ended_s, 3),

@@ -13,11 +13,15 @@ The kinematics (:mod:`sitl_mock.kinematics`) integrate at ``dt_s`` (0.1 s) but t
 sample period in one step while the motion is exactly uniform (cruise far from the target).
 
 The control center keeps the 'detected' registry (broadcast to every drone at once), and for
-sweep and search, once every drone has finished its sweep, ranks the spots
-(:func:`mission.deployment.choose_deployment`), assigns drones to them
-(:func:`mission.deployment.assign_drones`) and sends them there. The timeline records, every
-``timeline_period_s`` (10 s), the deployment found so far (the best <= N spots known then) and the
-users it serves in the true user field (:func:`mission.deployment.served_users`).
+sweep and search, once every drone has finished its sweep, chooses the deployment by union
+coverage (:func:`mission.coverage.union_deployment`: the user density fitted to every sample
+every drone took, then the N spots that serve the most estimated users together), assigns
+drones to them (:func:`mission.deployment.assign_drones`) and sends them there
+(``deployment="ranked"``: the spots ranked by their own counts instead,
+:func:`mission.deployment.choose_deployment`, as the paper does). The timeline records, every
+``timeline_period_s`` (10 s), the deployment found so far and the users it serves in the true
+user field (:func:`mission.deployment.served_users`): before the sweep ends the best <= N spots
+reported then (ranked), from the sweep's end the deployment chosen there.
 
 Deterministic given the user field and the seed.
 """
@@ -36,6 +40,7 @@ from mission.area import OperatingArea
 from mission.avoidance import Track
 from mission.channel import radius_and_altitude
 from mission.config import ScenarioConfig
+from mission.coverage import union_deployment
 from mission.deployment import Spot, assign_drones, choose_deployment, served_users
 from mission.errors import InvalidConfig
 from mission.plan import FleetPlan, plan_fleet
@@ -68,6 +73,9 @@ DT_S = 0.1
 TIMELINE_PERIOD_S = 10.0
 LAUNCH_SPACING_M = 50.0
 """Drones start this far apart on a line from the launch point toward the area's centre."""
+DEPLOYMENTS = ("union", "ranked")
+"""How the final deployment is chosen: union coverage on the estimated density, or the spots
+ranked by their own counts (the paper)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,6 +107,9 @@ class SimulationResult:
     encounters: int
     skipped_encounters: int
     plan: FleetPlan
+    sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
+    estimated_served: float | None = None  # the final deployment's users, on the estimate
+    deployment_method: str = "ranked"  # how the final deployment was chosen: union | ranked
 
     def served_at(self, t_s: float) -> int:
         """Users served by the deployment known at time ``t_s`` (last timeline point <= t)."""
@@ -175,8 +186,9 @@ def _launch_points(plan: FleetPlan) -> list[Vec]:
     lx, ly = plan.drones[0].launch_m
     c = plan.area.polygon_m.centroid
     ux, uy = c.x - lx, c.y - ly
-    norm = math.hypot(ux, uy) or 1.0
-    ux, uy = ux / norm, uy / norm
+    norm = math.hypot(ux, uy)
+    # Launched at the centre itself: line them up eastward (not all on one point).
+    ux, uy = (ux / norm, uy / norm) if norm > 1e-6 else (1.0, 0.0)
     return [(lx + k * LAUNCH_SPACING_M * ux, ly + k * LAUNCH_SPACING_M * uy)
             for k in range(len(plan.drones))]
 
@@ -291,6 +303,7 @@ def simulate(
     plan: FleetPlan | None = None,
     quiet_stretches: bool = True,
     start_m: Sequence[Vec] | None = None,
+    deployment_method: str = "union",
 ) -> SimulationResult:
     """Run one scenario to ``time_limit_s`` (default ``config.time_limit_s``).
 
@@ -304,7 +317,12 @@ def simulate(
 
     ``start_m``: where each drone starts (local metres, one per drone); default the launch
     point, drones :data:`LAUNCH_SPACING_M` apart toward the area's centre.
+
+    ``deployment_method``: ``union`` (default) or ``ranked``, see :data:`DEPLOYMENTS`.
     """
+    if deployment_method not in DEPLOYMENTS:
+        raise InvalidConfig("deployment", f"unknown method {deployment_method!r}",
+                            f"use one of {', '.join(DEPLOYMENTS)}")
     seed = config.seed if seed is None else seed
     limit = config.time_limit_s if time_limit_s is None else time_limit_s
     if not limit > 0 or not math.isfinite(limit):
@@ -341,12 +359,15 @@ def simulate(
     next_timeline = 0.0
     sweep_done_s: float | None = None
     deployed_all = False
+    final: tuple[Vec, ...] = ()
+    estimated: float | None = None
 
     steps = int(math.floor(limit / period + 1e-9))
     # Per drone: x, y, speed at every sample so far; a quiet stretch fills them ahead.
     xs: list[list[float]] = [[] for _ in range(n)]
     ys: list[list[float]] = [[] for _ in range(n)]
     vs: list[list[float]] = [[] for _ in range(n)]
+    cs: list[list[int]] = [[] for _ in range(n)]  # user count at each sample
     resume = [0] * n  # drone i is in a quiet stretch while k < resume[i]
     stretch_v: list[Vec] = [(0.0, 0.0)] * n
     look = [QUIET_MIN] * n
@@ -373,6 +394,8 @@ def simulate(
             py_all = [ys[i][k] for i in range(n)]
             counts = tree.query_ball_point([(px_all[i], py_all[i]) for i in active], radius,
                                            return_length=True).tolist()
+            for i, c in zip(active, counts, strict=True):
+                cs[i].append(c)
         else:
             counts = []
         # Decisions of the drones not in a quiet stretch.
@@ -424,6 +447,7 @@ def simulate(
             xs[i].extend(p[0] for p in ahead[:used])
             ys[i].extend(p[1] for p in ahead[:used])
             vs[i].extend([math.hypot(st.vx_m_s, st.vy_m_s)] * used)
+            cs[i].extend(n_ahead[:used])
             x, y = ahead[used]
             veh.state = KinematicState(x_m=x, y_m=y, alt_m=st.alt_m, vx_m_s=st.vx_m_s,
                                        vy_m_s=st.vy_m_s, vz_m_s=0.0)
@@ -434,8 +458,18 @@ def simulate(
         ):
             sweep_done_s = t
             pos = [(xs[i][k], ys[i][k]) for i in range(n)]
-            chosen = deployment_from(detected, candidates, n, radius)
-            targets = [c.position_m for c in chosen]
+            if deployment_method == "union":
+                union, _ = union_deployment(
+                    np.column_stack([np.concatenate([xs[i][: k + 1] for i in range(n)]),
+                                     np.concatenate([ys[i][: k + 1] for i in range(n)])]),
+                    np.concatenate([cs[i][: k + 1] for i in range(n)]), n, radius,
+                    area=plan.area.polygon_m)
+                targets = list(union.positions_m)
+                estimated = union.estimated_served
+            else:
+                targets = [c.position_m for c in deployment_from(detected, candidates, n, radius)]
+                estimated = None
+            final = tuple(targets)
             for i, target_index in enumerate(assign_drones(pos, targets)):
                 if target_index >= 0:
                     strategies[i].deploy(targets[target_index])
@@ -443,14 +477,16 @@ def simulate(
 
         # Timeline.
         if t >= next_timeline - 1e-9 or sweep_done_s == t:
-            if deployment_version != spots_version:
-                chosen = deployment_from(detected, candidates, n, radius)
-                new = tuple(c.position_m for c in chosen)
+            # From the sweep's end on, the deployment chosen there (key -2).
+            key = spots_version if sweep_done_s is None else -2
+            if deployment_version != key:
+                new = final if sweep_done_s is not None else tuple(
+                    c.position_m for c in deployment_from(detected, candidates, n, radius))
                 if new != deployment:
                     deployment = new
                     served = served_users(users.users_m, np.asarray(deployment).reshape(-1, 2),
                                           radius)
-                deployment_version = spots_version
+                deployment_version = key
             timeline.append(TimelinePoint(t_s=t, deployment_m=deployment, served=served))
             if t >= next_timeline - 1e-9:
                 next_timeline += timeline_period_s
@@ -490,6 +526,10 @@ def simulate(
         encounters=sum(getattr(s, "encounters", 0) for s in strategies),
         skipped_encounters=sum(getattr(s, "skipped", 0) for s in strategies),
         plan=plan,
+        sample_users=np.column_stack([np.asarray(cs[i][: k + 1], dtype=np.int64)
+                                      for i in range(n)]),
+        estimated_served=estimated,
+        deployment_method=deployment_method if sweep else "ranked",
     )
 
 

@@ -105,6 +105,8 @@ def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: fl
     table.add_column("value", justify="right")
     last = result.timeline[-1] if result.timeline else None
     table.add_row("users served at the end", str(last.served if last else 0))
+    if result.estimated_served is not None:
+        table.add_row("  as estimated from the samples", f"{result.estimated_served:.0f}")
     if oracle is not None:
         table.add_row("full-knowledge placement", str(oracle))
     table.add_row("clusters found", str(result.clusters_found))

@@ -1,0 +1,445 @@
+"""Deployment by union coverage: the user density fitted to every sample the fleet took, then the
+n spots that serve the most users *together* on that estimate.
+
+The paper ranks the best spot of each search arc by its own count (seed section 3.2 end); two
+overlapping disks over one cluster then count the same users twice. Here:
+
+1. :func:`fit_density` estimates the users on a grid of cells from every user-count sample
+   (position, users within R_d there: along every lane, every search arc, every transit). Each
+   cell's users sit at its centre; the count a sample predicts is the estimate's users within R_d
+   of the cell centres around it, interpolated bilinearly to where it was taken. The fit is a
+   non-negative least-squares problem, solved by accelerated projected gradient (FISTA with
+   adaptive restart) whose operator is one FFT convolution with the disk and a sparse 4-entry
+   interpolation per sample, so its cost hardly depends on the number of samples.
+2. :func:`choose_union_deployment` places up to n disks on the estimate by greedy maximum
+   coverage (each disk where it adds the most users not yet served: the (1 - 1/e) guarantee of
+   greedy max-coverage), then local search (each disk in turn re-placed against the users the
+   others leave) and a sub-cell refinement; candidates are every cell centre in the operating
+   area, so a spot may be where no drone hovered. Its estimated served count is the estimate's
+   users within R_d of at least one spot, each counted once.
+
+Frame: local metres, x east and y north. Pure: no I/O.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+from scipy import fft as sp_fft
+from scipy import sparse
+from scipy.spatial import cKDTree
+from shapely.geometry.base import BaseGeometry
+
+FloatArray = npt.NDArray[np.float64]
+Vec = tuple[float, float]
+
+CELLS_PER_RADIUS = 8
+"""Grid cell = R_d / this (at least the sample spacing): 62.5 m for Table 2's R_d = 500 m."""
+MAX_GRID_SIDE = 320
+"""Largest grid side in cells; wider areas get coarser cells."""
+FIT_MAX_ITERATIONS = 400
+FIT_TOLERANCE = 1e-4
+"""The fit stops once an iteration changes the residual norm by less than this share."""
+MIN_GAIN_USERS = 0.5
+"""A spot that would add fewer estimated users than this is not placed."""
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class DensityEstimate:
+    """Estimated users per grid cell, each cell's users at its centre.
+
+    ``users[i, j]`` sits at ``origin_m + cell_m * (i, j)``. ``rms_residual`` is the fitted
+    model's root-mean-square count error over the samples it was fitted to.
+    """
+
+    origin_m: Vec
+    cell_m: float
+    radius_m: float
+    users: FloatArray
+    samples: int
+    iterations: int
+    rms_residual: float
+
+    @property
+    def total(self) -> float:
+        return float(self.users.sum())
+
+    def cell_centres_m(self) -> FloatArray:
+        """(nx, ny, 2) centre of every cell."""
+        nx, ny = self.users.shape
+        ii, jj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+        return np.stack([self.origin_m[0] + ii * self.cell_m,
+                         self.origin_m[1] + jj * self.cell_m], axis=-1)
+
+    def predicted_counts(self, points_m: npt.ArrayLike) -> FloatArray:
+        """The count the fitted model predicts at each point (what the fit matched)."""
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
+        grid = _Grid(self.origin_m, self.users.shape, self.cell_m, self.radius_m)
+        interp = grid.interpolation(pts)
+        return np.asarray(interp @ grid.convolve(self.users).ravel())
+
+    def served(self, positions_m: npt.ArrayLike) -> float:
+        """Estimated users within R_d of at least one position, each counted once."""
+        pos = np.asarray(positions_m, dtype=float).reshape(-1, 2)
+        if len(pos) == 0:
+            return 0.0
+        return float(self.users[_covered_cells(self, pos)].sum())
+
+
+@dataclass(frozen=True, kw_only=True)
+class UnionDeployment:
+    """Up to n spots, their estimated users served together and each spot's share of them."""
+
+    positions_m: tuple[Vec, ...]
+    estimated_served: float
+    gains: tuple[float, ...]  # users each spot serves that no earlier spot serves
+
+
+class _Grid:
+    """Cell geometry, the disk kernel and the bilinear interpolation of one grid."""
+
+    def __init__(self, origin_m: Vec, shape: tuple[int, int], cell_m: float,
+                 radius_m: float) -> None:
+        self.origin = np.asarray(origin_m, dtype=float)
+        self.shape = shape
+        self.cell_m = cell_m
+        rc = radius_m / cell_m
+        self.k = math.floor(rc + 1e-9)
+        ii, jj = np.mgrid[-self.k: self.k + 1, -self.k: self.k + 1]
+        self.kernel = (ii * ii + jj * jj <= rc * rc + 1e-9).astype(float)
+        self.fft_shape = tuple(sp_fft.next_fast_len(s + 2 * self.k, real=True) for s in shape)
+        self.kernel_fft = sp_fft.rfft2(self.kernel.astype(np.float32), s=self.fft_shape)
+
+    def convolve(self, w: FloatArray) -> FloatArray:
+        """Users within R_d of every cell centre (the disk is symmetric: its own adjoint).
+
+        In single precision (twice as fast; errors ~1e-6 of the largest count)."""
+        full = sp_fft.irfft2(sp_fft.rfft2(w.astype(np.float32), s=self.fft_shape)
+                             * self.kernel_fft, s=self.fft_shape)
+        return np.asarray(full[self.k: self.k + self.shape[0], self.k: self.k + self.shape[1]],
+                          dtype=float)
+
+    def interpolation(self, points: FloatArray) -> sparse.csr_matrix:
+        """(samples, cells) bilinear weights of the four cell centres around each point."""
+        nx, ny = self.shape
+        u = (points - self.origin) / self.cell_m
+        i0 = np.clip(np.floor(u[:, 0]).astype(np.int64), 0, nx - 2)
+        j0 = np.clip(np.floor(u[:, 1]).astype(np.int64), 0, ny - 2)
+        tx = np.clip(u[:, 0] - i0, 0.0, 1.0)
+        ty = np.clip(u[:, 1] - j0, 0.0, 1.0)
+        rows = np.repeat(np.arange(len(points)), 4)
+        cols = np.stack([i0 * ny + j0, (i0 + 1) * ny + j0, i0 * ny + j0 + 1,
+                         (i0 + 1) * ny + j0 + 1], axis=1).ravel()
+        vals = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty],
+                        axis=1).ravel()
+        return sparse.csr_matrix((vals, (rows, cols)), shape=(len(points), nx * ny))
+
+
+def grid_cell_m(radius_m: float, sample_spacing_m: float, extent_m: float) -> float:
+    """The fit's cell: R_d / :data:`CELLS_PER_RADIUS`, no finer than the sample spacing (finer
+    cells than the samples resolve buy nothing) but never coarser than R_d / 4 for sparse
+    samples (a few reported spots), and coarser when the area would need more than
+    :data:`MAX_GRID_SIDE` cells a side."""
+    return max(min(max(radius_m / CELLS_PER_RADIUS, sample_spacing_m), radius_m / 4),
+               extent_m / MAX_GRID_SIDE)
+
+
+def _sample_spacing(points: FloatArray) -> float:
+    """Median distance from a sample to its nearest other sample (on up to 2000 of them)."""
+    if len(points) < 2:
+        return 0.0
+    probe = points[:: max(1, len(points) // 2000)]
+    dist, _ = cKDTree(points).query(probe, k=2)
+    d = dist[:, 1]
+    d = d[d > 0]
+    return float(np.median(d)) if len(d) else 0.0
+
+
+def fit_density(
+    positions_m: npt.ArrayLike,
+    counts: npt.ArrayLike,
+    radius_m: float,
+    *,
+    support: BaseGeometry | None = None,
+    cell_m: float | None = None,
+    max_iterations: int = FIT_MAX_ITERATIONS,
+    tolerance: float = FIT_TOLERANCE,
+) -> DensityEstimate:
+    """Non-negative users per cell that best reproduce every sample's count (least squares).
+
+    ``positions_m`` (M, 2) where each sample was taken (their spacing sets the finest cell);
+    ``counts`` (M,) the users within ``radius_m`` of each. ``support``: where users can be
+    (the operating area); cells whose centre is farther than half a cell diagonal from it, or
+    farther than R_d from every sample (nothing measured them), hold no users. ``cell_m``
+    overrides :func:`grid_cell_m`.
+    """
+    pts = np.asarray(positions_m, dtype=float).reshape(-1, 2)
+    c = np.asarray(counts, dtype=float).reshape(-1)
+    if len(pts) != len(c):
+        raise ValueError(f"{len(pts)} positions but {len(c)} counts")
+    if not radius_m > 0:
+        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    if len(pts) == 0:
+        return DensityEstimate(origin_m=(0.0, 0.0), cell_m=radius_m, radius_m=radius_m,
+                               users=np.zeros((2, 2)), samples=0, iterations=0,
+                               rms_residual=0.0)
+    lo = pts.min(axis=0) - radius_m
+    hi = pts.max(axis=0) + radius_m
+    if support is not None and not support.is_empty:
+        b = support.bounds
+        lo = np.maximum(lo, np.array(b[:2]) - radius_m / CELLS_PER_RADIUS)
+        hi = np.minimum(hi, np.array(b[2:]) + radius_m / CELLS_PER_RADIUS)
+        hi = np.maximum(hi, lo)
+    cell = cell_m if cell_m is not None else grid_cell_m(
+        radius_m, _sample_spacing(pts), float((hi - lo).max()))
+    shape = (max(math.ceil((hi[0] - lo[0]) / cell) + 2, 2),
+             max(math.ceil((hi[1] - lo[1]) / cell) + 2, 2))
+    origin = (float(lo[0] - cell / 2), float(lo[1] - cell / 2))
+    grid = _Grid(origin, shape, cell, radius_m)
+    interp = grid.interpolation(pts)
+    gram = (interp.T @ interp).tocsr()
+    rhs = np.asarray(interp.T @ c).reshape(shape)
+
+    # Cells some sample measured (within R_d of the cell centres it interpolates) and inside
+    # the support: the only ones that may hold users.
+    touched = np.asarray(interp.sum(axis=0)).reshape(shape) > 0
+    mask = grid.convolve(touched.astype(float)) > 0.5
+    if support is not None and not support.is_empty:
+        centres = _centres(origin, shape, cell)
+        near = support.buffer(cell * math.sqrt(0.5))
+        inside = shapely.contains_xy(near, centres[..., 0], centres[..., 1])
+        mask &= inside
+
+    def normal(w: FloatArray) -> FloatArray:
+        # K^T S^T S K w, with the disk K its own adjoint.
+        return grid.convolve(np.asarray(gram @ grid.convolve(w).ravel()).reshape(shape)) * mask
+
+    krhs = grid.convolve(rhs) * mask
+    lipschitz = _largest_eigenvalue(normal, mask)
+    if lipschitz <= 0:
+        return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m,
+                               users=np.zeros(shape), samples=len(pts), iterations=0,
+                               rms_residual=float(np.sqrt(np.mean(c * c))))
+    w, iterations = _projected_fista(normal, krhs, mask, 1.0 / lipschitz, max_iterations,
+                                     tolerance)
+    residual = np.asarray(interp @ grid.convolve(w).ravel()) - c
+    rms = float(np.sqrt(np.mean(residual * residual)))
+    return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m, users=w,
+                           samples=len(pts), iterations=iterations, rms_residual=rms)
+
+
+def _projected_fista(normal: Callable[[FloatArray], FloatArray], krhs: FloatArray,
+                     mask: npt.NDArray[np.bool_], step: float, max_iterations: int,
+                     tolerance: float) -> tuple[FloatArray, int]:
+    """min 1/2 w^T N w - krhs^T w over w >= 0 (0 off ``mask``): FISTA with the gradient
+    restart of O'Donoghue and Candes (momentum dropped when it points uphill). Stops when an
+    iteration moves w by less than ``tolerance`` of its norm."""
+    w = np.zeros(krhs.shape)
+    y = w
+    theta = 1.0
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (returned)
+        w_new = np.maximum(y - step * (normal(y) - krhs), 0.0) * mask
+        delta = w_new - w
+        if float(((y - w_new) * delta).sum()) > 0:  # momentum points uphill: restart
+            theta = 1.0
+            y = w_new
+        else:
+            theta_new = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * theta * theta))
+            y = w_new + ((theta - 1.0) / theta_new) * delta
+            theta = theta_new
+        w = w_new
+        if _norm(delta) <= tolerance * max(_norm(w), 1e-9):
+            break
+    return w, iterations
+
+
+def _centres(origin: Vec, shape: tuple[int, int], cell: float) -> FloatArray:
+    ii, jj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    return np.stack([origin[0] + ii * cell, origin[1] + jj * cell], axis=-1)
+
+
+def _norm(a: FloatArray) -> float:
+    """Euclidean norm without BLAS (whose idle threads cost more CPU than the sum itself)."""
+    return math.sqrt(float(np.square(a).sum()))
+
+
+def _largest_eigenvalue(op: object, mask: npt.NDArray[np.bool_], iterations: int = 30) -> float:
+    """Largest eigenvalue of a symmetric positive operator (power iteration, with a margin)."""
+    rng = np.random.default_rng(0)
+    v = rng.uniform(size=mask.shape) * mask
+    norm = _norm(v)
+    if norm == 0:
+        return 0.0
+    v /= norm
+    lam = 0.0
+    for _ in range(iterations):
+        u = op(v)  # type: ignore[operator]
+        lam = _norm(u)
+        if lam == 0:
+            return 0.0
+        v = u / lam
+    return 1.1 * lam
+
+
+def _covered_cells(est: DensityEstimate, positions: FloatArray) -> npt.NDArray[np.bool_]:
+    """Cells whose centre is within R_d (inclusive) of at least one position."""
+    nx, ny = est.users.shape
+    r = est.radius_m
+    out = np.zeros((nx, ny), dtype=bool)
+    ox, oy = est.origin_m
+    h = est.cell_m
+    r2 = r * r * (1 + 1e-12)
+    for px, py in positions:
+        i_lo = max(math.ceil((px - r - ox) / h), 0)
+        i_hi = min(math.floor((px + r - ox) / h), nx - 1)
+        j_lo = max(math.ceil((py - r - oy) / h), 0)
+        j_hi = min(math.floor((py + r - oy) / h), ny - 1)
+        if i_lo > i_hi or j_lo > j_hi:
+            continue
+        xs = ox + h * np.arange(i_lo, i_hi + 1) - px
+        ys = oy + h * np.arange(j_lo, j_hi + 1) - py
+        out[i_lo: i_hi + 1, j_lo: j_hi + 1] |= xs[:, None] ** 2 + ys[None, :] ** 2 <= r2
+    return out
+
+
+def _gain_at(est: DensityEstimate, free: FloatArray, p: FloatArray) -> float:
+    return float(free[_covered_cells(est, p[None, :])].sum())
+
+
+def _refine_spot(est: DensityEstimate, free: FloatArray, start: FloatArray, gain: float,
+                 allowed: BaseGeometry | None) -> tuple[FloatArray, float]:
+    """Pattern search below the cell size for the position covering most of ``free``."""
+    best, best_gain = start.copy(), gain
+    step = est.cell_m / 2
+    dirs = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [1, -1], [-1, 1], [-1, -1]],
+                    dtype=float)
+    while step >= est.cell_m / 16:
+        improved = False
+        for d in dirs:
+            cand = best + step * d
+            if allowed is not None and not shapely.contains_xy(allowed, cand[0], cand[1]):
+                continue
+            g = _gain_at(est, free, cand)
+            if g > best_gain + 1e-9:
+                best, best_gain, improved = cand, g, True
+        if not improved:
+            step /= 2
+    return best, best_gain
+
+
+def choose_union_deployment(
+    estimate: DensityEstimate,
+    n: int,
+    *,
+    allowed: BaseGeometry | None = None,
+    rounds: int = 4,
+    min_gain_users: float = MIN_GAIN_USERS,
+) -> UnionDeployment:
+    """Up to ``n`` spots that serve the most estimated users together.
+
+    Greedy maximum coverage over every cell centre inside ``allowed`` (the operating area; any
+    cell when None): each spot where it adds the most users no earlier spot serves (one FFT
+    convolution of the users left per spot). Then up to ``rounds`` passes of local search, each
+    spot in turn moved to the best cell against the users the others leave, until a pass gains
+    nothing, and a pattern search below the cell size. Stops early when a spot would add fewer
+    than ``min_gain_users``, so fewer than ``n`` spots may come back. Spots are returned in the
+    greedy order (largest first gain first).
+    """
+    if n < 1 or estimate.total <= 0:
+        return UnionDeployment(positions_m=(), estimated_served=0.0, gains=())
+    w = estimate.users
+    shape = (int(w.shape[0]), int(w.shape[1]))
+    grid = _Grid(estimate.origin_m, shape, estimate.cell_m, estimate.radius_m)
+    centres = estimate.cell_centres_m()
+    if allowed is None:
+        ok = np.ones(shape, dtype=bool)
+    else:
+        ok = shapely.contains_xy(allowed, centres[..., 0], centres[..., 1])
+        if not ok.any():
+            return UnionDeployment(positions_m=(), estimated_served=0.0, gains=())
+
+    def best_cell(free: FloatArray) -> tuple[FloatArray, float]:
+        cover = np.where(ok, grid.convolve(free), -np.inf)
+        i, j = np.unravel_index(int(np.argmax(cover)), shape)
+        return centres[i, j].copy(), float(cover[i, j])
+
+    spots: list[FloatArray] = []
+    free = w.copy()
+    for _ in range(n):
+        p, gain = best_cell(free)
+        if gain < min_gain_users:
+            break
+        spots.append(p)
+        free[_covered_cells(estimate, p[None, :])] = 0.0
+    if not spots:
+        return UnionDeployment(positions_m=(), estimated_served=0.0, gains=())
+
+    def others_free(group: Sequence[int]) -> FloatArray:
+        rest = np.array([s for m, s in enumerate(spots) if m not in group]).reshape(-1, 2)
+        f = w.copy()
+        if len(rest):
+            f[_covered_cells(estimate, rest)] = 0.0
+        return f
+
+    # Local search: every spot, then every pair of spots (a greedy first spot astride two
+    # close clusters needs both it and the spot mopping up behind it moved at once), re-placed
+    # greedily against the users the others leave, while that gains anything.
+    groups = [(k,) for k in range(len(spots))] + list(itertools.combinations(range(len(spots)), 2))
+    eps = 1e-6 * max(estimate.total, 1.0)
+    for _ in range(rounds if len(spots) > 1 else 0):
+        moved = False
+        for group in groups:
+            f = others_free(group)
+            here = float(f[_covered_cells(estimate, np.array([spots[k] for k in group]))].sum())
+            new, gain = [], 0.0
+            for _k in group:
+                p, g = best_cell(f)
+                new.append(p)
+                gain += g
+                f[_covered_cells(estimate, p[None, :])] = 0.0
+            if gain > here + eps:
+                for k, p in zip(group, new, strict=True):
+                    spots[k] = p
+                moved = True
+        if not moved:
+            break
+    for k in range(len(spots)):
+        f = others_free((k,))
+        spots[k], _ = _refine_spot(estimate, f, spots[k], _gain_at(estimate, f, spots[k]),
+                                   allowed)
+    gains = []
+    covered = np.zeros(shape, dtype=bool)
+    for s in spots:
+        mask = _covered_cells(estimate, s[None, :])
+        gains.append(float(w[mask & ~covered].sum()))
+        covered |= mask
+    return UnionDeployment(
+        positions_m=tuple((float(s[0]), float(s[1])) for s in spots),
+        estimated_served=float(w[covered].sum()), gains=tuple(gains))
+
+
+def union_deployment(
+    positions_m: npt.ArrayLike,
+    counts: npt.ArrayLike,
+    n: int,
+    radius_m: float,
+    *,
+    area: BaseGeometry | None = None,
+    spots: Sequence[tuple[Vec, int]] = (),
+) -> tuple[UnionDeployment, DensityEstimate]:
+    """Fit every sample (and every reported spot, itself a sample: users within R_d of where it
+    was found) and choose ``n`` spots in ``area`` on the estimate."""
+    pts = np.asarray(positions_m, dtype=float).reshape(-1, 2)
+    cnt = np.asarray(counts, dtype=float).reshape(-1)
+    if spots:
+        pts = np.concatenate([pts, np.array([p for p, _ in spots], dtype=float)])
+        cnt = np.concatenate([cnt, np.array([u for _, u in spots], dtype=float)])
+    est = fit_density(pts, cnt, radius_m, support=area)
+    return choose_union_deployment(est, n, allowed=area), est
