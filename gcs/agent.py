@@ -117,6 +117,17 @@ class FleetBus:
         self.tracks: dict[int, DroneTrack] = {}
         self.version = 0
         self.on_change: Callable[[], None] | None = None
+        # Every user-count sample of the in-process agents (where, how many), for the
+        # deployment by union coverage (mission.coverage); a remote agent's stay aboard.
+        self.samples_m: list[Vec] = []
+        self.sample_users: list[int] = []
+        self.sampled_drones: set[int] = set()
+
+    def add_sample(self, drone: int, position_m: Vec, users: int) -> None:
+        """One USERS sample: ``users`` within R_d of ``position_m`` (local metres)."""
+        self.samples_m.append(position_m)
+        self.sample_users.append(users)
+        self.sampled_drones.add(drone)
 
     def report(self, drone: int, spots: Sequence[Spot], candidates: Sequence[Spot], *,
                encounter: tuple[Vec, float] | None = None) -> None:
@@ -497,6 +508,8 @@ class Agent:
 
     def _step(self, obs: Observation) -> None:
         decision = self.strategy.step(obs)
+        if obs.users is not None:
+            self.bus.add_sample(self.drone, obs.position_m, obs.users)
         if isinstance(decision.command, FollowMission) and not self.executor._in_auto():
             log.debug("drone %d: step t=%.1f path_index=%d raw_current=%s phase=%s -> %s",
                       self.drone + 1, obs.t_s, obs.path_index, self._raw_current,

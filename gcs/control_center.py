@@ -13,8 +13,11 @@ airborne) is lost; its neighbour (:func:`mission.takeover.choose_successor`) tak
 unswept remainder of its sub-area (seed section 3.2: move the dividing line): the successor's
 mission is re-uploaded as its remaining waypoints followed by the remainder's zigzag
 (:func:`mission.takeover.takeover_path`). When every drone still flying has finished its sweep,
-the spots are ranked (:func:`mission.deployment.choose_deployment`), assigned with minimum
-total travel (:func:`mission.deployment.assign_drones`) and the drones flown there.
+the deployment is chosen by union coverage (:func:`mission.coverage.union_deployment`: the user
+density fitted to every USERS sample the in-process agents took and to every reported spot,
+then the n spots that serve the most estimated users together; a remote agent's samples stay
+aboard, so only its reported spots inform the fit), assigned with minimum total travel
+(:func:`mission.deployment.assign_drones`) and the drones flown there.
 
 Everything is recorded as it happens: the state for a resume (:mod:`gcs.run_state`) on every
 change, ``result.json`` (the timeline of DESIGN.md, every 10 s of mission time) and, through
@@ -48,6 +51,7 @@ from gcs.run_state import (
 )
 from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
+from mission.coverage import UnionDeployment, union_deployment
 from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
 from mission.errors import LinkError, SweepSearchError
 from mission.mission_items import MissionItem, sweep_mission
@@ -172,6 +176,7 @@ class ControlCenter:
         self._deployment_version = -1
         self._served = 0
         self._deploy_targets: dict[int, Vec] = {}
+        self._union: UnionDeployment | None = None  # the deployment chosen at the sweep's end
         self.deploying = state.deploying
         self.sweep_done_s = state.sweep_done_s
         self.ended_s = 0.0
@@ -583,11 +588,22 @@ class ControlCenter:
         finally:
             self._takeover_busy.discard(successor)
 
+    def _union_deployment(self, n: int) -> UnionDeployment:
+        """n spots by union coverage on the density fitted to every sample and spot."""
+        spots = [(s.position_m, s.users) for s in self.bus.all_spots()]
+        dep, est = union_deployment(np.asarray(self.bus.samples_m).reshape(-1, 2),
+                                    self.bus.sample_users, n, self.radius_m,
+                                    area=self.plan.area.polygon_m, spots=spots)
+        log.info("union deployment: %d samples (drones %s) and %d spots, fit rms %.1f users, "
+                 "%d spots serving ~%.0f users", est.samples - len(spots),
+                 sorted(d + 1 for d in self.bus.sampled_drones), len(spots),
+                 est.rms_residual, len(dep.positions_m), dep.estimated_served)
+        return dep
+
     def _deploy(self) -> None:
         alive = self._alive()
-        spots = self.bus.all_spots()
-        chosen = choose_deployment(spots, len(alive), min_separation_m=self.radius_m)
-        targets = [c.position_m for c in chosen]
+        self._union = self._union_deployment(len(alive))
+        targets = list(self._union.positions_m)
         positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
         for k, ti in zip(alive, assign_drones(positions, targets), strict=True):
             if ti >= 0:
@@ -599,7 +615,9 @@ class ControlCenter:
         self.sweep_done_s = self.mission_time_s()
         self._save(deploying=True, sweep_done_s=round(self.sweep_done_s, 3))
         self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying {len(targets)} "
-                    f"drone(s) to the best spots")
+                    f"drone(s) to the best spots (~{self._union.estimated_served:.0f} users "
+                    "estimated)")
+        self._deployment_version = -1  # the timeline shows this deployment from now on
 
     def _all_deployed(self) -> bool:
         return all(self.agents[k].phase == "deployed" for k in self._deploy_targets
@@ -607,6 +625,8 @@ class ControlCenter:
 
     # ------------------------------------------------------------------ timeline / results
     def _deployment_now(self) -> tuple[Vec, ...]:
+        if self._union is not None:  # chosen at the sweep's end
+            return self._union.positions_m
         n = len(self._alive()) or self.n
         chosen = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
         return tuple(c.position_m for c in chosen)
@@ -617,6 +637,8 @@ class ControlCenter:
         if self.users is not None:
             return served_users(self.users.users_m, np.asarray(deployment).reshape(-1, 2),
                                 self.radius_m)
+        if self._union is not None and deployment == self._union.positions_m:
+            return int(round(self._union.estimated_served))
         chosen = choose_deployment(self.bus.all_spots(), len(deployment),
                                    min_separation_m=self.radius_m)
         return int(sum(c.users for c in chosen))
@@ -661,6 +683,8 @@ class ControlCenter:
             "final_deployment": final,
             "served": int(self._timeline[-1]["served"]) if self._timeline else 0,
             "served_from": "users file" if self.users is not None else "reported counts",
+            "estimated_served": (None if self._union is None
+                                 else round(self._union.estimated_served, 1)),
             "sweep_done_s": None if self.sweep_done_s is None else round(self.sweep_done_s, 3),
             "ended_s": round(self.ended_s, 3),
             "outcome": self.outcome,

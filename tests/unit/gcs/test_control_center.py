@@ -53,3 +53,48 @@ def test_a_remainder_taken_over_before_a_restart_is_still_swept_if_its_successor
     remainder = center._remainder(0)
     assert remainder is not None
     assert remainder.area == pytest.approx(strip.area, rel=1e-6)
+
+
+def test_the_deployment_serves_the_most_users_together_from_every_sample(tmp_path):
+    """Two reports over one cluster (each counting more than the other cluster) and every
+    USERS sample the agents took: the deployment covers both clusters, not one twice."""
+    import math
+
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from mission.area import area_from_config
+    from mission.deployment import Spot, served_users
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    radius = plan.coverage_radius_m
+    rng = np.random.default_rng(2)
+    a, b = np.array([-600.0, 0.0]), np.array([800.0, 200.0])
+    users = np.concatenate([a + rng.normal(0, radius / 4, (3000, 2)),
+                            b + rng.normal(0, radius / 4, (1000, 2))])
+    tree = cKDTree(users)
+    center = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                           out=tmp_path)
+    for k, d in enumerate(plan.drones):  # every sample along every drone's sweep
+        for p, q in zip(d.path_m, d.path_m[1:], strict=False):
+            steps = max(int(math.dist(p, q) / 10.0), 1)
+            for t in np.linspace(0.0, 1.0, steps, endpoint=False):
+                pos = (p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]))
+                center.bus.add_sample(k, pos, int(tree.query_ball_point(pos, radius,
+                                                                        return_length=True)))
+    twice = [a + (-0.55 * radius, 0.0), a + (0.55 * radius, 0.0)]  # 1.1 R_d apart
+    counts = [int(tree.query_ball_point(p, radius, return_length=True)) for p in twice]
+    assert min(counts) > len(users) - 3000  # each counts more than all of cluster b
+    center.bus.report(0, [Spot(position_m=(float(p[0]), float(p[1])), users=c, drone=0, t_s=1.0)
+                          for p, c in zip(twice, counts, strict=True)], [])
+    ranked = [s.position_m for s in center.bus.all_spots()]
+    dep = center._union_deployment(2)
+    assert sorted(min((0, 1), key=lambda i: math.dist(p, (a, b)[i])) for p in dep.positions_m
+                  ) == [0, 1]  # one drone for each cluster
+    assert served_users(users, dep.positions_m, radius) > served_users(users, ranked, radius) + 500
+    center._union = dep
+    assert center._deployment_now() == dep.positions_m
