@@ -65,6 +65,9 @@ Vec = tuple[float, float]
 TIMELINE_PERIOD_S = 10.0
 SUPERVISE_PERIOD_S = 0.05  # wall seconds between supervisor passes
 LOW_BATTERY_PCT = 15.0
+FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL"})
+"""Modes the control center never commands while a drone sweeps, searches or hovers at its
+spot: a drone found in one was sent there by its autopilot (a failsafe) and is given up."""
 LOST_WALL_GRACE_S = 1.0
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
@@ -414,6 +417,11 @@ class ControlCenter:
             elif v.is_lost and silent_wall > LOST_WALL_GRACE_S:
                 self._lose(k, f"stopped answering (no heartbeat for "
                               f"{v.config.link_lost_after_s:g} s)")
+            elif v.telemetry.mode in FAILSAFE_MODES:
+                # the autopilot's own failsafe (battery, geofence, RC/GCS loss): never fought
+                said = v.telemetry.status_text
+                self._lose(k, f"the autopilot switched to {v.telemetry.mode} by itself"
+                              + (f" (it said {said!r})" if said else ""))
             else:
                 bat = v.telemetry.battery
                 if bat is not None and bat.remaining_pct is not None and (

@@ -270,6 +270,7 @@ class MissionUpload(_Transaction):
         self.no_space_answers = 0
         self._waiting_out_no_space = False
         self.restarts = 0
+        self._stray_error: int | None = None
 
     @property
     def progressed(self) -> bool:
@@ -340,6 +341,17 @@ class MissionUpload(_Transaction):
             log.info("%s refused a repeated item (MAV_MISSION_INVALID_SEQUENCE); going on",
                      self.vehicle)
             return []
+        if self._phase == "count" and (self.restarts or self._tries) and (
+                code != MAV_MISSION_NO_SPACE):
+            # Not an answer to this count: to an item of a transfer the vehicle cancelled
+            # (our replies to its queued requests crossed the cancel: ArduPilot answers
+            # MAV_MISSION_ERROR), or to a count resent while the vehicle was already busy
+            # with the first (PX4: "WPM: REJ. CMD: Busy"). Both seen on a starved machine;
+            # the vehicle's requests, or the count's own timeout, decide.
+            log.info("%s answered %s to a stray message of the upload; ignored",
+                     self.vehicle, mission_result_name(code))
+            self._stray_error = code
+            return []
         if code == MAV_MISSION_NO_SPACE and self._phase == "count":
             self.no_space_answers += 1
             if not self._retry(now_s, self.config.mission_timeout_s):
@@ -362,9 +374,12 @@ class MissionUpload(_Transaction):
                 self._arm(now_s, self.config.mission_timeout_s, fresh=False)
                 return [self._count()]
             if not self._retry(now_s, self.config.mission_timeout_s):
+                said = ("" if self._stray_error is None
+                        else f" (it answered {mission_result_name(self._stray_error)})")
                 return self._fail(UploadTimeout(
                     "mission upload", f"{self.vehicle} never requested an item after "
-                    f"{self._tries} MISSION_COUNTs", "check the link and the target system id"))
+                    f"{self._tries} MISSION_COUNTs{said}",
+                    "check the link and the target system id"))
             return [self._count()]
         timeout = (self.config.mission_timeout_s if self._phase == "ack"
                    else self.config.mission_item_timeout_s)

@@ -416,6 +416,20 @@ def test_vehicle_cancelling_mid_transfer_makes_the_upload_start_over():
     assert same_mission(ITEMS, decode_mission(v.stored, home_at_zero=False))
 
 
+def test_error_answers_to_items_of_a_cancelled_transfer_do_not_fail_the_new_one():
+    # ArduPilot SITL on a starved machine: it cancelled the transfer, our answers to its
+    # queued requests arrived after, and it answered each with MAV_MISSION_ERROR
+    tx = upload(home=True)
+    tx.start(0.0)
+    req0 = mavlink.MAVLink_mission_request_message(255, 0, 0, 0)
+    tx.on_message(req0, 0.1)
+    cancel = mavlink.MAVLink_mission_ack_message(255, 0, 15, 0)
+    assert kinds(tx.on_message(cancel, 0.2)) == ["MISSION_COUNT"]
+    error = mavlink.MAVLink_mission_ack_message(255, 0, 1, 0)
+    assert tx.on_message(error, 0.3) == [] and not tx.done
+    assert [m.seq for m in tx.on_message(req0, 0.4)] == [0]
+
+
 def test_vehicle_cancelling_every_time_ends_in_timeout():
     v = MissionResponder()
     plain = v._handle

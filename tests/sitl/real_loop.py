@@ -1,0 +1,257 @@
+"""The closed loop against real SITL autopilots: fields, faults and the checks.
+
+A field is generated from the fleet's own plan: one cluster on every border between two strips
+(at different places along it), one 30 m inside the far edge, a sparse background. The
+user-field emulator (``sweepsearch emulate``, its own process) sits on each instance's payload
+port, as a base-station payload would; the control center and the agents run in this process
+on the GCS links (one per drone, or one shared link), optionally through a lossy relay.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.commands.run import fly
+from gcs.config_io import default_config_text
+from gcs.result_io import write_users_csv
+from mission.area import area_from_config
+from mission.config import ScenarioConfig
+from sitl_mock.lossy_relay import LossyRelay
+from sitl_mock.real_sitl import RealFleet
+from sitl_mock.simulator import fleet_plan
+from sitl_mock.user_field import UserField, load_users_csv
+from tests.integration.loop_harness import (
+    LoopRun,
+    best_served,
+    clusters_found_once,
+    coverage_fraction,
+    local_tracks,
+    loop_config,
+    min_separation_m,
+)
+
+CLUSTER_RADIUS_M = 100.0
+CLUSTER_USERS = 900
+BACKGROUND_USERS = 14
+EDGE_INSET_M = 30.0
+EMULATOR_STOP_S = 10.0
+HOVER_TOLERANCE_M = 15.0
+
+
+def real_config(*, drones: int, proportions: Sequence[float] | None = None,
+                speed_m_s: float = 10.0, time_limit_s: float = 1500.0) -> ScenarioConfig:
+    """The demo scenario for ``drones`` drones. 10 m/s: ArduCopter's WPNAV_SPEED caps the
+    speed a mission or DO_CHANGE_SPEED can ask for (measured on SITL), and PX4's SIH model
+    tops out near 9.9 m/s."""
+    config = loop_config(link_lost_after_s=15.0)
+    fleet = replace(config.fleet, drones=drones, speed_m_s=speed_m_s,
+                    proportions=tuple(proportions) if proportions else None)
+    return replace(config, fleet=fleet, time_limit_s=time_limit_s)
+
+
+def generated_field(config: ScenarioConfig, seed: int) -> tuple[Any, UserField, np.ndarray]:
+    """Clusters on every strip border and near the far edge, from the config's own plan."""
+    area = area_from_config(config.area)
+    plan = fleet_plan(config, area)
+    rng = np.random.default_rng(seed)
+    polys = [d.sub_area.polygon_m for d in plan.drones]
+    centres = []
+    for k in range(len(polys) - 1):
+        border = polys[k].intersection(polys[k + 1])
+        if border.length > 0:
+            # along the border, away from its ends (a different place on each border)
+            f = 0.25 + 0.5 * ((k * 0.37 + rng.uniform(0, 0.2)) % 1.0)
+            p = border.interpolate(f, normalized=True)
+            centres.append((p.x, p.y))
+    minx, miny, maxx, maxy = area.polygon_m.bounds
+    centres.append((maxx - EDGE_INSET_M, rng.uniform(miny + 200, maxy - 200)))
+    parts = []
+    for cx, cy in centres:
+        r = CLUSTER_RADIUS_M * np.sqrt(rng.uniform(0, 1, CLUSTER_USERS))
+        a = rng.uniform(0, 2 * math.pi, CLUSTER_USERS)
+        pts = np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)])
+        parts.append(pts[(pts[:, 0] > minx) & (pts[:, 0] < maxx)
+                         & (pts[:, 1] > miny) & (pts[:, 1] < maxy)])
+    parts.append(np.column_stack([rng.uniform(minx + 1, maxx - 1, BACKGROUND_USERS),
+                                  rng.uniform(miny + 1, maxy - 1, BACKGROUND_USERS)]))
+    field = UserField(users_m=np.concatenate(parts), frame=area.frame,
+                      cluster_radius_m=CLUSTER_RADIUS_M)
+    return area, field, np.asarray(centres)
+
+
+def start_emulator(tmp: Path, config_path: Path, users_csv: Path, payloads: Sequence[str]
+                   ) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "gcs.cli", "emulate", "--config", str(config_path),
+           "--users", str(users_csv)]
+    for conn in payloads:
+        cmd += ["--connect", conn.replace("udpin:127.0.0.1", "udpin:0.0.0.0")]
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    with open(tmp / "emulator.log", "ab") as log:
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+
+
+def stop_emulator(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(EMULATOR_STOP_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def start_mavproxy(tmp: Path, masters: Sequence[str]) -> tuple[subprocess.Popen[bytes], str]:
+    """MAVProxy joining every autopilot link into one UDP link (it routes what the control
+    center sends by target system id): the shared-link layout of a field station."""
+    from sitl_mock.mock.fleet import free_udp_ports
+
+    port = free_udp_ports(1)
+    cmd = [str(Path(sys.executable).with_name("mavproxy.py")), "--daemon", "--non-interactive",
+           "--nowait", "--default-modules=link", f"--state-basedir={tmp}",
+           f"--out=udp:127.0.0.1:{port}"]
+    cmd += [f"--master={m}" for m in masters]
+    with open(tmp / "mavproxy.log", "ab") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=tmp,
+                                start_new_session=True)
+    return proc, f"udpin:127.0.0.1:{port}"
+
+
+@dataclass
+class RealLoop:
+    """A field, a fleet of real instances and its emulator; :meth:`fly` runs the control
+    center (again, for a restart) on the same output folder."""
+
+    tmp: Path
+    config: ScenarioConfig
+    area: Any
+    field: UserField
+    clusters_m: np.ndarray
+    fleet: RealFleet
+    emulator: subprocess.Popen[bytes]
+    connections: list[str]
+    relays: list[LossyRelay]
+    router: subprocess.Popen[bytes] | None = None
+
+    @property
+    def out(self) -> Path:
+        return self.tmp / "out"
+
+    def fly(self, *, time_limit_s: float | None = None) -> LoopRun:
+        result = asyncio.run(fly(self.config, self.area, self.connections, self.out,
+                                 users=self.field, speedup=self.fleet.speedup,
+                                 connect_timeout_s=90.0, time_limit_s=time_limit_s,
+                                 report=False))
+        return self.run(result)
+
+    def run(self, result: dict[str, Any]) -> LoopRun:
+        return LoopRun(out=self.out, result=result, users=self.field,
+                       clusters_m=self.clusters_m, area=self.area, config=self.config)
+
+    def close(self) -> None:
+        stop_emulator(self.emulator)
+        if self.router is not None:
+            stop_emulator(self.router)
+        for relay in self.relays:
+            relay.stop()
+
+
+def start_loop(tmp: Path, real_fleet: Callable[..., RealFleet], autopilot: str, binary: Path,
+               config: ScenarioConfig, *, speedup: float, seed: int = 1, loss: float = 0.0,
+               params: Sequence[dict[str, float]] | None = None,
+               shared_link: bool = False) -> RealLoop:
+    area, field, clusters = generated_field(config, seed)
+    users_csv = tmp / "users.csv"
+    write_users_csv(users_csv, field)
+    field = load_users_csv(users_csv.read_text(), area.frame, area,
+                           cluster_radius_m=CLUSTER_RADIUS_M)
+    config_path = tmp / "scenario.toml"
+    config_path.write_text(default_config_text(), encoding="utf-8")
+    fleet = real_fleet(autopilot, binary, config.fleet.drones, speedup=speedup,
+                       launch_deg=config.fleet.launch_deg, home_alt_m=0.0, params=params)
+    emulator = start_emulator(tmp, config_path, users_csv,
+                              [i.payload_connect for i in fleet.instances])
+    relays = []
+    connections = [i.gcs_connect for i in fleet.instances]
+    if loss > 0:
+        relays = [LossyRelay(c, loss=loss, seed=k).start() for k, c in enumerate(connections)]
+        connections = [r.connect for r in relays]
+    router = None
+    if shared_link:
+        router, shared = start_mavproxy(tmp, connections)
+        connections = [shared]
+    return RealLoop(tmp=tmp, config=config, area=area, field=field, clusters_m=clusters,
+                    fleet=fleet, emulator=emulator, connections=connections, relays=relays,
+                    router=router)
+
+
+def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: float = 0.5
+         ) -> threading.Thread:
+    """Run ``action`` once ``predicate`` holds (a fault injected mid-run), from a thread."""
+    def watch() -> None:
+        while not predicate():
+            threading.Event().wait(poll_s)
+        action()
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t
+
+
+def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
+    r = run.result
+    assert r["outcome"] == "deployed", (r["outcome"], r["failed"])
+    assert clusters_found_once(run) == [1] * len(run.clusters_m), r["detected"]
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    best = best_served(run)
+    assert r["served"] >= 0.99 * best, (r["served"], best)
+    spots = np.column_stack(run.area.frame.to_local(
+        *np.asarray(r["final_deployment"], dtype=float).T))
+    tracks = local_tracks(run, min_alt_m=run.config.fleet.altitude_m / 2)
+    hovering = 0
+    for tr in tracks.values():
+        gap = float(np.min(np.hypot(spots[:, 0] - tr[-1, 1], spots[:, 1] - tr[-1, 2])))
+        hovering += gap < HOVER_TOLERANCE_M
+    assert hovering == drones_deployed, f"{hovering} of {drones_deployed} at their spots"
+    d_safe = run.config.avoidance.d_safe_m
+    assert min_separation_m(run, launch_zone_m=4 * d_safe) >= d_safe
+
+
+def saved_state(out: Path) -> dict:
+    try:
+        return json.loads((out / "run_state.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+def run_cli(args: list[str], log) -> subprocess.Popen:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2]) + os.pathsep + env.get(
+        "PYTHONPATH", "")
+    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=log,
+                            stderr=subprocess.STDOUT, env=env)
+
+
+def wait_for(predicate, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} not seen within {timeout_s:g} s")
+        time.sleep(0.2)

@@ -1,0 +1,142 @@
+"""The closed loop against real ArduCopter SITL: what a field user relies on, and its faults.
+
+Runs when ``ARDUPILOT_SITL`` names an ArduCopter SITL binary (skipped with the reason
+otherwise). Every test starts its own instances (temporary working directories, free ports)
+and stops them, failed or not. Fields come from :func:`tests.sitl.real_loop.generated_field`:
+a cluster on every strip border and one near the far edge.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from tests.integration.loop_harness import clusters_found_once, coverage_fraction
+from tests.sitl.real_loop import (
+    check_deployed,
+    real_config,
+    run_cli,
+    saved_state,
+    start_loop,
+    wait_for,
+    when,
+)
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1500)]
+
+SPEEDUP = 10.0
+SMALL_BATTERY = {"SIM_BATT_CAP_AH": 0.6, "BATT_CAPACITY": 600, "BATT_FS_LOW_ACT": 2,
+                 "BATT_LOW_MAH": 150, "BATT_FS_CRT_ACT": 2, "BATT_CRT_MAH": 60}
+"""A pack that lasts a few minutes of flight; low battery -> RTL (BATT_FS_LOW_ACT 2)."""
+
+
+def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
+    """Per sysid, each time MISSION_CURRENT went back to an earlier item while the mission
+    stayed the same (no upload to that vehicle in between): a lane flown twice."""
+    m = mavutil.mavlink_connection(str(tlog))
+    last: dict[int, int] = {}
+    back: dict[int, list[tuple[int, int]]] = {}
+    while (msg := m.recv_match(type=["MISSION_CURRENT", "MISSION_COUNT"])) is not None:
+        if msg.get_type() == "MISSION_COUNT":
+            last.pop(msg.target_system, None)  # a new mission: numbering starts again
+            continue
+        sysid = msg.get_srcSystem()
+        if sysid in last and msg.seq < last[sysid] and msg.seq > 0:
+            back.setdefault(sysid, []).append((last[sysid], msg.seq))
+        last[sysid] = msg.seq
+    return back
+
+
+@pytest.mark.parametrize("drones, proportions, shared", [
+    (3, None, False),
+    (4, (0.4, 0.3, 0.2, 0.1), True),
+], ids=["3-drones-tcp-each", "4-drones-unequal-shared-link"])
+def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_fleet, tmp_path,
+                                                         drones, proportions, shared):
+    config = real_config(drones=drones, proportions=proportions)
+    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
+                      speedup=SPEEDUP, seed=drones, shared_link=shared)
+    try:
+        run = loop.fly()
+    finally:
+        loop.close()
+    check_deployed(run, drones_deployed=drones)
+
+
+def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path):
+    """20 % loss each way on every link; drone 2 SIGKILLed once its lane is under way."""
+    config = real_config(drones=3)
+    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
+                      speedup=SPEEDUP, seed=7, loss=0.2)
+
+    def lane_under_way() -> bool:
+        state = saved_state(loop.out)
+        d = state.get("drones", [{}, {}])[1] if state else {}
+        return bool(d.get("launched")) and d.get("path_index", 0) >= 1
+
+    when(lane_under_way, lambda: loop.fleet.kill(2))
+    try:
+        run = loop.fly()
+    finally:
+        loop.close()
+    r = run.result
+    assert [f["drone"] for f in r["failed"]] == [2]
+    assert [t["failed"] for t in r["takeovers"]] == [2]
+    assert r["outcome"] == "deployed"
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    assert clusters_found_once(run) == [1] * len(run.clusters_m), r["detected"]
+    down = min(relay.downlink.drop_fraction for relay in loop.relays)
+    assert down > 0.1  # the loss was real
+
+
+def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
+        ardupilot_binary, real_fleet, tmp_path):
+    """Drone 3 has a small pack (its failsafe flies it home); the control center is SIGKILLed
+    after the first cluster and started again on the same --out: every drone goes on where it
+    was, no lane is flown twice, and the clusters found before the crash are kept."""
+    config = real_config(drones=3)
+    params = [{}, {}, SMALL_BATTERY]
+    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
+                      speedup=SPEEDUP, seed=11, params=params)
+    conf = tmp_path / "scenario.toml"
+    conf.write_text(conf.read_text() + "\n[mavlink]\nlink_lost_after_s = 15.0\n"
+                    "command_timeout_s = 3.0\n", encoding="utf-8")
+    args = ["run", *(a for c in loop.connections for a in ("--connect", c)),
+            "--config", str(conf), "--users", str(tmp_path / "users.csv"),
+            "--out", str(loop.out), "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "90",
+            "--time-limit", f"{config.time_limit_s:g}", "--drones", "3",
+            "--speed", f"{config.fleet.speed_m_s:g}"]
+    log = open(tmp_path / "run.log", "ab")  # noqa: SIM115 - closed below
+    try:
+        first = run_cli(args, log)
+        wait_for(lambda: len(saved_state(loop.out).get("detected", [])) >= 1, 600.0,
+                  "a detected cluster")
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        saved = saved_state(loop.out)
+        second = run_cli(args, log)
+        rc = second.wait(1200)
+    finally:
+        loop.close()
+        log.close()
+    assert rc == 0, (tmp_path / "run.log").read_text()[-3000:]
+    result = json.loads((loop.out / "result.json").read_text())
+    run = loop.run(result)
+    assert result["restarts"] == 1
+    assert [f["drone"] for f in result["failed"]] == [3], result["failed"]
+    assert "battery" in result["failed"][0]["error"].lower() or "rtl" in \
+        result["failed"][0]["error"].lower(), result["failed"]
+    assert [t["failed"] for t in result["takeovers"]] == [3]
+    assert result["outcome"] == "deployed"
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    assert clusters_found_once(run) == [1] * len(run.clusters_m), result["detected"]
+    kept = {(round(s["lat_deg"], 6), round(s["lon_deg"], 6)) for s in saved["detected"]}
+    final = {(round(s["lat"], 6), round(s["lon"], 6)) for s in result["detected"]}
+    assert kept <= final
+    assert mission_current_went_back(loop.out / "flight.tlog") == {}
