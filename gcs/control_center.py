@@ -289,6 +289,11 @@ class ControlCenter:
         items = self._items_for(rec)
         try:
             await v.request_streams()
+            if rec.launched and v.telemetry.mode in FAILSAFE_MODES:
+                # while no control center watched, its autopilot's failsafe took over
+                self._fail(k, f"found in {v.telemetry.mode} (the autopilot's failsafe); "
+                              "the others go on", lost=True)
+                return
             if rec.launched:  # resume: the vehicle flies; check it still holds our mission
                 got = await v.download_mission()
                 if not same_mission(items, got):

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pymavlink import mavutil
 
 from gcs.commands.run import fly
 from gcs.config_io import default_config_text
@@ -216,6 +217,9 @@ def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: f
 
 def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     r = run.result
+    budget = time_budget(run)
+    (run.out / "time_budget.json").write_text(json.dumps(budget, indent=1))
+    print("time budget:", json.dumps(budget))  # shown with -rA / on failure
     assert r["outcome"] == "deployed", (r["outcome"], r["failed"])
     assert clusters_found_once(run) == [1] * len(run.clusters_m), r["detected"]
     covered, miss = coverage_fraction(run)
@@ -255,3 +259,46 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
         if time.monotonic() > deadline:
             raise AssertionError(f"{what} not seen within {timeout_s:g} s")
         time.sleep(0.2)
+
+
+def time_budget(run: LoopRun) -> dict[str, Any]:
+    """Where a real run's time went, per drone, in vehicle seconds from the tlog: boot to
+    armed, the climb, time off the mission (search arcs and holds: any mode but the
+    mission's), and the sweep's end against the lower bound A / (n 2 R_d v)."""
+    from gcs.autopilot import Autopilot, flavour_from_heartbeat
+
+    m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
+    alt = run.config.fleet.altitude_m or 100.0
+    per: dict[int, dict[str, Any]] = {}
+    while (msg := m.recv_match(type=["HEARTBEAT", "GLOBAL_POSITION_INT"])) is not None:
+        sysid = msg.get_srcSystem()
+        if msg.get_srcComponent() != 1:
+            continue
+        d = per.setdefault(sysid, {"boot_s": None, "armed_s": None, "climbed_s": None,
+                                   "off_mission_s": 0.0, "_mode": None, "_since": None})
+        if msg.get_type() == "GLOBAL_POSITION_INT":
+            d["boot_s"] = msg.time_boot_ms / 1000.0
+            if d["armed_s"] is not None and d["climbed_s"] is None and (
+                    msg.relative_alt / 1000.0 > 0.95 * alt):
+                d["climbed_s"] = d["boot_s"]
+            continue
+        if msg.type == 6 or d["boot_s"] is None:  # a GCS, or no clock yet
+            continue
+        mode = Autopilot(flavour_from_heartbeat(msg)).mode_name(msg.custom_mode)
+        if msg.base_mode & 128 and d["armed_s"] is None:
+            d["armed_s"] = d["boot_s"]
+        if mode != d["_mode"]:
+            if d["_mode"] not in (None, "AUTO") and d["climbed_s"] is not None:
+                d["off_mission_s"] += d["boot_s"] - d["_since"]
+            d["_mode"], d["_since"] = mode, d["boot_s"]
+    area_m2 = run.area.polygon_m.area
+    cfg = run.config
+    bound = area_m2 / (cfg.fleet.drones * 2 * run.result["coverage_radius_m"]
+                       * cfg.fleet.speed_m_s)
+    drones = {k: {"armed_s": d["armed_s"], "climb_s": None if d["climbed_s"] is None
+                  or d["armed_s"] is None else round(d["climbed_s"] - d["armed_s"], 1),
+                  "off_mission_s": round(d["off_mission_s"], 1)} for k, d in per.items()}
+    sweep = run.result["sweep_done_s"]
+    return {"sweep_done_s": sweep, "lower_bound_s": round(bound, 1),
+            "sweep_over_bound": None if sweep is None else round(sweep / bound, 2),
+            "drones": drones}

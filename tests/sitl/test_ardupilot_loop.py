@@ -29,9 +29,10 @@ from tests.sitl.real_loop import (
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1500)]
 
 SPEEDUP = 10.0
-SMALL_BATTERY = {"SIM_BATT_CAP_AH": 0.6, "BATT_CAPACITY": 600, "BATT_FS_LOW_ACT": 2,
-                 "BATT_LOW_MAH": 150, "BATT_FS_CRT_ACT": 2, "BATT_CRT_MAH": 60}
-"""A pack that lasts a few minutes of flight; low battery -> RTL (BATT_FS_LOW_ACT 2)."""
+SMALL_BATTERY = {"SIM_BATT_CAP_AH": 1.2, "BATT_CAPACITY": 1200, "BATT_FS_LOW_ACT": 2,
+                 "BATT_LOW_MAH": 300, "BATT_FS_CRT_ACT": 2, "BATT_CRT_MAH": 100}
+"""A pack that lasts about three minutes of flight; at 25 % left (above the control
+center's own 15 % check) the autopilot's failsafe flies it home (BATT_FS_LOW_ACT 2: RTL)."""
 
 
 def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
@@ -129,8 +130,7 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
     run = loop.run(result)
     assert result["restarts"] == 1
     assert [f["drone"] for f in result["failed"]] == [3], result["failed"]
-    assert "battery" in result["failed"][0]["error"].lower() or "rtl" in \
-        result["failed"][0]["error"].lower(), result["failed"]
+    assert "RTL" in result["failed"][0]["error"], result["failed"]
     assert [t["failed"] for t in result["takeovers"]] == [3]
     assert result["outcome"] == "deployed"
     covered, miss = coverage_fraction(run)
