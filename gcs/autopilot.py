@@ -281,12 +281,21 @@ class Autopilot:
         interval_us = 1e6 / rate_hz
         return [command(MAV_CMD_SET_MESSAGE_INTERVAL, mid, interval_us) for mid in message_ids]
 
+    @property
+    def unused_stream_ids(self) -> frozenset[int]:
+        """Message ids streamed unasked that nobody here reads (PX4 only)."""
+        return frozenset(PX4_UNUSED_STREAM_IDS if self.flavour is Flavour.PX4 else ())
+
+    @staticmethod
+    def stream_off_command(message_id: int) -> CommandSpec:
+        """SET_MESSAGE_INTERVAL -1: stop streaming ``message_id``."""
+        return command(MAV_CMD_SET_MESSAGE_INTERVAL, message_id, STREAM_OFF_INTERVAL_US)
+
     def unused_stream_commands(self) -> list[CommandSpec]:
         """SET_MESSAGE_INTERVAL -1 for PX4's high-rate streams nobody here reads (PX4 only)."""
         if self.flavour is not Flavour.PX4:
             return []
-        return [command(MAV_CMD_SET_MESSAGE_INTERVAL, mid, STREAM_OFF_INTERVAL_US)
-                for mid in PX4_UNUSED_STREAM_IDS]
+        return [self.stream_off_command(mid) for mid in PX4_UNUSED_STREAM_IDS]
 
     def data_stream_requests(self, rate_hz: float, *, target_system: int,
                              target_component: int) -> list[Message]:

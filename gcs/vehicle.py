@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -99,6 +100,9 @@ class UsersSample:
 
 STREAMS_MIN_WALL_S = 20.0
 """The shortest wall time :meth:`Vehicle.request_streams` waits for the first position."""
+STREAM_OFF_RESEND_S = 2.0
+"""Vehicle seconds between two switch-offs of one unread stream that still arrives (the first
+was lost on a lossy link, or the autopilot rebooted)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -151,6 +155,8 @@ class Vehicle:
         self._heartbeat = asyncio.Event()
         self._mission_lock = asyncio.Lock()
         self._command_lock = asyncio.Lock()
+        self._streams_off: frozenset[int] = frozenset()  # switched off by request_streams
+        self._stream_off_sent: dict[int, float] = {}
         link.add_listener(self._on_message, sysid=sysid)
 
     # ---------------------------------------------------------------- telemetry
@@ -241,6 +247,8 @@ class Vehicle:
         elif kind == "STATUSTEXT":
             t = replace(t, status_text=msg.text)
             log.info("%s says: %s", self.name, msg.text)
+        elif from_autopilot and msg.get_msgId() in self._streams_off:
+            self._stream_still_on(msg.get_msgId())
         self.telemetry = t
         for tap in list(self._taps):
             tap(msg)
@@ -301,6 +309,16 @@ class Vehicle:
                             "check the connection string, the system id and that the "
                             "autopilot runs") from None
         return self.telemetry
+
+    def _stream_still_on(self, message_id: int) -> None:
+        """An unread stream switched off still arrives: switch it off again (rate-limited)."""
+        now = self.now_s()
+        if now - self._stream_off_sent.get(message_id, -math.inf) < STREAM_OFF_RESEND_S:
+            return
+        self._stream_off_sent[message_id] = now
+        assert self.autopilot is not None
+        self.send(self.autopilot.stream_off_command(message_id).to_message(
+            self.sysid, self.compid, 0))
 
     def _need_autopilot(self) -> Autopilot:
         if self.autopilot is None:
@@ -453,6 +471,11 @@ class Vehicle:
         deadline = self.now_s() + timeout
         # PX4: also off with the high-rate streams nobody reads (they swamp a sped-up fleet)
         specs = ap.message_interval_commands(rate_hz) + ap.unused_stream_commands()
+        # one switch-off is lost now and then on a lossy link: any that still arrives later is
+        # switched off again (see _stream_still_on)
+        self._streams_off = ap.unused_stream_ids
+        now = self.now_s()
+        self._stream_off_sent = dict.fromkeys(self._streams_off, now)
         first = self.telemetry.position
         while True:
             for msg in ap.data_stream_requests(rate_hz, **self._targets()):

@@ -154,6 +154,34 @@ async def test_goto_ardupilot_position_target_in_guided_px4_reposition():
     await teardown(ap, link)
 
 
+async def test_an_unread_px4_stream_still_arriving_is_switched_off_again():
+    ap, link, v = await rig(PX4)
+    await v.request_streams()
+
+    def switch_offs(mid):
+        return sum(1 for m in ap.commands_seen if m.command == 511 and m.param1 == mid
+                   and m.param2 == -1)
+
+    assert switch_offs(30) == 1  # ATTITUDE: one of PX4's unread high-rate streams
+    attitude = mavlink.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0)
+    await asyncio.sleep(0.05)
+    ap.send(attitude)  # within STREAM_OFF_RESEND_S of the first: in flight, not resent
+    await asyncio.sleep(0.05)
+    assert switch_offs(30) == 1
+    v._stream_off_sent[30] -= 10.0  # a while later, it still arrives: the switch-off was lost
+    ap.send(attitude)
+    ap.send(attitude)
+    await asyncio.sleep(0.05)
+    assert switch_offs(30) == 2 and switch_offs(105) == 1
+    await teardown(ap, link)
+    ap, link, v = await rig(ARDUPILOT)  # ArduPilot streams nothing unasked: nothing to stop
+    await v.request_streams()
+    ap.send(mavlink.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0))
+    await asyncio.sleep(0.05)
+    assert not [m for m in ap.commands_seen if m.command == 511 and m.param2 == -1]
+    await teardown(ap, link)
+
+
 async def test_users_count_from_any_component_of_the_system_with_vehicle_time():
     ap, link, v = await rig()
     payload = mavlink.MAVLink(None, srcSystem=5, srcComponent=154)
