@@ -71,6 +71,10 @@ spot: a drone found in one was sent there by its autopilot (a failsafe) and is g
 LOST_WALL_GRACE_S = 1.0
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
+SUPERVISOR_STALL_S = 0.5
+"""Wall seconds between two supervisor passes beyond which this process itself stalled (a
+starved CPU, a long computation): the heartbeats queued meanwhile get LOST_WALL_GRACE_S
+to be read before any drone is declared lost."""
 AGENT_SILENT_HEARTBEATS = 3
 """Heartbeat periods (wall) a remote agent may be silent before the ground runs it."""
 TAKEOFF_CHECK_S = 30.0
@@ -168,6 +172,7 @@ class ControlCenter:
         self._pending: list[int] = []  # failed drones whose remainder awaits a successor
         self._takeover_busy: set[int] = set()
         self._last_hb_wall: dict[int, tuple[float | None, float]] = {}
+        self._last_check_wall: float | None = None
         # remote drone -> (bridge's last-heard stamp, vehicle time, wall time it changed)
         self._agent_heard: dict[int, tuple[float | None, float, float]] = {}
         self.agent_failovers: list[dict[str, Any]] = []  # remote agents run from the ground
@@ -408,6 +413,13 @@ class ControlCenter:
     # ------------------------------------------------------------------ supervision
     def _check_lost(self) -> None:
         loop = asyncio.get_running_loop()
+        now = loop.time()
+        if self._last_check_wall is not None and now - self._last_check_wall > (
+                SUPERVISOR_STALL_S):
+            # we did not run for a while, nor read what the vehicles sent: start their
+            # wall grace again (measured on SITL: a 6 s stall at 4x lost every drone at once)
+            self._last_hb_wall = {k: (hb, now) for k, (hb, _) in self._last_hb_wall.items()}
+        self._last_check_wall = now
         for k, v in enumerate(self.vehicles):
             if v is None or k in self._lost or k not in self.agents:
                 continue
@@ -604,8 +616,10 @@ class ControlCenter:
     def _union_deployment(self, n: int) -> UnionDeployment:
         """n spots by union coverage on the density fitted to every sample and spot."""
         spots = [(s.position_m, s.users) for s in self.bus.all_spots()]
-        dep, est = union_deployment(np.asarray(self.bus.samples_m).reshape(-1, 2),
-                                    self.bus.sample_users, n, self.radius_m,
+        # the agents may append samples meanwhile (this runs in a thread): a consistent prefix
+        count = min(len(self.bus.samples_m), len(self.bus.sample_users))
+        dep, est = union_deployment(np.asarray(self.bus.samples_m[:count]).reshape(-1, 2),
+                                    self.bus.sample_users[:count], n, self.radius_m,
                                     area=self.plan.area.polygon_m, spots=spots)
         log.info("union deployment: %d samples (drones %s) and %d spots, fit rms %.1f users, "
                  "%d spots serving ~%.0f users", est.samples - len(spots),
@@ -613,9 +627,12 @@ class ControlCenter:
                  est.rms_residual, len(dep.positions_m), dep.estimated_served)
         return dep
 
-    def _deploy(self) -> None:
-        alive = self._alive()
-        self._union = self._union_deployment(len(alive))
+    async def _deploy(self) -> None:
+        # The fit takes a few CPU seconds on a starved machine: off the event loop, so the
+        # links are read and the vehicles' heartbeats seen meanwhile.
+        done_s = self.mission_time_s()
+        self._union = await asyncio.to_thread(self._union_deployment, len(self._alive()))
+        alive = self._alive()  # a drone may have been lost during the fit
         targets = list(self._union.positions_m)
         positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
         for k, ti in zip(alive, assign_drones(positions, targets), strict=True):
@@ -625,7 +642,7 @@ class ControlCenter:
                 lat, lon = self.frame.point_to_geodetic(*targets[ti])
                 self._drone(k, deploy_deg=(float(lat), float(lon)))
         self.deploying = True
-        self.sweep_done_s = self.mission_time_s()
+        self.sweep_done_s = done_s
         self._save(deploying=True, sweep_done_s=round(self.sweep_done_s, 3))
         self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying {len(targets)} "
                     f"drone(s) to the best spots (~{self._union.estimated_served:.0f} users "
@@ -759,7 +776,7 @@ class ControlCenter:
                 busy = self._pending or self._takeover_busy
                 if not self.deploying and not busy and all(
                         a.phase == "done" for a in self.agents.values()):
-                    self._deploy()
+                    await self._deploy()
                 while t >= self._next_timeline_s - 1e-9 and self.agents:
                     # Stamped with the period's nominal time (the supervisor sees it a
                     # moment late at a high simulator speedup), so points are 10 s apart.
