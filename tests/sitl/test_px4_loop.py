@@ -1,103 +1,130 @@
-"""The closed loop against real PX4 SITL (SIH quadcopters), three instances.
+"""The closed loop against real PX4 SITL (SIH quadcopters): what a field user relies on, and
+its faults.
 
-The field of the closed-loop tests (tests/integration/loop_harness.py: one cluster on each of
-two strip borders, one 30 m from the east edge) over the demo scenario; the user-field emulator
-(``sweepsearch emulate``, a subprocess) on each instance's onboard payload link, as a payload
-would sit there; the control center and agents in this process on the API links. Runs when
-``PX4_SITL`` names the ``px4-sitl`` launcher; skipped with the reason otherwise.
-
-What it checks is what a field user relies on: the run ends "deployed", every cluster of the
-field was found (once), every drone hovers at the spot it was sent to, and the deployment
-serves at least 99 % of the full-knowledge placement.
+Runs when ``PX4_SITL`` names the ``px4-sitl`` launcher (skipped with the reason otherwise).
+Every test starts its own instances (temporary working directories, free instance numbers)
+and stops them, failed or not. Fields come from :func:`tests.sitl.real_loop.generated_field`:
+a cluster on every strip border and one near the far edge. The user-field emulator sits on
+each instance's onboard payload link; the control center on the API links (UDP 14540+i).
 """
 
 from __future__ import annotations
 
-import asyncio
-import os
+import json
 import signal
-import subprocess
-import sys
-from dataclasses import replace
-from pathlib import Path
 
-import numpy as np
 import pytest
 
-from gcs.commands.run import fly
-from tests.integration.loop_harness import (
-    LoopRun,
-    best_served,
-    clusters_found_once,
-    local_tracks,
-    loop_config,
-    write_inputs,
+from tests.integration.loop_harness import clusters_found_once, coverage_fraction
+from tests.sitl.real_loop import (
+    check_deployed,
+    real_config,
+    run_cli,
+    saved_state,
+    start_loop,
+    wait_for,
+    when,
 )
+from tests.sitl.test_ardupilot_loop import mission_current_went_back
 
-pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1200)]
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1500)]
 
-SPEED_FACTOR = 5.0
-"""PX4's speed factor: three SIH instances at 5 take about 1.4 of the 2 cores; above that a
-busy machine starves PX4's MAVLink threads (late ACKs, seconds without telemetry)."""
-DRONES = 3
-HOVER_TOLERANCE_M = 15.0  # the last airborne position from the spot sent to
-EMULATOR_STOP_S = 10.0
+SPEEDUP = 4.0
+"""PX4's speed factor: four SIH instances at 4 fit the 2 cores of the test machines; above
+that a busy machine starves PX4's MAVLink threads (late ACKs, seconds without telemetry)."""
+FAST_DRAIN = {"SIM_BAT_DRAIN": 300, "SIM_BAT_MIN_PCT": 2, "BAT_LOW_THR": 0.45,
+              "BAT_CRIT_THR": 0.35, "BAT_EMERGEN_THR": 0.05, "COM_LOW_BAT_ACT": 3}
+"""SIH's simulated pack drains in 300 vehicle s of armed time (battery_simulator), down to
+2 % instead of its default floor of 50 %; at 35 % (critical) PX4's own failsafe returns the
+drone (COM_LOW_BAT_ACT 3: RTL at critical, land at emergency), before the control center's
+own 15 % limit could."""
 
 
-def start_emulator(tmp: Path, config_path: Path, users_csv: Path, payloads: list[str]
-                   ) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "gcs.cli", "emulate", "--config", str(config_path),
-           "--users", str(users_csv)]
-    for conn in payloads:
-        cmd += ["--connect", conn.replace("udpin:127.0.0.1", "udpin:0.0.0.0")]
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
-    log = open(tmp / "emulator.log", "wb")  # noqa: SIM115 - closed with the process
+@pytest.mark.parametrize("drones, proportions", [
+    (3, None),
+    (4, (0.4, 0.3, 0.2, 0.1)),
+], ids=["3-drones", "4-drones-unequal"])
+def test_real_px4_finds_every_cluster_and_deploys(px4_launcher, real_fleet, tmp_path, drones,
+                                                  proportions):
+    config = real_config(drones=drones, proportions=proportions)
+    loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
+                      seed=drones)
     try:
-        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                start_new_session=True)
+        run = loop.fly()
     finally:
+        loop.close()
+    check_deployed(run, drones_deployed=drones)
+
+
+def test_killed_instance_is_taken_over_on_lossy_links(px4_launcher, real_fleet, tmp_path):
+    """20 % loss each way on every link; drone 2 SIGKILLed once its lane is under way."""
+    config = real_config(drones=3)
+    loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
+                      seed=7, loss=0.2)
+
+    def lane_under_way() -> bool:
+        state = saved_state(loop.out)
+        d = state.get("drones", [{}, {}])[1] if state else {}
+        return bool(d.get("launched")) and d.get("path_index", 0) >= 1
+
+    when(lane_under_way, lambda: loop.fleet.kill(2))
+    try:
+        run = loop.fly()
+    finally:
+        loop.close()
+    r = run.result
+    assert [f["drone"] for f in r["failed"]] == [2]
+    assert [t["failed"] for t in r["takeovers"]] == [2]
+    assert r["outcome"] == "deployed"
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    assert clusters_found_once(run) == [1] * len(run.clusters_m), r["detected"]
+    down = min(relay.downlink.drop_fraction for relay in loop.relays)
+    assert down > 0.1  # the loss was real
+
+
+def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
+        px4_launcher, real_fleet, tmp_path):
+    """Drone 3's pack drains fast (PX4's own failsafe flies it home); the control center is
+    SIGKILLed after the first cluster and started again on the same --out: every drone goes
+    on where it was, no lane is flown twice, and the clusters found before the crash are kept."""
+    config = real_config(drones=3)
+    params = [{}, {}, FAST_DRAIN]
+    loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
+                      seed=11, params=params)
+    conf = tmp_path / "scenario.toml"
+    conf.write_text(conf.read_text() + "\n[mavlink]\nlink_lost_after_s = 15.0\n"
+                    "command_timeout_s = 3.0\n", encoding="utf-8")
+    args = ["run", *(a for c in loop.connections for a in ("--connect", c)),
+            "--config", str(conf), "--users", str(tmp_path / "users.csv"),
+            "--out", str(loop.out), "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "90",
+            "--time-limit", f"{config.time_limit_s:g}", "--drones", "3",
+            "--speed", f"{config.fleet.speed_m_s:g}"]
+    log = open(tmp_path / "run.log", "ab")  # noqa: SIM115 - closed below
+    try:
+        first = run_cli(args, log)
+        wait_for(lambda: len(saved_state(loop.out).get("detected", [])) >= 1, 900.0,
+                 "a detected cluster")
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        saved = saved_state(loop.out)
+        second = run_cli(args, log)
+        rc = second.wait(1200)
+    finally:
+        loop.close()
         log.close()
-
-
-def stop_emulator(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(EMULATOR_STOP_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-
-
-def test_px4_closed_loop_deploys_on_every_cluster(px4_launcher, real_fleet, tmp_path):
-    config = loop_config(link_lost_after_s=15.0)
-    config = replace(config, time_limit_s=1500.0)
-    area, field, clusters, users_csv, config_path = write_inputs(tmp_path, config)
-    fleet = real_fleet("px4", px4_launcher, DRONES, speedup=SPEED_FACTOR,
-                       launch_deg=config.fleet.launch_deg, home_alt_m=0.0)
-    emulator = start_emulator(tmp_path, config_path, users_csv,
-                              [i.payload_connect for i in fleet.instances])
-    out = tmp_path / "out"
-    try:
-        result = asyncio.run(fly(config, area, [i.gcs_connect for i in fleet.instances], out,
-                                 users=field, speedup=SPEED_FACTOR, connect_timeout_s=60.0,
-                                 report=False))
-    finally:
-        stop_emulator(emulator)
-    run = LoopRun(out=out, result=result, users=field, clusters_m=clusters, area=area,
-                  config=config)
-    assert result["outcome"] == "deployed", (result["outcome"], result["failed"])
-    assert clusters_found_once(run) == [1] * len(clusters), result["detected"]
-    # every drone hovers at its spot: its last airborne position (the tlog) is there
-    spots = np.column_stack(area.frame.to_local(
-        *np.asarray(result["final_deployment"], dtype=float).T))
-    tracks = local_tracks(run, min_alt_m=config.fleet.altitude_m / 2)
-    assert sorted(tracks) == list(range(1, DRONES + 1))
-    for sysid, tr in tracks.items():
-        gap = float(np.min(np.hypot(spots[:, 0] - tr[-1, 1], spots[:, 1] - tr[-1, 2])))
-        assert gap < HOVER_TOLERANCE_M, f"drone {sysid} ends {gap:.0f} m from every spot"
-    best = best_served(run)
-    assert result["served"] >= 0.99 * best, (result["served"], best)
-    assert result["full_knowledge_served"] == best
+    assert rc == 0, (tmp_path / "run.log").read_text()[-3000:]
+    result = json.loads((loop.out / "result.json").read_text())
+    run = loop.run(result)
+    assert result["restarts"] == 1
+    assert [f["drone"] for f in result["failed"]] == [3], result["failed"]
+    assert "rtl" in result["failed"][0]["error"].lower(), result["failed"]
+    assert [t["failed"] for t in result["takeovers"]] == [3]
+    assert result["outcome"] == "deployed"
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    assert clusters_found_once(run) == [1] * len(run.clusters_m), result["detected"]
+    kept = {(round(s["lat_deg"], 6), round(s["lon_deg"], 6)) for s in saved["detected"]}
+    final = {(round(s["lat"], 6), round(s["lon"], 6)) for s in result["detected"]}
+    assert kept <= final
+    assert mission_current_went_back(loop.out / "flight.tlog") == {}
