@@ -43,6 +43,7 @@ Message = Any  # pymavlink MAVLink_message
 
 MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_ERROR = 1
 MAV_MISSION_NO_SPACE = 4
 MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_MISSION_OPERATION_CANCELLED = 15
@@ -271,6 +272,7 @@ class MissionUpload(_Transaction):
         self._waiting_out_no_space = False
         self.restarts = 0
         self._stray_error: int | None = None
+        self.counts_sent = 0  # MISSION_COUNTs of the current transfer (since the last restart)
 
     @property
     def progressed(self) -> bool:
@@ -278,6 +280,7 @@ class MissionUpload(_Transaction):
         return bool(self.requested)
 
     def _count(self) -> Message:
+        self.counts_sent += 1
         return mavlink.MAVLink_mission_count_message(self.target_system, self.target_component,
                                                      len(self.wire), MAV_MISSION_TYPE_MISSION)
 
@@ -327,6 +330,7 @@ class MissionUpload(_Transaction):
             log.info("%s cancelled the upload; starting over", self.vehicle)
             self._phase, self._last_sent = "count", None
             self.requested.clear()
+            self.counts_sent = 0
             self._arm(now_s, self.config.mission_timeout_s, fresh=True)
             return [self._count()]
         if self._phase == "ack" and self._tries > 0:
@@ -335,6 +339,12 @@ class MissionUpload(_Transaction):
             log.info("%s answered %s to a resent last item", self.vehicle,
                      mission_result_name(code))
             return self._finish(UploadStatus.ACK_LOST)
+        if code == MAV_MISSION_ERROR and self._phase == "items" and self.counts_sent > 1:
+            # PX4's answer to a resent count that arrived once it was past item 0 ("WPM: REJ.
+            # CMD: Busy"): it keeps the transfer open and goes on requesting (measured on SITL)
+            log.info("%s refused a resent MISSION_COUNT mid-transfer; going on", self.vehicle)
+            self._stray_error = code
+            return []
         if code == MAV_MISSION_INVALID_SEQUENCE and self._phase != "count":
             # ArduPilot's answer to a repeated item it already has (our resend crossed its
             # next request); the transfer stays open and its next request follows

@@ -430,6 +430,29 @@ def test_error_answers_to_items_of_a_cancelled_transfer_do_not_fail_the_new_one(
     assert [m.seq for m in tx.on_message(req0, 0.4)] == [0]
 
 
+def test_px4_busy_answer_to_a_resent_count_mid_transfer_does_not_fail_the_upload():
+    # PX4 SITL at 4x on a starved machine: our second MISSION_COUNT reached it once it was
+    # past item 0; it answered MAV_MISSION_ERROR ("WPM: REJ. CMD: Busy") and went on requesting
+    tx = upload()
+    tx.start(0.0)
+    assert kinds(tx.on_tick(CFG.mission_timeout_s + 0.01)) == ["MISSION_COUNT"]
+    for seq in (0, 1):
+        req = mavlink.MAVLink_mission_request_int_message(255, 0, seq, 0)
+        assert [m.seq for m in tx.on_message(req, 2.0 + seq / 10)] == [seq]
+    error = mavlink.MAVLink_mission_ack_message(255, 0, 1, 0)
+    assert tx.on_message(error, 2.2) == [] and not tx.done
+    req2 = mavlink.MAVLink_mission_request_int_message(255, 0, 2, 0)
+    assert [m.seq for m in tx.on_message(req2, 2.3)] == [2]
+    # one count only: the same answer is the vehicle's refusal
+    tx = upload()
+    tx.start(0.0)
+    tx.on_message(mavlink.MAVLink_mission_request_int_message(255, 0, 0, 0), 0.1)
+    tx.on_message(mavlink.MAVLink_mission_request_int_message(255, 0, 1, 0), 0.2)
+    tx.on_message(error, 0.3)
+    with pytest.raises(UploadRejected, match="MAV_MISSION_ERROR"):
+        tx.result()
+
+
 def test_vehicle_cancelling_every_time_ends_in_timeout():
     v = MissionResponder()
     plain = v._handle
