@@ -54,6 +54,7 @@ from mission.config import ScenarioConfig
 from mission.coverage import UnionDeployment, union_deployment
 from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
 from mission.errors import LinkError, SweepSearchError
+from mission.launch import launch_slots, with_climb_out
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
 from mission.strategies import SweepSearch
@@ -65,6 +66,9 @@ Vec = tuple[float, float]
 TIMELINE_PERIOD_S = 10.0
 SUPERVISE_PERIOD_S = 0.05  # wall seconds between supervisor passes
 LOW_BATTERY_PCT = 15.0
+LAUNCH_TURN_TIMEOUT_S = 120.0
+"""Vehicle seconds a drone waits for the one launched before it to climb (then goes anyway)."""
+LAUNCH_POLL_S = 0.5
 FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL"})
 """Modes the control center never commands while a drone sweeps, searches or hovers at its
 spot: a drone found in one was sent there by its autopilot (a failsafe) and is given up."""
@@ -152,6 +156,10 @@ class ControlCenter:
         av = config.avoidance
         self.neighbour_range_m = av.d_safe_m + av.margin_m + 2.0 * self.speed_m_s * av.horizon_s
         self.launch_zone_m = LAUNCH_ZONE_FACTOR * (av.d_safe_m + av.margin_m)
+        self.launch = launch_slots([d.launch_m for d in plan.drones], alt_m=self.alt_m,
+                                   d_safe_m=av.d_safe_m,
+                                   vertical_separation_m=av.vertical_separation_m)
+        self._climbed = [asyncio.Event() for _ in plan.drones]
         resumed = state is not None
         if state is None:
             state = RunState(scenario=config.name, drones=tuple(
@@ -268,10 +276,14 @@ class ControlCenter:
     # ------------------------------------------------------------------ missions
     def _items_for(self, rec: DroneRecord) -> list[MissionItem]:
         if rec.with_takeoff and rec.path_deg == tuple(map(tuple, self.plan.path_deg(rec.drone))):
-            return drone_mission_items(self.plan, rec.drone)
-        launch = launch_deg(self.plan, rec.drone) if rec.with_takeoff else None
-        return sweep_mission(rec.path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s,
-                             launch_deg=launch)
+            items = drone_mission_items(self.plan, rec.drone)
+        else:
+            launch = launch_deg(self.plan, rec.drone) if rec.with_takeoff else None
+            items = sweep_mission(rec.path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s,
+                                  launch_deg=launch)
+        if rec.with_takeoff:
+            items = with_climb_out(items, self.launch[rec.drone].climb_out_alt_m)
+        return items
 
     def _path_m(self, rec: DroneRecord) -> list[Vec]:
         return [tuple(map(float, self.frame.point_to_local(lat, lon))) for lat, lon in
@@ -309,7 +321,9 @@ class ControlCenter:
                 pos = v.telemetry.position
                 boot = (v.telemetry.time_boot_ms or 0) / 1000.0
                 self._drone(k, launch_boot_s=boot)
+                await self._wait_turn(k, v)
                 await self._take_off(k, v)
+                self._tasks.append(asyncio.create_task(self._mark_climbed(k, v)))
                 where = (pos.lat_deg, pos.lon_deg) if pos else None
                 self._drone(k, launched=True, position_deg=where, launch_deg=where)
         except SweepSearchError as exc:
@@ -370,6 +384,24 @@ class ControlCenter:
         self._agent_tasks[k] = asyncio.create_task(agent.run(), name=f"agent drone {k + 1}")
         self._drone(k, phase=agent.phase)
 
+    async def _wait_turn(self, k: int, v: Vehicle) -> None:
+        """Hold drone ``k`` on the ground until the drone launched before it from the same
+        site has climbed the vertical separation (:mod:`mission.launch`)."""
+        before = self.launch[k].after
+        waited_s = 0.0
+        while before is not None and not self._climbed[before].is_set():
+            if before in self._lost or waited_s > LAUNCH_TURN_TIMEOUT_S:
+                break  # that drone will not climb: go anyway
+            await v.sleep(LAUNCH_POLL_S)
+            waited_s += LAUNCH_POLL_S
+
+    async def _mark_climbed(self, k: int, v: Vehicle) -> None:
+        sep = self.config.avoidance.vertical_separation_m
+        with contextlib.suppress(SweepSearchError):
+            await v.wait_until(lambda t: t.position is not None and t.position.alt_rel_m >= sep,
+                               timeout_s=LAUNCH_TURN_TIMEOUT_S, what="the climb-out")
+        self._climbed[k].set()
+
     async def _take_off(self, k: int, v: Vehicle) -> None:
         """Arm, take off into the mission, and see it climb; again if it did not.
 
@@ -378,7 +410,7 @@ class ControlCenter:
         on a bad link, the arming can lapse before AUTO arrives.
         """
         for attempt in range(1, TAKEOFF_ATTEMPTS + 1):
-            await v.takeoff(self.alt_m, into_mission=True)
+            await v.takeoff(self.launch[k].climb_out_alt_m, into_mission=True)
             await v.set_current(0)
             await v.start_mission()
             try:

@@ -67,6 +67,7 @@ class AvoidanceConfig:
     margin_m: float = 10.0  # d*_margin
     shared_position_radius_m: float = 10.0  # r_s; d_safe > 2 r_s (seed eq. 12)
     horizon_s: float = 30.0  # only conflicts closer in time than this are acted on
+    vertical_separation_m: float = 15.0  # between the climb-out layers of a shared launch
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -256,6 +257,7 @@ def validate(c: ScenarioConfig) -> None:
     _positive("avoidance.d_safe_m", v.d_safe_m)
     _positive("avoidance.margin_m", v.margin_m)
     _positive("avoidance.horizon_s", v.horizon_s)
+    _positive("avoidance.vertical_separation_m", v.vertical_separation_m)
     if not v.d_safe_m > 2 * v.shared_position_radius_m:
         raise InvalidConfig(
             "avoidance.d_safe_m",

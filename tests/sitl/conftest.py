@@ -44,6 +44,14 @@ def px4_launcher() -> Path:
 
 
 @pytest.fixture
+def fault_runs() -> None:
+    """The long fault runs (lossy links, kills, failsafes, restarts) run only when
+    ``SWEEPSEARCH_SITL_FAULTS=1``: several minutes each on two cores."""
+    if os.environ.get("SWEEPSEARCH_SITL_FAULTS") != "1":
+        pytest.skip("real-SITL fault runs are long: set SWEEPSEARCH_SITL_FAULTS=1 to run them")
+
+
+@pytest.fixture
 def real_fleet(tmp_path: Path) -> Iterator[Callable[..., RealFleet]]:
     """``real_fleet(autopilot, binary, drones, **kwargs)``: a started RealFleet, stopped at
     teardown. Defaults: speedup 5, the launch point above, logs in ``tmp_path/sitl``."""

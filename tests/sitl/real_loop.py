@@ -54,7 +54,7 @@ HOVER_TOLERANCE_M = 15.0
 
 
 def real_config(*, drones: int, proportions: Sequence[float] | None = None,
-                speed_m_s: float = 10.0, time_limit_s: float = 1500.0) -> ScenarioConfig:
+                speed_m_s: float = 10.0, time_limit_s: float = 3000.0) -> ScenarioConfig:
     """The demo scenario for ``drones`` drones. 10 m/s: ArduCopter's WPNAV_SPEED caps the
     speed a mission or DO_CHANGE_SPEED can ask for (measured on SITL), and PX4's SIH model
     tops out near 9.9 m/s."""

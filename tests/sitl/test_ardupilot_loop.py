@@ -68,7 +68,8 @@ def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_f
     check_deployed(run, drones_deployed=drones)
 
 
-def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path):
+def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path,
+                                                     fault_runs):
     """20 % loss each way on every link; drone 2 SIGKILLed once its lane is under way."""
     config = real_config(drones=3)
     loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
@@ -96,7 +97,7 @@ def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fle
 
 
 def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
-        ardupilot_binary, real_fleet, tmp_path):
+        ardupilot_binary, real_fleet, tmp_path, fault_runs):
     """Drone 3 has a small pack (its failsafe flies it home); the control center is SIGKILLed
     after the first cluster and started again on the same --out: every drone goes on where it
     was, no lane is flown twice, and the clusters found before the crash are kept."""
