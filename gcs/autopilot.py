@@ -46,6 +46,8 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_MISSION_START = 300
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
+MAV_BATTERY_CHARGE_STATE_CRITICAL = 3
+MAV_BATTERY_CHARGE_STATE_EMERGENCY = 4
 FRAME_GLOBAL_INT = 5
 FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 # SET_POSITION_TARGET type_mask: ignore velocity, acceleration, yaw, yaw rate (position only)
@@ -243,6 +245,20 @@ class Autopilot:
         DO_REPOSITION's speed) is applied and kept across Hold and Mission.
         """
         return self.flavour is not Flavour.PX4
+
+    @property
+    def battery_failsafe_states(self) -> frozenset[int]:
+        """BATTERY_STATUS charge states at which the autopilot's own battery failsafe acts.
+
+        PX4 (COM_LOW_BAT_ACT) acts at critical, but first holds for COM_FAIL_ACT_T (5 s) and
+        takes any mode command meanwhile as the user taking over, which cancels its RTL
+        (measured on SITL: the agent's repositions in that Hold kept the drone sweeping on a
+        critical pack). ArduPilot switches to its failsafe mode at once (seen as RTL/LAND).
+        """
+        if self.flavour is Flavour.PX4:
+            return frozenset({MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                              MAV_BATTERY_CHARGE_STATE_EMERGENCY})
+        return frozenset()
 
     def reposition_command(self, lat_deg: float, lon_deg: float, alt_rel_m: float, *,
                            speed_m_s: float = -1.0,

@@ -473,7 +473,13 @@ class ControlCenter:
                               + (f" (it said {said!r})" if said else ""))
             else:
                 bat = v.telemetry.battery
-                if bat is not None and bat.remaining_pct is not None and (
+                failsafe = v.autopilot.battery_failsafe_states if v.autopilot else frozenset()
+                if bat is not None and bat.charge_state in failsafe and not self.deploying:
+                    # its failsafe returns it (PX4 after a Hold our commands would cancel)
+                    self._lose(k, f"battery critical ({bat.remaining_pct} %), the "
+                                  "autopilot's failsafe level: RTL")
+                    self._tasks.append(asyncio.create_task(self._rtl(v)))
+                elif bat is not None and bat.remaining_pct is not None and (
                         bat.remaining_pct < LOW_BATTERY_PCT) and not self.deploying:
                     self._lose(k, f"battery at {bat.remaining_pct:.0f} %: returning to launch")
                     self._tasks.append(asyncio.create_task(self._rtl(v)))

@@ -87,6 +87,7 @@ class Velocity:
 class Battery:
     remaining_pct: float | None  # None when the vehicle does not know
     voltage_v: float | None
+    charge_state: int | None = None  # BATTERY_STATUS MAV_BATTERY_CHARGE_STATE, when sent
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -232,11 +233,13 @@ class Vehicle:
         elif kind == "SYS_STATUS" and from_autopilot:
             t = replace(t, battery=Battery(
                 remaining_pct=None if msg.battery_remaining < 0 else float(msg.battery_remaining),
-                voltage_v=None if msg.voltage_battery == 65535 else msg.voltage_battery / 1000.0))
+                voltage_v=None if msg.voltage_battery == 65535 else msg.voltage_battery / 1000.0,
+                charge_state=t.battery.charge_state if t.battery else None))
         elif kind == "BATTERY_STATUS" and from_autopilot and msg.battery_remaining >= 0:
             old = t.battery.voltage_v if t.battery else None
             t = replace(t, battery=Battery(remaining_pct=float(msg.battery_remaining),
-                                           voltage_v=old))
+                                           voltage_v=old,
+                                           charge_state=getattr(msg, "charge_state", None)))
         elif kind == "HOME_POSITION" and from_autopilot:
             self.home_deg = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
         elif kind == "NAMED_VALUE_INT" and msg.name == USERS_NAME:

@@ -115,3 +115,9 @@ def test_stream_requests():
 
 def test_arm_backoff_doubles_then_caps():
     assert [arm_backoff_s(k, base_s=1.0) for k in range(5)] == [1.0, 2.0, 4.0, 4.0, 4.0]
+
+
+def test_px4_battery_failsafe_acts_at_critical_ardupilot_shows_its_mode():
+    # MAV_BATTERY_CHARGE_STATE: 2 low, 3 critical, 4 emergency, 7 charging
+    assert Autopilot(Flavour.PX4).battery_failsafe_states == {3, 4}
+    assert Autopilot(Flavour.ARDUPILOT).battery_failsafe_states == frozenset()

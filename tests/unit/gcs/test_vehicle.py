@@ -182,6 +182,18 @@ async def test_an_unread_px4_stream_still_arriving_is_switched_off_again():
     await teardown(ap, link)
 
 
+async def test_battery_charge_state_is_kept_across_sys_status():
+    ap, link, v = await rig(PX4)
+    ap.send(mavlink.MAVLink_battery_status_message(0, 0, 0, 0, [65535] * 10, -1, -1, -1, 34,
+                                                   0, 3))
+    await asyncio.sleep(0.05)
+    assert v.telemetry.battery.charge_state == 3 and v.telemetry.battery.remaining_pct == 34
+    ap.send(mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 15000, -1, 33, 0, 0, 0, 0, 0, 0))
+    await asyncio.sleep(0.05)
+    assert v.telemetry.battery.charge_state == 3 and v.telemetry.battery.remaining_pct == 33
+    await teardown(ap, link)
+
+
 async def test_users_count_from_any_component_of_the_system_with_vehicle_time():
     ap, link, v = await rig()
     payload = mavlink.MAVLink(None, srcSystem=5, srcComponent=154)
