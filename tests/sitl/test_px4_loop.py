@@ -35,9 +35,10 @@ that a busy machine starves PX4's MAVLink threads (late ACKs, seconds without te
 FAST_DRAIN = {"SIM_BAT_DRAIN": 300, "SIM_BAT_MIN_PCT": 2, "BAT_LOW_THR": 0.45,
               "BAT_CRIT_THR": 0.35, "BAT_EMERGEN_THR": 0.05, "COM_LOW_BAT_ACT": 3}
 """SIH's simulated pack drains in 300 vehicle s of armed time (battery_simulator), down to
-2 % instead of its default floor of 50 %; at 35 % (critical) PX4's own failsafe returns the
-drone (COM_LOW_BAT_ACT 3: RTL at critical, land at emergency), before the control center's
-own 15 % limit could."""
+2 % instead of its default floor of 50 %; at 35 % (critical) PX4's own failsafe holds for
+COM_FAIL_ACT_T, then returns the drone (COM_LOW_BAT_ACT 3: RTL at critical, land at
+emergency); the control center gives the drone up on that critical state, before its own
+15 % limit."""
 
 
 @pytest.mark.parametrize("drones, proportions", [
@@ -118,7 +119,8 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
     run = loop.run(result)
     assert result["restarts"] == 1
     assert [f["drone"] for f in result["failed"]] == [3], result["failed"]
-    assert "rtl" in result["failed"][0]["error"].lower(), result["failed"]
+    error = result["failed"][0]["error"].lower()
+    assert any(w in error for w in ("battery", "rtl", "failsafe")), result["failed"]
     assert [t["failed"] for t in result["takeovers"]] == [3]
     assert result["outcome"] == "deployed"
     covered, miss = coverage_fraction(run)
