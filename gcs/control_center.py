@@ -51,7 +51,7 @@ from gcs.run_state import (
 )
 from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
-from mission.coverage import UnionDeployment, union_deployment
+from mission.coverage import UnionDeployment, measured_or_union, union_deployment
 from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
 from mission.errors import LinkError, SweepSearchError
 from mission.launch import launch_slots, with_climb_out
@@ -663,6 +663,13 @@ class ControlCenter:
                  "%d spots serving ~%.0f users", est.samples - len(spots),
                  sorted(d + 1 for d in self.bus.sampled_drones), len(spots),
                  est.rms_residual, len(dep.positions_m), dep.estimated_served)
+        ranked = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
+        chosen, value, how = measured_or_union(
+            dep, [(s.position_m, s.users) for s in ranked], est, self.radius_m)
+        if how == "measured":
+            log.info("the measured spots serve %d users, as many as the estimate promises: "
+                     "deploying to them", round(value))
+            return UnionDeployment(positions_m=chosen, estimated_served=value, gains=())
         return dep
 
     async def _deploy(self) -> None:

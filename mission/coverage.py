@@ -443,3 +443,34 @@ def union_deployment(
         cnt = np.concatenate([cnt, np.array([u for _, u in spots], dtype=float)])
     est = fit_density(pts, cnt, radius_m, support=area)
     return choose_union_deployment(est, n, allowed=area), est
+
+
+MEASURED_MARGIN = 0.10
+"""How much more the estimate must promise before it overrules measured spots: its served
+count ran 2-8 % high on the issue-10 fields (``benchmarks/bench_union.py``)."""
+
+
+def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]],
+                      est: DensityEstimate, radius_m: float, *,
+                      margin: float = MEASURED_MARGIN) -> tuple[tuple[Vec, ...], float, str]:
+    """The union-coverage choice, unless the measured spots already do as well.
+
+    ``measured``: the n best spots the drones hovered at (the paper's ranking), with the users
+    counted there. Disks at least 2 R_d apart share no user, so their total is not an
+    estimate but a count: the union choice must promise ``margin`` more to replace them (its
+    estimate can place a cluster between lanes at its mirror image). Overlapping spots are
+    valued on the estimate like the union choice. Returns the positions, their served count
+    (counted or estimated) and ``"measured"`` or ``"union"``.
+    """
+    if not measured:
+        return union.positions_m, union.estimated_served, "union"
+    pts = np.array([p for p, _ in measured], dtype=float)
+    apart = all(math.dist(pts[i], pts[j]) >= 2 * radius_m
+                for i in range(len(pts)) for j in range(i + 1, len(pts)))
+    if apart:
+        value, need = float(sum(u for _, u in measured)), 1.0 + margin
+    else:
+        value, need = est.served(pts), 1.0
+    if union.estimated_served > need * value:
+        return union.positions_m, union.estimated_served, "union"
+    return tuple((float(x), float(y)) for x, y in pts), value, "measured"

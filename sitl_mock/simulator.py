@@ -40,7 +40,7 @@ from mission.area import OperatingArea
 from mission.avoidance import Track
 from mission.channel import radius_and_altitude
 from mission.config import ScenarioConfig
-from mission.coverage import union_deployment
+from mission.coverage import measured_or_union, union_deployment
 from mission.deployment import Spot, assign_drones, choose_deployment, served_users
 from mission.errors import InvalidConfig
 from mission.plan import FleetPlan, plan_fleet
@@ -459,13 +459,15 @@ def simulate(
             sweep_done_s = t
             pos = [(xs[i][k], ys[i][k]) for i in range(n)]
             if deployment_method == "union":
-                union, _ = union_deployment(
+                union, est = union_deployment(
                     np.column_stack([np.concatenate([xs[i][: k + 1] for i in range(n)]),
                                      np.concatenate([ys[i][: k + 1] for i in range(n)])]),
                     np.concatenate([cs[i][: k + 1] for i in range(n)]), n, radius,
                     area=plan.area.polygon_m)
-                targets = list(union.positions_m)
-                estimated = union.estimated_served
+                ranked = deployment_from(detected, candidates, n, radius)
+                chosen, estimated, _ = measured_or_union(
+                    union, [(s.position_m, s.users) for s in ranked], est, radius)
+                targets = list(chosen)
             else:
                 targets = [c.position_m for c in deployment_from(detected, candidates, n, radius)]
                 estimated = None
