@@ -340,3 +340,23 @@ def closest_approach_m(run: LoopRun) -> float:
                 d = np.hypot(pa[both, 0] - pb[both, 0], pa[both, 1] - pb[both, 1])
                 best = min(best, float(d.min()))
     return best
+
+
+def check_agrees_with_simulator(run: LoopRun) -> None:
+    """The fast simulator on the same field, config and seed finds the same clusters and its
+    deployment serves within 2 % of the real loop's."""
+    from sitl_mock.simulator import simulate
+    from tests.integration.loop_harness import detected_local
+
+    sim = simulate(run.config, run.area, run.users, seed=run.config.seed,
+                   time_limit_s=run.config.time_limit_s)
+    radius = run.result["coverage_radius_m"]
+    sim_spots = np.asarray([s.position_m for s in sim.spots]).reshape(-1, 2)
+
+    def found(spots: np.ndarray) -> list[bool]:
+        return [bool(len(spots)) and bool(np.any(np.hypot(spots[:, 0] - cx, spots[:, 1] - cy)
+                                                 <= radius)) for cx, cy in run.clusters_m]
+
+    assert found(detected_local(run)) == found(sim_spots)
+    sim_served, loop_served = sim.timeline[-1].served, run.result["served"]
+    assert abs(loop_served - sim_served) <= 0.02 * sim_served, (loop_served, sim_served)

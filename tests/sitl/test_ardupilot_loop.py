@@ -17,6 +17,7 @@ from pymavlink import mavutil
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
+    check_agrees_with_simulator,
     check_deployed,
     real_config,
     run_cli,
@@ -66,6 +67,7 @@ def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_f
     finally:
         loop.close()
     check_deployed(run, drones_deployed=drones)
+    check_agrees_with_simulator(run)
 
 
 def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path,
