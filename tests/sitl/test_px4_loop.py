@@ -57,7 +57,8 @@ def test_real_px4_finds_every_cluster_and_deploys(px4_launcher, real_fleet, tmp_
     check_deployed(run, drones_deployed=drones)
 
 
-def test_killed_instance_is_taken_over_on_lossy_links(px4_launcher, real_fleet, tmp_path):
+def test_killed_instance_is_taken_over_on_lossy_links(px4_launcher, real_fleet, tmp_path,
+                                                     fault_runs):
     """20 % loss each way on every link; drone 2 SIGKILLed once its lane is under way."""
     config = real_config(drones=3)
     loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
@@ -85,7 +86,7 @@ def test_killed_instance_is_taken_over_on_lossy_links(px4_launcher, real_fleet, 
 
 
 def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
-        px4_launcher, real_fleet, tmp_path):
+        px4_launcher, real_fleet, tmp_path, fault_runs):
     """Drone 3's pack drains fast (PX4's own failsafe flies it home); the control center is
     SIGKILLed after the first cluster and started again on the same --out: every drone goes
     on where it was, no lane is flown twice, and the clusters found before the crash are kept."""
