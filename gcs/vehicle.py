@@ -99,11 +99,15 @@ class UsersSample:
     received_s: float  # monotonic
 
 
+STREAMS_REQUEST_MIN_WALL_S = 0.5
+"""The shortest wall time between two rounds of stream requests."""
 STREAMS_MIN_WALL_S = 20.0
 """The shortest wall time :meth:`Vehicle.request_streams` waits for the first position."""
 STREAM_OFF_RESEND_S = 2.0
 """Vehicle seconds between two switch-offs of one unread stream that still arrives (the first
-was lost on a lossy link, or the autopilot rebooted)."""
+was lost on a lossy link, or the autopilot rebooted)..."""
+STREAM_OFF_RESEND_WALL_S = 2.0
+"""... and wall seconds: a sped-up autopilot that ignores them must not be flooded."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -316,7 +320,8 @@ class Vehicle:
     def _stream_still_on(self, message_id: int) -> None:
         """An unread stream switched off still arrives: switch it off again (rate-limited)."""
         now = self.now_s()
-        if now - self._stream_off_sent.get(message_id, -math.inf) < STREAM_OFF_RESEND_S:
+        wait_s = max(STREAM_OFF_RESEND_S, STREAM_OFF_RESEND_WALL_S * self.clock_rate)
+        if now - self._stream_off_sent.get(message_id, -math.inf) < wait_s:
             return
         self._stream_off_sent[message_id] = now
         assert self.autopilot is not None
@@ -486,8 +491,11 @@ class Vehicle:
             for spec in specs:  # not acknowledged by every autopilot: fire and forget
                 self.send(spec.to_message(self.sysid, self.compid, 0))
             try:
+                # asked again every second, of vehicle time but at most twice a wall second:
+                # some forty requests each time would swamp a sped-up autopilot's input
+                period_s = max(1.0, STREAMS_REQUEST_MIN_WALL_S * self.clock_rate)
                 await self.wait_until(lambda t: t.position is not None and t.position != first,
-                                      timeout_s=min(1.0, max(deadline - self.now_s(), 0.01)),
+                                      timeout_s=min(period_s, max(deadline - self.now_s(), 0.01)),
                                       what="GLOBAL_POSITION_INT")
                 return
             except LinkError:
