@@ -53,7 +53,7 @@ from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
 from mission.coverage import UnionDeployment, measured_or_union, union_deployment
 from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
-from mission.errors import LinkError, SweepSearchError
+from mission.errors import CommandRejected, LinkError, SweepSearchError
 from mission.launch import launch_slots, with_climb_out
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
@@ -409,14 +409,24 @@ class ControlCenter:
         (PX4 COM_DISARM_PRFLT, ArduPilot DISARM_DELAY): with the mode command lost a few times
         on a bad link, the arming can lapse before AUTO arrives.
         """
+        def climbing(t: Any) -> bool:
+            return bool(t.armed and t.position is not None
+                        and t.position.alt_rel_m > TAKEOFF_CLIMB_M)
+
         for attempt in range(1, TAKEOFF_ATTEMPTS + 1):
-            await v.takeoff(self.launch[k].climb_out_alt_m, into_mission=True)
-            await v.set_current(0)
-            await v.start_mission()
             try:
-                await v.wait_until(lambda t: t.armed and t.position is not None
-                                   and t.position.alt_rel_m > TAKEOFF_CLIMB_M,
-                                   timeout_s=TAKEOFF_CHECK_S, what="the climb after take-off")
+                await v.takeoff(self.launch[k].climb_out_alt_m, into_mission=True)
+                await v.set_current(0)
+                await v.start_mission()
+            except CommandRejected:
+                # a take-off sent again while the first one's climb was still unseen: refused
+                # in the air (ArduPilot FAILED), and nothing more is needed
+                if climbing(v.telemetry):
+                    return
+                raise
+            try:
+                await v.wait_until(climbing, timeout_s=TAKEOFF_CHECK_S,
+                                   what="the climb after take-off")
                 return
             except LinkError:
                 if attempt == TAKEOFF_ATTEMPTS:
