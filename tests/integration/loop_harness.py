@@ -10,6 +10,11 @@ between strips 1 and 2, one close to the east edge, and a sparse background.
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -71,9 +76,12 @@ class LoopRun:
     config: ScenarioConfig
 
 
-def write_inputs(tmp: Path, config: ScenarioConfig, seed: int = 5
-                 ) -> tuple[Any, UserField, np.ndarray, Path, Path]:
-    area, field, clusters = make_field(config, seed)
+def write_inputs(tmp: Path, config: ScenarioConfig, seed: int = 5, *,
+                 make: Callable[[ScenarioConfig, int], tuple[Any, UserField, np.ndarray]]
+                 = make_field) -> tuple[Any, UserField, np.ndarray, Path, Path]:
+    """The field (``make``: :func:`make_field` or another generator) written as users.csv and
+    read back as the emulator reads it, and the scenario written as scenario.toml."""
+    area, field, clusters = make(config, seed)
     users_csv = tmp / "users.csv"
     write_users_csv(users_csv, field)
     field = load_users_csv(users_csv.read_text(), area.frame, area,
@@ -193,3 +201,21 @@ def best_served(run: LoopRun) -> int:
     radius = run.result["coverage_radius_m"]
     placement = best_placement(run.users.users_m, run.result["drones"], radius)
     return served_users(run.users.users_m, placement, radius)
+
+
+def run_cli(args: list[str], log: Any) -> subprocess.Popen[bytes]:
+    """``sweepsearch ARGS`` as its own process (one that can be SIGKILLed), output to ``log``."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2]) + os.pathsep + env.get(
+        "PYTHONPATH", "")
+    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=log,
+                            stderr=subprocess.STDOUT, env=env)
+
+
+def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str, *,
+             poll_s: float = 0.05) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} not seen within {timeout_s:g} s")
+        time.sleep(poll_s)

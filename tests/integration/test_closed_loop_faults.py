@@ -15,11 +15,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import os
 import signal
-import subprocess
-import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -34,7 +30,9 @@ from tests.integration.loop_harness import (
     coverage_fraction,
     detected_local,
     loop_config,
+    run_cli,
     run_loop,
+    wait_for,
     write_inputs,
 )
 
@@ -69,22 +67,6 @@ async def test_killed_drone_is_taken_over_and_coverage_stays_complete(tmp_path):
     assert clusters_found_once(run) == [1, 1, 1]
 
 
-def _run_cli(args: list[str], log) -> subprocess.Popen:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2]) + os.pathsep + env.get(
-        "PYTHONPATH", "")
-    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=log,
-                            stderr=subprocess.STDOUT, env=env)
-
-
-def _wait_for(predicate, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} not seen within {timeout_s:g} s")
-        time.sleep(0.05)
-
-
 def _detected(out: Path) -> int:
     try:
         return len(json.loads((out / "run_state.json").read_text())["detected"])
@@ -106,13 +88,13 @@ async def test_control_center_killed_and_restarted_resumes_with_the_same_cluster
             "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "30", "--time-limit", "1500"]
     log = open(tmp_path / "run.log", "ab")  # noqa: SIM115
     try:
-        first = _run_cli(args, log)
-        _wait_for(lambda: _detected(out) >= 1, 120.0, "a detected cluster")
+        first = run_cli(args, log)
+        wait_for(lambda: _detected(out) >= 1, 120.0, "a detected cluster")
         first.send_signal(signal.SIGKILL)  # a crash: nothing gets to clean up
         first.wait()
         saved = json.loads((out / "run_state.json").read_text())
         assert len(saved["detected"]) >= 1 and not saved["finished"]
-        second = _run_cli(args, log)
+        second = run_cli(args, log)
         rc = await asyncio.to_thread(second.wait, 180)
     finally:
         fleet.stop()

@@ -17,7 +17,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,14 +26,12 @@ import numpy as np
 from pymavlink import mavutil
 
 from gcs.commands.run import fly
-from gcs.config_io import default_config_text
-from gcs.result_io import write_users_csv
 from mission.area import area_from_config
 from mission.config import ScenarioConfig
 from sitl_mock.lossy_relay import LossyRelay
 from sitl_mock.real_sitl import RealFleet
 from sitl_mock.simulator import fleet_plan
-from sitl_mock.user_field import UserField, load_users_csv
+from sitl_mock.user_field import UserField
 from tests.integration.loop_harness import (
     LoopRun,
     best_served,
@@ -42,6 +39,9 @@ from tests.integration.loop_harness import (
     coverage_fraction,
     local_tracks,
     loop_config,
+    run_cli,
+    wait_for,
+    write_inputs,
 )
 
 CLUSTER_RADIUS_M = 100.0
@@ -176,13 +176,8 @@ def start_loop(tmp: Path, real_fleet: Callable[..., RealFleet], autopilot: str, 
                config: ScenarioConfig, *, speedup: float, seed: int = 1, loss: float = 0.0,
                params: Sequence[dict[str, float]] | None = None,
                shared_link: bool = False) -> RealLoop:
-    area, field, clusters = generated_field(config, seed)
-    users_csv = tmp / "users.csv"
-    write_users_csv(users_csv, field)
-    field = load_users_csv(users_csv.read_text(), area.frame, area,
-                           cluster_radius_m=CLUSTER_RADIUS_M)
-    config_path = tmp / "scenario.toml"
-    config_path.write_text(default_config_text(), encoding="utf-8")
+    area, field, clusters, users_csv, config_path = write_inputs(tmp, config, seed,
+                                                                 make=generated_field)
     fleet = real_fleet(autopilot, binary, config.fleet.drones, speedup=speedup,
                        launch_deg=config.fleet.launch_deg, home_alt_m=0.0, params=params)
     emulator = start_emulator(tmp, config_path, users_csv,
@@ -243,22 +238,6 @@ def saved_state(out: Path) -> dict:
         return json.loads((out / "run_state.json").read_text())
     except (FileNotFoundError, json.JSONDecodeError):
         return {}
-
-
-def run_cli(args: list[str], log) -> subprocess.Popen:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2]) + os.pathsep + env.get(
-        "PYTHONPATH", "")
-    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=log,
-                            stderr=subprocess.STDOUT, env=env)
-
-
-def wait_for(predicate, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} not seen within {timeout_s:g} s")
-        time.sleep(0.2)
 
 
 def time_budget(run: LoopRun) -> dict[str, Any]:
@@ -360,3 +339,67 @@ def check_agrees_with_simulator(run: LoopRun) -> None:
     assert found(detected_local(run)) == found(sim_spots)
     sim_served, loop_served = sim.timeline[-1].served, run.result["served"]
     assert abs(loop_served - sim_served) <= 0.02 * sim_served, (loop_served, sim_served)
+
+
+def crash_and_restart(loop: RealLoop, *, detect_timeout_s: float
+                      ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``sweepsearch run`` on the loop, SIGKILLed once a cluster is detected and started again
+    on the same ``--out``: the state saved at the crash and the final result.json."""
+    tmp, config = loop.tmp, loop.config
+    conf = tmp / "scenario.toml"
+    conf.write_text(conf.read_text() + f"\n[mavlink]\nlink_lost_after_s = "
+                    f"{config.mavlink.link_lost_after_s:g}\ncommand_timeout_s = "
+                    f"{config.mavlink.command_timeout_s:g}\n", encoding="utf-8")
+    args = ["run", *(a for c in loop.connections for a in ("--connect", c)),
+            "--config", str(conf), "--users", str(tmp / "users.csv"),
+            "--out", str(loop.out), "--speedup", f"{loop.fleet.speedup:g}",
+            "--connect-timeout", "90", "--time-limit", f"{config.time_limit_s:g}",
+            "--drones", str(config.fleet.drones), "--speed", f"{config.fleet.speed_m_s:g}"]
+    with open(tmp / "run.log", "ab") as log:
+        try:
+            first = run_cli(args, log)
+            wait_for(lambda: len(saved_state(loop.out).get("detected", [])) >= 1,
+                     detect_timeout_s, "a detected cluster", poll_s=0.2)
+            first.send_signal(signal.SIGKILL)
+            first.wait()
+            saved = saved_state(loop.out)
+            rc = run_cli(args, log).wait(1200)
+        finally:
+            loop.close()
+    assert rc == 0, (tmp / "run.log").read_text()[-3000:]
+    return saved, json.loads((loop.out / "result.json").read_text())
+
+
+def check_resumed(loop: RealLoop, saved: dict[str, Any], result: dict[str, Any], *,
+                  failed: int) -> None:
+    """After a restart: drone ``failed`` given up and taken over, deployed, 100 % coverage,
+    every cluster once, nothing detected before the crash lost, no lane flown twice."""
+    run = loop.run(result)
+    assert result["restarts"] == 1
+    assert [f["drone"] for f in result["failed"]] == [failed], result["failed"]
+    assert [t["failed"] for t in result["takeovers"]] == [failed]
+    assert result["outcome"] == "deployed"
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    assert clusters_found_once(run) == [1] * len(run.clusters_m), result["detected"]
+    kept = {(round(s["lat_deg"], 6), round(s["lon_deg"], 6)) for s in saved["detected"]}
+    final = {(round(s["lat"], 6), round(s["lon"], 6)) for s in result["detected"]}
+    assert kept <= final
+    assert mission_current_went_back(loop.out / "flight.tlog") == {}
+
+
+def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
+    """Per sysid, each time MISSION_CURRENT went back to an earlier item while the mission
+    stayed the same (no upload to that vehicle in between): a lane flown twice."""
+    m = mavutil.mavlink_connection(str(tlog))
+    last: dict[int, int] = {}
+    back: dict[int, list[tuple[int, int]]] = {}
+    while (msg := m.recv_match(type=["MISSION_CURRENT", "MISSION_COUNT"])) is not None:
+        if msg.get_type() == "MISSION_COUNT":
+            last.pop(msg.target_system, None)  # a new mission: numbering starts again
+            continue
+        sysid = msg.get_srcSystem()
+        if sysid in last and msg.seq < last[sysid] and msg.seq > 0:
+            back.setdefault(sysid, []).append((last[sysid], msg.seq))
+        last[sysid] = msg.seq
+    return back

@@ -8,22 +8,17 @@ a cluster on every strip border and one near the far edge.
 
 from __future__ import annotations
 
-import json
-import signal
-from pathlib import Path
-
 import pytest
-from pymavlink import mavutil
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
     check_agrees_with_simulator,
     check_deployed,
+    check_resumed,
+    crash_and_restart,
     real_config,
-    run_cli,
     saved_state,
     start_loop,
-    wait_for,
     when,
 )
 
@@ -34,23 +29,6 @@ SMALL_BATTERY = {"SIM_BATT_CAP_AH": 1.2, "BATT_CAPACITY": 1200, "BATT_FS_LOW_ACT
                  "BATT_LOW_MAH": 300, "BATT_FS_CRT_ACT": 2, "BATT_CRT_MAH": 100}
 """A pack that lasts about three minutes of flight; at 25 % left (above the control
 center's own 15 % check) the autopilot's failsafe flies it home (BATT_FS_LOW_ACT 2: RTL)."""
-
-
-def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
-    """Per sysid, each time MISSION_CURRENT went back to an earlier item while the mission
-    stayed the same (no upload to that vehicle in between): a lane flown twice."""
-    m = mavutil.mavlink_connection(str(tlog))
-    last: dict[int, int] = {}
-    back: dict[int, list[tuple[int, int]]] = {}
-    while (msg := m.recv_match(type=["MISSION_CURRENT", "MISSION_COUNT"])) is not None:
-        if msg.get_type() == "MISSION_COUNT":
-            last.pop(msg.target_system, None)  # a new mission: numbering starts again
-            continue
-        sysid = msg.get_srcSystem()
-        if sysid in last and msg.seq < last[sysid] and msg.seq > 0:
-            back.setdefault(sysid, []).append((last[sysid], msg.seq))
-        last[sysid] = msg.seq
-    return back
 
 
 @pytest.mark.parametrize("drones, proportions, shared", [
@@ -107,39 +85,6 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
     params = [{}, {}, SMALL_BATTERY]
     loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
                       speedup=SPEEDUP, seed=11, params=params)
-    conf = tmp_path / "scenario.toml"
-    conf.write_text(conf.read_text() + "\n[mavlink]\nlink_lost_after_s = 15.0\n"
-                    "command_timeout_s = 3.0\n", encoding="utf-8")
-    args = ["run", *(a for c in loop.connections for a in ("--connect", c)),
-            "--config", str(conf), "--users", str(tmp_path / "users.csv"),
-            "--out", str(loop.out), "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "90",
-            "--time-limit", f"{config.time_limit_s:g}", "--drones", "3",
-            "--speed", f"{config.fleet.speed_m_s:g}"]
-    log = open(tmp_path / "run.log", "ab")  # noqa: SIM115 - closed below
-    try:
-        first = run_cli(args, log)
-        wait_for(lambda: len(saved_state(loop.out).get("detected", [])) >= 1, 600.0,
-                  "a detected cluster")
-        first.send_signal(signal.SIGKILL)
-        first.wait()
-        saved = saved_state(loop.out)
-        second = run_cli(args, log)
-        rc = second.wait(1200)
-    finally:
-        loop.close()
-        log.close()
-    assert rc == 0, (tmp_path / "run.log").read_text()[-3000:]
-    result = json.loads((loop.out / "result.json").read_text())
-    run = loop.run(result)
-    assert result["restarts"] == 1
-    assert [f["drone"] for f in result["failed"]] == [3], result["failed"]
+    saved, result = crash_and_restart(loop, detect_timeout_s=600.0)
+    check_resumed(loop, saved, result, failed=3)
     assert "RTL" in result["failed"][0]["error"], result["failed"]
-    assert [t["failed"] for t in result["takeovers"]] == [3]
-    assert result["outcome"] == "deployed"
-    covered, miss = coverage_fraction(run)
-    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
-    assert clusters_found_once(run) == [1] * len(run.clusters_m), result["detected"]
-    kept = {(round(s["lat_deg"], 6), round(s["lon_deg"], 6)) for s in saved["detected"]}
-    final = {(round(s["lat"], 6), round(s["lon"], 6)) for s in result["detected"]}
-    assert kept <= final
-    assert mission_current_went_back(loop.out / "flight.tlog") == {}

@@ -10,22 +10,18 @@ each instance's onboard payload link; the control center on the API links (UDP 1
 
 from __future__ import annotations
 
-import json
-import signal
-
 import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
     check_deployed,
+    check_resumed,
+    crash_and_restart,
     real_config,
-    run_cli,
     saved_state,
     start_loop,
-    wait_for,
     when,
 )
-from tests.sitl.test_ardupilot_loop import mission_current_went_back
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1500)]
 
@@ -94,40 +90,7 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
     params = [{}, {}, FAST_DRAIN]
     loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
                       seed=11, params=params)
-    conf = tmp_path / "scenario.toml"
-    conf.write_text(conf.read_text() + "\n[mavlink]\nlink_lost_after_s = 15.0\n"
-                    "command_timeout_s = 3.0\n", encoding="utf-8")
-    args = ["run", *(a for c in loop.connections for a in ("--connect", c)),
-            "--config", str(conf), "--users", str(tmp_path / "users.csv"),
-            "--out", str(loop.out), "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "90",
-            "--time-limit", f"{config.time_limit_s:g}", "--drones", "3",
-            "--speed", f"{config.fleet.speed_m_s:g}"]
-    log = open(tmp_path / "run.log", "ab")  # noqa: SIM115 - closed below
-    try:
-        first = run_cli(args, log)
-        wait_for(lambda: len(saved_state(loop.out).get("detected", [])) >= 1, 900.0,
-                 "a detected cluster")
-        first.send_signal(signal.SIGKILL)
-        first.wait()
-        saved = saved_state(loop.out)
-        second = run_cli(args, log)
-        rc = second.wait(1200)
-    finally:
-        loop.close()
-        log.close()
-    assert rc == 0, (tmp_path / "run.log").read_text()[-3000:]
-    result = json.loads((loop.out / "result.json").read_text())
-    run = loop.run(result)
-    assert result["restarts"] == 1
-    assert [f["drone"] for f in result["failed"]] == [3], result["failed"]
+    saved, result = crash_and_restart(loop, detect_timeout_s=900.0)
+    check_resumed(loop, saved, result, failed=3)
     error = result["failed"][0]["error"].lower()
     assert any(w in error for w in ("battery", "rtl", "failsafe")), result["failed"]
-    assert [t["failed"] for t in result["takeovers"]] == [3]
-    assert result["outcome"] == "deployed"
-    covered, miss = coverage_fraction(run)
-    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
-    assert clusters_found_once(run) == [1] * len(run.clusters_m), result["detected"]
-    kept = {(round(s["lat_deg"], 6), round(s["lon_deg"], 6)) for s in saved["detected"]}
-    final = {(round(s["lat"], 6), round(s["lon"], 6)) for s in result["detected"]}
-    assert kept <= final
-    assert mission_current_went_back(loop.out / "flight.tlog") == {}
