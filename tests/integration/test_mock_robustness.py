@@ -2,8 +2,9 @@
 
 The round trip with 30 % loss each way is run twice: 500 items on a fake clock over an
 in-memory link (deterministic), and 500 items over real UDP at speedup 4 with the fleet in its
-own process (``sweepsearch sitl --loss 0.3``; at higher speedups a loaded machine's scheduling
-stalls, multiplied by the speedup, exceed the 250 ms item timeout). The client is written here
+own process (``sweepsearch sitl --loss 0.3``). Over UDP the client's timers run on the vehicle's
+own clock (the ``time_boot_ms`` it streams), so a loaded machine's scheduling stalls, multiplied
+by the speedup, do not eat the 250 ms item timeout. The client is written here
 with pymavlink's codec and follows the mission protocol's timing: 1.5 s for MISSION_COUNT /
 MISSION_REQUEST_LIST, 250 ms per item, at most 5 retries of any message; an operation that
 runs out of retries is failed and started again: an upload from scratch (at most 3 times), a
@@ -44,6 +45,7 @@ class SpecClient:
         self.inbox = []
         self.sent = 0
         self.attempts = 0
+        self.time_boot_ms = 0
 
     def send(self, msg):
         self._send_bytes(bytes(msg.pack(self.mav)))
@@ -53,17 +55,22 @@ class SpecClient:
     def feed(self, data):
         for m in self.mav.parse_buffer(data) or []:
             if m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.target:
+                if hasattr(m, "time_boot_ms"):
+                    self.time_boot_ms = max(self.time_boot_ms, m.time_boot_ms)
                 self.inbox.append(m)
 
     def _wait(self, pred, timeout_s):
         end = self.now() + timeout_s
-        while self.now() < end:
+        while True:
+            # what arrived counts before the deadline is looked at: a stalled client must
+            # not time out on an answer sitting in its inbox
             msgs, self.inbox = self.inbox, []
             for m in msgs:
                 if pred(m):
                     return m
+            if self.now() >= end:
+                return None
             yield
-        return None
 
     def upload(self, items):
         for _ in range(ATTEMPTS):
@@ -135,6 +142,30 @@ class SpecClient:
         return None
 
 
+class HeardVehicleClock:
+    """The vehicle's own time, from the ``time_boot_ms`` it streams, run on between messages
+    at the nominal speedup for at most ``AHEAD_S``: a stalled fleet process (or a stalled
+    client) then stalls the protocol timers too, as on an autopilot whose clock is its own."""
+
+    AHEAD_S = 0.5
+
+    def __init__(self, speedup):
+        self.speedup = speedup
+        self._boot_s = 0.0  # time stands still until the vehicle is heard
+        self._heard_wall_s = None
+
+    def heard(self, time_boot_ms):
+        if time_boot_ms / 1000 > self._boot_s:
+            self._boot_s = time_boot_ms / 1000
+            self._heard_wall_s = time.monotonic()
+
+    def now_s(self):
+        if self._heard_wall_s is None:
+            return 0.0
+        ahead_s = (time.monotonic() - self._heard_wall_s) * self.speedup
+        return self._boot_s + min(ahead_s, self.AHEAD_S)
+
+
 def survey(n, home=HOME):
     r = 6378137.0
     items = []
@@ -195,7 +226,7 @@ def test_500_item_round_trip_with_30_percent_loss_each_way_over_udp():
     import subprocess
     import sys
 
-    speedup = 4.0  # scheduling stalls x speedup must stay under the 250 ms item timeout
+    speedup = 4.0
     base = free_udp_ports(2)
     proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", "--drones", "1",
                              "--no-emulator", "--loss", "0.3", "--seed", "5", "--speedup",
@@ -208,23 +239,24 @@ def test_500_item_round_trip_with_30_percent_loss_each_way_over_udp():
         api_port = int(re.search(r"listens on (\d+) \(API\)", head).group(1))
         sock.bind(("127.0.0.1", base))
         sock.setblocking(False)
-        clock = ScaledClock(speedup)
+        clock = HeardVehicleClock(speedup)
         client = SpecClient(lambda b: sock.sendto(b, ("127.0.0.1", api_port)), clock.now_s)
         items = survey(500)
 
         def drive(gen, limit_wall_s=180.0):
             end = time.monotonic() + limit_wall_s
             while time.monotonic() < end:
-                try:
-                    next(gen)
-                except StopIteration as stop:
-                    return stop.value
                 while True:
                     try:
                         data, _ = sock.recvfrom(65536)
                     except BlockingIOError:
                         break
                     client.feed(data)
+                    clock.heard(client.time_boot_ms)
+                try:
+                    next(gen)
+                except StopIteration as stop:
+                    return stop.value
                 time.sleep(0.0005)
             raise AssertionError("operation did not finish")
 
