@@ -84,13 +84,15 @@ def path_index_of_seq(items: Sequence[MissionItem], seq: int) -> int:
 class DroneTrack:
     """What the bus knows of one drone: its latest position and velocity (local frame).
 
-    ``launching`` is true while the drone is within the launch zone (see :class:`Agent`).
+    ``launching`` is true while the drone is within the launch zone (see :class:`Agent`);
+    ``alt_m`` is its height above home, when known.
     """
 
     position_m: Vec
     velocity_m_s: Vec
     t_s: float
     launching: bool = False
+    alt_m: float | None = None
     received_s: float = field(default_factory=time.monotonic)
 
 
@@ -164,13 +166,20 @@ class FleetBus:
     def all_spots(self) -> list[Spot]:
         return [*self.detected, *self.candidates]
 
-    def neighbours(self, drone: int, position_m: Vec, range_m: float) -> tuple[Track, ...]:
-        """Tracks of the other drones within ``range_m``, except drones still launching."""
+    def neighbours(self, drone: int, position_m: Vec, range_m: float, *,
+                   alt_m: float | None = None,
+                   vertical_separation_m: float = math.inf) -> tuple[Track, ...]:
+        """Tracks of the other drones within ``range_m``, except drones still launching and
+        drones at least ``vertical_separation_m`` above or below ``alt_m`` (both heights known):
+        those are separated already, and a horizontal detour would only pull one off its lane."""
         out = []
         now_s = time.monotonic()
         for other, tr in self.tracks.items():
             if now_s - tr.received_s > TRACK_STALE_S:
                 continue  # not heard from for a while (e.g. a drone being declared lost)
+            if alt_m is not None and tr.alt_m is not None and (
+                    abs(alt_m - tr.alt_m) >= vertical_separation_m):
+                continue
             if other != drone and not tr.launching and math.dist(
                     tr.position_m, position_m) < range_m:
                 out.append(Track(position_m=tr.position_m, velocity_m_s=tr.velocity_m_s))
@@ -352,9 +361,12 @@ class Agent:
     def __init__(self, *, drone: int, vehicle: Vehicle, strategy: StrategyBase,
                  frame: LocalFrame, items: Sequence[MissionItem], path_m: Sequence[Vec],
                  alt_m: float, cruise_speed_m_s: float, sample_period_s: float, bus: FleetBus,
-                 neighbour_range_m: float, launch_zone_m: float = 0.0) -> None:
+                 neighbour_range_m: float, launch_zone_m: float = 0.0,
+                 vertical_separation_m: float = math.inf) -> None:
         self.drone = drone
         self.launch_zone_m = launch_zone_m
+        self.vertical_separation_m = vertical_separation_m
+        self._alt_m: float | None = None  # height above home, from GLOBAL_POSITION_INT
         self.launch_m: Vec | None = None
         self.vehicle = vehicle
         self.strategy = strategy
@@ -400,6 +412,7 @@ class Agent:
                 return
             x, y = self.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)  # type: ignore[attr-defined]
             v = (msg.vy / 100.0, msg.vx / 100.0)  # type: ignore[attr-defined]  (east, north)
+            self._alt_m = msg.relative_alt / 1000.0  # type: ignore[attr-defined]
             self._positions.append((int(msg.time_boot_ms),  # type: ignore[attr-defined]
                                     (float(x), float(y)), v))
             self._wake.set()
@@ -499,9 +512,10 @@ class Agent:
             self.launch_m = self._positions[0][1]
         launching = math.dist(pos, self.launch_m) < self.launch_zone_m
         self.bus.tracks[self.drone] = DroneTrack(position_m=pos, velocity_m_s=vel, t_s=t_s,
-                                                 launching=launching)
-        neighbours = () if launching else self.bus.neighbours(self.drone, pos,
-                                                               self.neighbour_range_m)
+                                                 launching=launching, alt_m=self._alt_m)
+        neighbours = () if launching else self.bus.neighbours(
+            self.drone, pos, self.neighbour_range_m, alt_m=self._alt_m,
+            vertical_separation_m=self.vertical_separation_m)
         return Observation(t_s=t_s, position_m=pos, velocity_m_s=vel, users=users_count,
                            path_index=self.path_index, detected=self.bus.detected,
                            neighbours=neighbours)

@@ -198,6 +198,14 @@ class ControlCenter:
         self.ended_s = 0.0
         self.outcome = "running"
         self._tasks: list[asyncio.Task[Any]] = []
+        # A restart: drones given up before it stay given up, and only those whose remainder
+        # was never handed over wait for a successor (a second takeover would fly it twice).
+        taken_over = {t.failed for t in state.takeovers}
+        for rec in state.drones:
+            if rec.phase in ("lost", "failed"):
+                self._lost.add(rec.drone)
+                if rec.drone not in taken_over and not state.deploying:
+                    self._pending.append(rec.drone)
         for k, err in enumerate(errors or [None] * self.n):
             if err is not None:
                 self._fail(k, err)
@@ -373,7 +381,8 @@ class ControlCenter:
                           path_m=path_m, alt_m=self.alt_m, cruise_speed_m_s=self.speed_m_s,
                           sample_period_s=self.config.search.sample_period_s, bus=self.bus,
                           neighbour_range_m=self.neighbour_range_m,
-                          launch_zone_m=self.launch_zone_m)
+                          launch_zone_m=self.launch_zone_m,
+                          vertical_separation_m=self.config.avoidance.vertical_separation_m)
         launch = self.state.drone(k).launch_deg
         if launch is not None:
             lx, ly = self.frame.point_to_local(*launch)

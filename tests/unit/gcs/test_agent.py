@@ -77,6 +77,18 @@ def test_neighbours_leave_out_drones_still_launching_and_stale_tracks():
     assert [n.position_m for n in near] == [(30.0, 0.0)]
 
 
+def test_neighbours_a_climb_out_layer_or_more_above_or_below_are_separated_already():
+    bus = FleetBus(dedupe_m=250.0)
+    bus.tracks[1] = DroneTrack(position_m=(20.0, 0.0), velocity_m_s=(0.0, 0.0), t_s=1.0,
+                               alt_m=115.0)  # one 15 m layer above
+    bus.tracks[2] = DroneTrack(position_m=(0.0, 20.0), velocity_m_s=(0.0, 0.0), t_s=1.0,
+                               alt_m=108.0)  # 8 m above: still a conflict
+    bus.tracks[3] = DroneTrack(position_m=(0.0, -20.0), velocity_m_s=(0.0, 0.0), t_s=1.0)
+    near = bus.neighbours(0, (0.0, 0.0), 500.0, alt_m=100.0, vertical_separation_m=15.0)
+    assert [n.position_m for n in near] == [(0.0, 20.0), (0.0, -20.0)]  # unknown height: kept
+    assert len(bus.neighbours(0, (0.0, 0.0), 500.0)) == 3  # no height of its own: all
+
+
 async def executor_rig(autopilot):
     ours, theirs = memory_pair()
     ap = FakeAutopilot(theirs, autopilot=autopilot, sysid=5).start()

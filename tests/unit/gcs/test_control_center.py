@@ -53,6 +53,29 @@ def test_a_remainder_taken_over_before_a_restart_is_still_swept_if_its_successor
     remainder = center._remainder(0)
     assert remainder is not None
     assert remainder.area == pytest.approx(strip.area, rel=1e-6)
+    # drone 2 stays given up, and its strip is not handed over a second time
+    assert center._pending == []
+    assert [f["drone"] for f in center.result_dict()["failed"]] == [2]
+
+
+def test_a_drone_lost_just_before_a_restart_is_still_taken_over(tmp_path):
+    from dataclasses import replace
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from gcs.run_state import DroneRecord, RunState, load_state, save_state
+    from mission.area import area_from_config
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    drones = [DroneRecord(drone=k, path_deg=tuple(map(tuple, plan.path_deg(k))), launched=True,
+                          phase="sweep") for k in range(len(plan.drones))]
+    drones[2] = replace(drones[2], phase="lost", error="stopped answering")
+    save_state(tmp_path, RunState(scenario=config.name, drones=tuple(drones)))
+    center = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                           out=tmp_path, state=load_state(tmp_path))
+    assert center._pending == [2]
 
 
 def test_the_deployment_serves_the_most_users_together_from_every_sample(tmp_path):
