@@ -566,12 +566,19 @@ class Agent:
         async with self._lock, self.executor.lock:
             self.executor.forget()
             await self.vehicle.upload_mission(list(items))
+            start_seq = nav_index_of_waypoint(list(items), start_index)
+            try:
+                # at once: ArduCopter in AUTO restarts the item at the old index of the new
+                # list ("Auto mission changed, restarted command") and flies towards it
+                await self.vehicle.set_current(start_seq)
+            except SweepSearchError as exc:  # the next FollowMission sets it again
+                log.warning("%s: %s", self.vehicle.name, exc)
             self.items = list(items)
             self.path_m = tuple(path_m)
             self.executor.items = self.items
             self.executor.reset()
             self._complete = False
-            self._start_seq = nav_index_of_waypoint(self.items, start_index)
+            self._start_seq = start_seq
             self._raw_current = self._start_seq
             self._await_fresh_current = True
             self.strategy = strategy

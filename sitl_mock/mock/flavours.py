@@ -49,6 +49,9 @@ class Flavour:
     takeoff_needs_guided: bool
     arm_refused_in: frozenset[str] = field(default_factory=frozenset)
     offboard_needs_setpoints: bool = False
+    # a new mission keeps the current index (ArduCopter in AUTO: "Auto mission changed,
+    # restarted command", measured on SITL: it then flies to the new list's item there)
+    upload_keeps_current: bool = False
     params: dict[str, float] = field(default_factory=dict)
 
     def custom_mode(self, mode: str) -> int:
@@ -103,6 +106,7 @@ ARDUPILOT = Flavour(
     takeoff_param7_amsl=False,
     takeoff_needs_guided=True,
     arm_refused_in=frozenset({"AUTO", "RTL", "LAND", "BRAKE"}),
+    upload_keeps_current=True,
     params={"SYSID_THISMAV": 1.0, "WPNAV_SPEED": 1000.0, "WPNAV_RADIUS": 200.0,
             "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "PILOT_TKOFF_ALT": 0.0,
             "BATT_CAPACITY": 5200.0, "FS_GCS_ENABLE": 0.0, "ARMING_CHECK": 1.0},

@@ -231,7 +231,9 @@ class MissionServer:
         self.stored[mission_type] = items
         if mission_type == MISSION:
             self.version += 1
-            self.current_seq = self.first_seq
+            if not (self.flavour.upload_keeps_current
+                    and self.first_seq <= self.current_seq < len(items)):
+                self.current_seq = self.first_seq
 
     def _clear(self, mission_type: int) -> None:
         types = (MISSION, FENCE, RALLY) if mission_type == ALL else (mission_type,)

@@ -161,3 +161,26 @@ async def test_hold_targets_where_the_drone_is():
     finally:
         await ap.stop()
         await link.close()
+
+
+@pytest.mark.parametrize("autopilot", [ARDUPILOT, PX4])
+async def test_a_replaced_mission_is_flown_from_the_start_waypoint_at_once(autopilot):
+    """A takeover's new mission: ArduCopter in AUTO would fly the new list's item at its old
+    index (measured: 10 s towards the failed drone's strip), so the start is set with it."""
+    from gcs.agent import Agent
+    from mission.mission_items import nav_index_of_waypoint
+
+    ap, link, v, ex = await executor_rig(autopilot)
+    try:
+        ap.current_seq = 5  # flying the old mission's last lane
+        agent = Agent(drone=0, vehicle=v, strategy=None, frame=LocalFrame(-33.91, 151.23),
+                      items=[], path_m=PATH, alt_m=50.0, cruise_speed_m_s=10.0,
+                      sample_period_s=0.5, bus=FleetBus(dedupe_m=250.0), neighbour_range_m=0.0)
+        new_path = [(-33.9, 151.2), *PATH]
+        items = sweep_mission(new_path, alt_m=50.0, speed_m_s=10.0)
+        await agent.replace_mission(items, [(0.0, 0.0)] * len(new_path), None, start_index=1)
+        offset = 1 if autopilot == ARDUPILOT else 0  # ArduPilot's home at item 0
+        assert ap.current_seq == nav_index_of_waypoint(items, 1) + offset
+    finally:
+        await ap.stop()
+        await link.close()

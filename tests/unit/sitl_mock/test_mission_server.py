@@ -302,3 +302,15 @@ def test_set_current_only_to_an_existing_item():
     upload(s, wps(3))
     assert s.set_current(2) and s.current_seq == 2
     assert not s.set_current(3) and s.current_seq == 2
+
+
+def test_a_new_mission_keeps_ardupilots_current_index():
+    """Measured on ArduCopter SITL in AUTO: after an upload MISSION_CURRENT stays at the old
+    index ("Auto mission changed, restarted command"), so the new list's item there is flown."""
+    ap = server(ARDUPILOT)
+    upload(ap, wps(6))
+    assert ap.set_current(4)
+    assert upload(ap, wps(6, alt=30.0)) == mav.MAV_MISSION_ACCEPTED
+    assert ap.current_seq == 4
+    assert upload(ap, wps(3)) == mav.MAV_MISSION_ACCEPTED
+    assert ap.current_seq == ap.first_seq  # index 4 is gone
