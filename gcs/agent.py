@@ -565,14 +565,10 @@ class Agent:
         """
         async with self._lock, self.executor.lock:
             self.executor.forget()
-            await self.vehicle.upload_mission(list(items))
             start_seq = nav_index_of_waypoint(list(items), start_index)
-            try:
-                # at once: ArduCopter in AUTO restarts the item at the old index of the new
-                # list ("Auto mission changed, restarted command") and flies towards it
-                await self.vehicle.set_current(start_seq)
-            except SweepSearchError as exc:  # the next FollowMission sets it again
-                log.warning("%s: %s", self.vehicle.name, exc)
+            # the start set with the upload: ArduCopter in AUTO would fly the new list's item
+            # at its old index meanwhile (measured: 20 m off the lane)
+            await self.vehicle.upload_mission(list(items), start_seq=start_seq)
             self.items = list(items)
             self.path_m = tuple(path_m)
             self.executor.items = self.items

@@ -386,20 +386,29 @@ class Vehicle:
                              command_name(spec.command))
             raise AssertionError("unreachable")
 
-    async def upload_mission(self, items: Sequence[MissionItem], *,
-                             confirm: bool = True) -> UploadStatus:
+    async def upload_mission(self, items: Sequence[MissionItem], *, confirm: bool = True,
+                             start_seq: int | None = None) -> UploadStatus:
         """Upload, then confirm by download.
 
-        A lost final ACK is not a failure when the download shows the mission arrived;
-        :class:`UploadRejected` / :class:`UploadTimeout` otherwise.
+        ``start_seq`` (the caller's numbering) is made the current item as soon as the upload
+        is acknowledged, before the confirming download: ArduCopter in AUTO goes on with the
+        new list's item at its old index ("Auto mission changed, restarted command"), and a
+        download over a lossy link takes many seconds. A lost final ACK is not a failure when
+        the download shows the mission arrived; :class:`UploadRejected` /
+        :class:`UploadTimeout` otherwise.
         """
         ap = self._need_autopilot()
         wire = encode_mission(items, home_at_zero=ap.home_at_zero, home_deg=self.home_deg)
         async with self._mission_lock:
             status = await self._upload_locked(wire)
+            if start_seq is not None and status is UploadStatus.ACCEPTED:
+                await self._set_current_locked(start_seq)
             if not confirm and status is UploadStatus.ACCEPTED:
                 return status
             got = await self._download_locked()
+            if start_seq is not None and status is UploadStatus.ACK_LOST and same_mission(
+                    items, got):
+                await self._set_current_locked(start_seq)
         if not same_mission(items, got):
             if status is UploadStatus.ACK_LOST:
                 raise UploadTimeout("mission upload", f"{self.name} never acknowledged the "
@@ -465,8 +474,11 @@ class Vehicle:
         """Make mission item ``seq`` (caller's numbering) the current one."""
         self._need_autopilot()
         async with self._mission_lock:
-            await self._run(MissionSetCurrent(seq + self._offset(), config=self.config,
-                                              **self._targets()))
+            await self._set_current_locked(seq)
+
+    async def _set_current_locked(self, seq: int) -> None:
+        await self._run(MissionSetCurrent(seq + self._offset(), config=self.config,
+                                          **self._targets()))
 
     async def request_streams(self, *, rate_hz: float = DEFAULT_STREAM_RATE_HZ,
                               timeout_s: float | None = None) -> None:

@@ -390,13 +390,25 @@ def check_resumed(loop: RealLoop, saved: dict[str, Any], result: dict[str, Any],
 
 def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
     """Per sysid, each time MISSION_CURRENT went back to an earlier item while the mission
-    stayed the same (no upload to that vehicle in between): a lane flown twice."""
+    stayed the same: a lane flown twice.
+
+    A new mission (an upload to that vehicle) numbers its items afresh, and its start is the
+    first MISSION_SET_CURRENT after it: ArduCopter in AUTO reports its old index until then."""
     m = mavutil.mavlink_connection(str(tlog))
     last: dict[int, int] = {}
+    uploaded: set[int] = set()  # vehicles whose new mission has no start set yet
     back: dict[int, list[tuple[int, int]]] = {}
-    while (msg := m.recv_match(type=["MISSION_CURRENT", "MISSION_COUNT"])) is not None:
-        if msg.get_type() == "MISSION_COUNT":
-            last.pop(msg.target_system, None)  # a new mission: numbering starts again
+    kinds = ["MISSION_CURRENT", "MISSION_COUNT", "MISSION_SET_CURRENT"]
+    while (msg := m.recv_match(type=kinds)) is not None:
+        kind = msg.get_type()
+        if kind == "MISSION_COUNT":
+            last.pop(msg.target_system, None)
+            uploaded.add(msg.target_system)
+            continue
+        if kind == "MISSION_SET_CURRENT":
+            if msg.target_system in uploaded:
+                uploaded.discard(msg.target_system)
+                last.pop(msg.target_system, None)
             continue
         sysid = msg.get_srcSystem()
         if sysid in last and msg.seq < last[sysid] and msg.seq > 0:

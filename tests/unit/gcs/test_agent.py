@@ -173,6 +173,7 @@ async def test_a_replaced_mission_is_flown_from_the_start_waypoint_at_once(autop
     ap, link, v, ex = await executor_rig(autopilot)
     try:
         ap.current_seq = 5  # flying the old mission's last lane
+        ap.received.clear()
         agent = Agent(drone=0, vehicle=v, strategy=None, frame=LocalFrame(-33.91, 151.23),
                       items=[], path_m=PATH, alt_m=50.0, cruise_speed_m_s=10.0,
                       sample_period_s=0.5, bus=FleetBus(dedupe_m=250.0), neighbour_range_m=0.0)
@@ -181,6 +182,9 @@ async def test_a_replaced_mission_is_flown_from_the_start_waypoint_at_once(autop
         await agent.replace_mission(items, [(0.0, 0.0)] * len(new_path), None, start_index=1)
         offset = 1 if autopilot == ARDUPILOT else 0  # ArduPilot's home at item 0
         assert ap.current_seq == nav_index_of_waypoint(items, 1) + offset
+        # and before the confirming download (seconds over a lossy link)
+        kinds = [m.get_type() for m in ap.received]
+        assert kinds.index("MISSION_SET_CURRENT") < kinds.index("MISSION_REQUEST_LIST")
     finally:
         await ap.stop()
         await link.close()
