@@ -425,7 +425,10 @@ class ControlCenter:
         for attempt in range(1, TAKEOFF_ATTEMPTS + 1):
             try:
                 await v.takeoff(self.launch[k].climb_out_alt_m, into_mission=True)
-                await v.set_current(0)
+                if not climbing(v.telemetry):
+                    # from the first item; once airborne the take-off item is passed at once
+                    # (its MISSION_CURRENT may never be seen) and the mission is under way
+                    await v.set_current(0)
                 await v.start_mission()
             except CommandRejected:
                 # a take-off sent again while the first one's climb was still unseen: refused
