@@ -116,7 +116,8 @@ async def run_agent(args: argparse.Namespace) -> int:
                       path_m=path_m, alt_m=plan.altitude_m, cruise_speed_m_s=speed,
                       sample_period_s=s.sample_period_s, bus=bus,
                       neighbour_range_m=av.d_safe_m + av.margin_m + 2.0 * speed * av.horizon_s,
-                      launch_zone_m=LAUNCH_ZONE_FACTOR * (av.d_safe_m + av.margin_m))
+                      launch_zone_m=LAUNCH_ZONE_FACTOR * (av.d_safe_m + av.margin_m),
+                      vertical_separation_m=av.vertical_separation_m)
         launch = plan.drones[k].launch_m
         if launch is not None:
             agent.launch_m = (float(launch[0]), float(launch[1]))
