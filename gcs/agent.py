@@ -558,10 +558,9 @@ class Agent:
         """Upload a new mission (confirmed by download), then fly it with ``strategy`` from
         path waypoint ``start_index``.
 
-        Used for a takeover: the new path is where the drone is, its remaining waypoints, then
-        the failed neighbour's unswept remainder, flown from waypoint 1: the drone is already
-        on its first leg, and the strategy searches only past the first waypoint. Spots this
-        drone found stay known to the new strategy through the bus's registry.
+        Used for a takeover: the new mission is the one flown with the failed neighbour's
+        unswept remainder appended, flown on from the waypoint the drone is heading for. Spots
+        this drone found stay known to the new strategy through the bus's registry.
         """
         async with self._lock, self.executor.lock:
             self.executor.forget()

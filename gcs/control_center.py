@@ -645,20 +645,26 @@ class ControlCenter:
             start = rest[-1] if rest else here
             ext = takeover_path(remainder, self.plan.sweep_direction_rad,
                                 self.plan.lane_spacing_m, self.radius_m, start)
-            # From where the drone is (its leg goes on as leg 0 -> 1), its remaining
-            # waypoints, then the remainder's zigzag.
-            path_m = [here, *rest, *ext]
-            path_deg = tuple(tuple(map(float, self.frame.point_to_geodetic(x, y)))
-                             for x, y in path_m)
-            items = sweep_mission(path_deg, alt_m=self.alt_m, speed_m_s=self.speed_m_s)
+            # The mission on the vehicle with the remainder's zigzag appended: every item the
+            # drone may be flying keeps its index and its target, so an autopilot that goes on
+            # at its current index after the upload (ArduCopter and PX4 both do) stays on its
+            # lane, and the start set with the upload is the item it already flies.
+            rec = self.state.drone(successor)
+            ext_deg = tuple(tuple(map(float, self.frame.point_to_geodetic(x, y)))
+                            for x, y in ext)
+            new_rec = replace(rec, path_deg=(*rec.path_deg, *ext_deg),
+                              inherited=(*rec.inherited, failed), breakpoint_deg=None,
+                              breakpoint_index=None)
+            items = self._items_for(new_rec)
+            path_m = self._path_m(new_rec)
+            start_index = min(agent.path_index, len(agent.path_m))
             strategy = self._strategy(successor, path_m)
             if isinstance(agent.strategy, SweepSearch) and isinstance(strategy, SweepSearch):
                 strategy.continue_from(agent.strategy)
-            await agent.replace_mission(items, path_m, strategy, start_index=1)
+            await agent.replace_mission(items, path_m, strategy, start_index=start_index)
             self._inherited = {**self._inherited, failed: remainder}
-            rec = self.state.drone(successor)
-            self._drone(successor, path_deg=path_deg, with_takeoff=False, path_index=1,
-                        inherited=(*rec.inherited, failed), breakpoint_deg=None,
+            self._drone(successor, path_deg=new_rec.path_deg, path_index=start_index,
+                        inherited=new_rec.inherited, breakpoint_deg=None,
                         breakpoint_index=None)
             t = self.mission_time_s()
             self._save(takeovers=(*self.state.takeovers, TakeoverRecord(

@@ -393,10 +393,12 @@ def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
     stayed the same: a lane flown twice.
 
     A new mission (an upload to that vehicle) numbers its items afresh, and its start is the
-    first MISSION_SET_CURRENT after it: ArduCopter in AUTO reports its old index until then."""
+    first MISSION_SET_CURRENT after it: ArduCopter in AUTO reports its old index until that
+    set-current has taken effect."""
     m = mavutil.mavlink_connection(str(tlog))
     last: dict[int, int] = {}
     uploaded: set[int] = set()  # vehicles whose new mission has no start set yet
+    starting: dict[int, int] = {}  # vehicle -> the start set, not yet reported
     back: dict[int, list[tuple[int, int]]] = {}
     kinds = ["MISSION_CURRENT", "MISSION_COUNT", "MISSION_SET_CURRENT"]
     while (msg := m.recv_match(type=kinds)) is not None:
@@ -409,8 +411,12 @@ def mission_current_went_back(tlog: Path) -> dict[int, list[tuple[int, int]]]:
             if msg.target_system in uploaded:
                 uploaded.discard(msg.target_system)
                 last.pop(msg.target_system, None)
+                starting[msg.target_system] = msg.seq
             continue
         sysid = msg.get_srcSystem()
+        if sysid in uploaded or starting.get(sysid, msg.seq) != msg.seq:
+            continue  # the old index, until the start set after the upload is reported
+        starting.pop(sysid, None)
         if sysid in last and msg.seq < last[sysid] and msg.seq > 0:
             back.setdefault(sysid, []).append((last[sysid], msg.seq))
         last[sysid] = msg.seq
