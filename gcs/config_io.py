@@ -9,7 +9,6 @@ names the flag (or the config key) and says how to fix it.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import re
@@ -19,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mission.config import ScenarioConfig, check_proportions, config_from_toml
-from mission.errors import InvalidArea, InvalidConfig, InvalidFleet, InvalidInput
+from mission.errors import InvalidConfig, InvalidFleet, InvalidInput
 
 if TYPE_CHECKING:
     from mission.area import OperatingArea
@@ -27,6 +26,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 DEFAULT_CONFIG_NAME = "demo.toml"
+AREA_FORMATS = ("a GeoJSON Polygon, a KML/KMZ polygon, a QGroundControl .plan (survey polygon "
+                "or inclusion fence) or a Mission Planner .poly")
 # What argparse may take as a value although it starts with '-': -5, -0.5, -33.91,151.23
 _NEGATIVE_VALUES = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?[\d.eE+-]*)*$")
 
@@ -111,6 +112,12 @@ def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> 
         parser.add_argument("--launch", metavar="LAT,LON",
                             help="launch point in degrees, e.g. --launch=-33.91,151.23 "
                              "(default: the config's, else the area's south-west corner)")
+
+
+def add_area_flag(parser: argparse.ArgumentParser, *, default: str) -> None:
+    """``--area FILE``, the same in every command that takes it (formats: :mod:`gcs.area_io`)."""
+    parser.add_argument("--area", metavar="AREA",
+                        help=f"operating area: {AREA_FORMATS} (default: {default})")
 
 
 def parse_float(text: str, field: str, *, unit: str, positive: bool = True) -> float:
@@ -228,38 +235,21 @@ def scenario_from_args(args: argparse.Namespace) -> ScenarioConfig:
         raise InvalidConfig(flag, exc.problem, exc.fix) from exc
 
 
-def read_geojson(path: str | Path, field: str = "--area") -> Any:
-    """Parsed JSON of an area file; a missing file or bad JSON names the file."""
-    file = Path(path).expanduser()
-    try:
-        text = file.read_text(encoding="utf-8")
-    except FileNotFoundError as exc:
-        raise InvalidArea(field, f"{file} does not exist", "give the path of a GeoJSON file"
-                          ) from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidArea(field, f"cannot read {file} ({exc})", "give a readable GeoJSON file"
-                          ) from exc
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InvalidArea(field, f"{file} is not valid JSON (line {exc.lineno}: {exc.msg})",
-                          "give a GeoJSON Polygon or a FeatureCollection with one") from exc
-
-
 def load_area(args: argparse.Namespace | None, config: ScenarioConfig) -> OperatingArea:
-    """The operating area: ``--area A.geojson`` when given, else the config's ``[area]``.
+    """The operating area: ``--area FILE`` when given, else the config's ``[area]``.
 
-    ``--convex-hull`` (or ``area.allow_convex_hull``) replaces a non-convex polygon by its
-    convex hull instead of refusing it.
+    The file (``--area`` or ``area.file``) may be GeoJSON, KML/KMZ, a QGroundControl ``.plan``
+    or a Mission Planner ``.poly`` (:mod:`gcs.area_io`). ``--convex-hull`` (or
+    ``area.allow_convex_hull``) replaces a non-convex polygon by its convex hull instead of
+    refusing it.
     """
-    from mission.area import area_from_config, area_from_geojson
+    from gcs.area_io import read_area
+    from mission.area import area_from_config
 
     allow_hull = bool(_flag(args, "convex_hull")) or config.area.allow_convex_hull
-    area_config = replace(config.area, allow_convex_hull=allow_hull)
     area_path = _flag(args, "area")
     if area_path is not None:
-        data = read_geojson(area_path, "--area")
-        return area_from_geojson(data, allow_convex_hull=allow_hull, field="--area")
+        return read_area(area_path, field="--area", allow_convex_hull=allow_hull)
     if config.area.file is not None:
-        return area_from_config(area_config, read_geojson(config.area.file, "area.file"))
-    return area_from_config(area_config)
+        return read_area(config.area.file, field="area.file", allow_convex_hull=allow_hull)
+    return area_from_config(replace(config.area, allow_convex_hull=allow_hull))

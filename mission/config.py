@@ -24,7 +24,7 @@ class AreaConfig:
     """Where the operating area comes from: exactly one of vertices, file or a rectangle."""
 
     vertices_deg: tuple[tuple[float, float], ...] | None = None  # (lat, lon) pairs
-    file: str | None = None  # GeoJSON, relative to the config file
+    file: str | None = None  # GeoJSON, KML/KMZ, QGC .plan or .poly, relative to the config
     centre_deg: tuple[float, float] | None = None  # rectangle centre (lat, lon)
     width_m: float = 10_000.0  # rectangle east-west size
     height_m: float = 10_000.0  # rectangle north-south size

@@ -22,7 +22,13 @@ import logging
 from typing import Any
 
 from gcs.agent import Agent, cancel_and_wait
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_area_flag,
+    add_common_flags,
+    load_area,
+    parse_float,
+    scenario_from_args,
+)
 from gcs.control_center import LAUNCH_ZONE_FACTOR
 from gcs.link import GCS_SYSTEM_ID, open_link, parse_connection
 from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, RemoteBus
@@ -48,7 +54,7 @@ def add_parser(subparsers: Any) -> None:
                    help="connection string reaching the control center's --remote-agents link")
     p.add_argument("--drone", required=True, metavar="K", help="drone number, 1-based")
     p.add_argument("--sysid", metavar="S", help="the autopilot's system id (default K)")
-    p.add_argument("--area", metavar="A.geojson", help="operating area (default: the config's)")
+    add_area_flag(p, default="the config's")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
                    help="sweep the convex hull of a non-convex area instead of refusing it")
     p.add_argument("--speedup", default="1", metavar="S",

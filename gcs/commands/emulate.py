@@ -13,7 +13,7 @@ import signal
 import threading
 from typing import Any
 
-from gcs.config_io import add_common_flags, scenario_from_args
+from gcs.config_io import add_area_flag, add_common_flags, scenario_from_args
 from mission.errors import InvalidInput
 
 
@@ -22,9 +22,8 @@ def add_parser(subparsers: Any) -> None:
                               description=__doc__)
     add_common_flags(p, fleet=False)
     p.add_argument("--users", metavar="U.csv", help="users CSV (header lat,lon)")
-    p.add_argument("--area", metavar="A.geojson",
-                   help="operating area (default: the users' extent; without --users, users "
-                        "are drawn from the config's generator in this area)")
+    add_area_flag(p, default="the users' extent; without --users, users are drawn from "
+                          "the config's generator in this area")
     p.add_argument("--connect", action="append", default=[], metavar="CONN",
                    help="pymavlink connection string of one drone; repeat in drone order")
     p.add_argument("--seed", type=int, default=None, help="user-field seed")

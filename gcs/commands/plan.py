@@ -1,6 +1,6 @@
 """``sweepsearch plan``: split an area among drones, lay the sweeps, write every export.
 
-    sweepsearch plan --area A.geojson --drones N [--proportions p1,..] [--launch=LAT,LON]
+    sweepsearch plan --area AREA --drones N [--proportions p1,..] [--launch=LAT,LON]
                      [--convex-hull] [--config C.toml] [--autopilot ardupilot|px4] --out DIR
 
 Without ``--area`` the config's ``[area]`` is used. Everything is checked before anything is
@@ -15,7 +15,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from gcs.config_io import add_common_flags, load_area, scenario_from_args
+from gcs.config_io import add_area_flag, add_common_flags, load_area, scenario_from_args
 from gcs.exports import FIRMWARE_TYPES, write_plan_outputs
 from gcs.output_dir import check_target, staged_output
 from mission.area import OperatingArea
@@ -31,9 +31,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="split an area among drones and write QGC/WPL/KML/GeoJSON plans",
         description="Split an area among drones, lay the sweeps, write every export.",
     )
-    p.add_argument("--area", metavar="A.geojson",
-                   help="operating area: a GeoJSON Polygon or a FeatureCollection with one "
-                        "(default: the config's [area])")
+    add_area_flag(p, default="the config's [area]")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
                    help="sweep the convex hull of a non-convex area instead of refusing it")
     p.add_argument("--autopilot", choices=sorted(FIRMWARE_TYPES), default="ardupilot",

@@ -1,6 +1,6 @@
 """``sweepsearch run``: the control center and onboard agents against MAVLink autopilots.
 
-    sweepsearch run --connect A [--connect B ...] [--config C.toml] [--area A.geojson]
+    sweepsearch run --connect A [--connect B ...] [--config C.toml] [--area AREA]
         [--users U.csv] --out DIR [common flags]
 
 One ``--connect`` per drone in drone order (``udpin:0.0.0.0:14540``, ``tcp:127.0.0.1:5760``,
@@ -22,7 +22,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_area_flag,
+    add_common_flags,
+    load_area,
+    parse_float,
+    scenario_from_args,
+)
 from gcs.control_center import ControlCenter
 from gcs.link import MavLink, open_link, parse_connection
 from gcs.live_view import LiveView
@@ -46,7 +52,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--connect", action="append", required=True, metavar="CONN",
                    help="pymavlink connection string; once per drone, or once for a shared "
                         "link carrying every system id")
-    p.add_argument("--area", metavar="A.geojson", help="operating area (default: the config's)")
+    add_area_flag(p, default="the config's")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
                    help="sweep the convex hull of a non-convex area instead of refusing it")
     p.add_argument("--users", metavar="U.csv",

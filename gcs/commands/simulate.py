@@ -1,6 +1,6 @@
 """``sweepsearch simulate``: one run of the fast simulator, written to result.json and tracks.csv.
 
-    sweepsearch simulate --area A.geojson [--users U.csv] --drones N [--proportions ..]
+    sweepsearch simulate --area AREA [--users U.csv] --drones N [--proportions ..]
         [--launch=LAT,LON] --algorithm sweep-search|random|attractive --seed S
         --time-limit T --out DIR [--config C.toml] [common flags]
 
@@ -21,7 +21,13 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_area_flag,
+    add_common_flags,
+    load_area,
+    parse_float,
+    scenario_from_args,
+)
 from gcs.output_dir import check_target, staged_output
 from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
 from mission.area import OperatingArea
@@ -41,9 +47,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="run the fast simulator once: result.json and tracks.csv",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("--area", metavar="A.geojson",
-                   help="operating area: a GeoJSON Polygon or a FeatureCollection with one "
-                        "(default: the config's [area])")
+    add_area_flag(p, default="the config's [area]")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
                    help="sweep the convex hull of a non-convex area instead of refusing it")
     p.add_argument("--users", metavar="U.csv",

@@ -15,7 +15,13 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_area_flag,
+    add_common_flags,
+    load_area,
+    parse_float,
+    scenario_from_args,
+)
 from mission.errors import InvalidInput, InvalidUsers
 from sitl_mock.mock.clock import ScaledClock
 from sitl_mock.mock.faults import LinkFaults
@@ -35,9 +41,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--users", metavar="U.csv",
                    help="users CSV (header lat,lon); without --area the area is the users' "
                         "extent")
-    p.add_argument("--area", metavar="A.geojson",
-                   help="operating area; without --users, users are drawn from the config's "
-                        "generator")
+    add_area_flag(p, default="the config's; without --users, users are drawn from the "
+                          "config's generator")
     p.add_argument("--speedup", default="1", metavar="S", help="vehicle clock / wall clock")
     p.add_argument("--gcs-port", type=int, default=14550, help="ground-station port (14550)")
     p.add_argument("--api-port-base", type=int, default=14540,

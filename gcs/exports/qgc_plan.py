@@ -5,6 +5,14 @@ The layout is QGC's own (fileType "Plan", version 1; mission version 2): every i
 ``null`` as QGC does. QGC, MAVSDK's ``import_qgroundcontrol_mission`` and ArduPilot/PX4
 ground stations read it back. The home position goes in ``plannedHomePosition``, not in the
 items: for ArduPilot the importer adds it as seq 0 itself.
+
+The geofence carries one inclusion polygon, ``fence_deg``, so QGC draws where the fleet flies.
+QGC uploads a plan's fence with its mission, and PX4 refuses a mission with a waypoint outside
+an uploaded fence ("Geofence violation for waypoint N"); lane ends reach up to R_d beyond the
+area's border and the launch point may lie outside it, so the fence is the fleet's flight
+envelope (:func:`gcs.exports.fence_deg`), not the bare area. The exact area goes in a key of
+our own, ``sweepSearch.areaPolygon`` ([lat, lon] like QGC's polygons), which QGC and MAVSDK
+ignore and ``--area`` reads first (:func:`gcs.area_io.plan_polygons`).
 """
 
 from __future__ import annotations
@@ -46,13 +54,23 @@ def _item(item: MissionItem, jump_id: int) -> dict[str, Any]:
 def plan_document(items: Sequence[MissionItem], *, home_deg: tuple[float, float],
                   home_alt_m: float = 0.0, cruise_speed_m_s: float,
                   hover_speed_m_s: float | None = None,
-                  firmware_type: int = FIRMWARE_ARDUPILOT) -> dict[str, Any]:
-    """The ``.plan`` JSON document for one drone's mission (home = its launch point)."""
+                  firmware_type: int = FIRMWARE_ARDUPILOT,
+                  fence_deg: Sequence[tuple[float, float]] = (),
+                  area_deg: Sequence[tuple[float, float]] = ()) -> dict[str, Any]:
+    """The ``.plan`` JSON document for one drone's mission (home = its launch point).
+
+    ``fence_deg``: the inclusion fence's vertices (lat, lon), not closed; ``area_deg``: the
+    operating area's, kept under ``sweepSearch`` so ``--area`` reads the area back exactly.
+    """
     if firmware_type not in FIRMWARE_TYPES.values():
         raise ValueError(f"firmware_type {firmware_type} is not ArduPilot (3) or PX4 (12)")
+    polygons = [{"inclusion": True, "polygon": _latlon_pairs(fence_deg), "version": 1}
+                ] if fence_deg else []
+    extra = {"sweepSearch": {"areaPolygon": _latlon_pairs(area_deg), "version": 1}
+             } if area_deg else {}
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": {"circles": [], "polygons": polygons, "version": 2},
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": float(cruise_speed_m_s),
@@ -66,8 +84,13 @@ def plan_document(items: Sequence[MissionItem], *, home_deg: tuple[float, float]
             "version": 2,
         },
         "rallyPoints": {"points": [], "version": 2},
+        **extra,
         "version": 1,
     }
+
+
+def _latlon_pairs(points: Sequence[tuple[float, float]]) -> list[list[float]]:
+    return [[float(lat), float(lon)] for lat, lon in points]
 
 
 def plan_text(items: Sequence[MissionItem], **kwargs: Any) -> str:

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcs.area_io import read_area
 from gcs.config_io import (
     add_common_flags,
     default_config_text,
@@ -17,7 +18,6 @@ from gcs.config_io import (
     load_area,
     load_scenario,
     parse_latlon,
-    read_geojson,
     scenario_from_args,
 )
 from mission.config import ScenarioConfig
@@ -135,14 +135,14 @@ def test_parse_latlon_reports_a_swap() -> None:
     assert err.value.field == "--launch" and "swapped" in err.value.problem
 
 
-def test_read_geojson_names_the_file_on_bad_json(tmp_path: Path) -> None:
+def test_read_area_names_the_file_on_bad_json(tmp_path: Path) -> None:
     bad = tmp_path / "area.geojson"
     bad.write_text('{"type": "Polygon", "coordinates": [[[0, 0], [1, 0]]')
     with pytest.raises(InvalidArea) as err:
-        read_geojson(bad)
+        read_area(bad)
     assert err.value.field == "--area" and "area.geojson" in err.value.problem
     with pytest.raises(InvalidArea) as err:
-        read_geojson(tmp_path / "missing.geojson")
+        read_area(tmp_path / "missing.geojson")
     assert "missing.geojson" in err.value.problem
 
 

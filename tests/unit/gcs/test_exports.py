@@ -20,9 +20,11 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink2
+from shapely.geometry import Point as ShapelyPoint
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
+from gcs.area_io import read_area
 from gcs.exports import drone_mission_items, launch_deg, write_plan_outputs
 from gcs.exports.qgc_plan import FIRMWARE_ARDUPILOT, FIRMWARE_PX4, plan_text
 from gcs.exports.wpl import wpl_text
@@ -161,7 +163,64 @@ def test_plan_file_has_qgcs_layout_and_strict_json(plan: FleetPlan, out: Path) -
     takeoff = mission["items"][0]
     assert takeoff["command"] == 22 and takeoff["params"][3] is None
     assert takeoff["Altitude"] == plan.altitude_m
-    assert doc["geoFence"]["polygons"] == [] and doc["rallyPoints"]["points"] == []
+    assert doc["rallyPoints"]["points"] == []
+    (fence,) = doc["geoFence"]["polygons"]  # one inclusion fence, the flight envelope
+    assert fence["inclusion"] is True and fence["version"] == 1
+    assert doc["sweepSearch"]["areaPolygon"] == [list(v) for v in plan.area.vertices_deg]
+
+
+def _fence_m(plan: FleetPlan, doc: dict[str, object]) -> Polygon:
+    ring = doc["geoFence"]["polygons"][0]["polygon"]  # type: ignore[index]
+    x, y = plan.area.frame.to_local([p[0] for p in ring], [p[1] for p in ring])
+    return Polygon(list(zip(x, y, strict=True)))
+
+
+def test_plan_fence_holds_the_whole_flight_and_the_area(plan: FleetPlan, out: Path) -> None:
+    # PX4 refuses a mission with a waypoint outside an uploaded fence; QGC uploads both.
+    fences = []
+    for d in plan.drones:
+        doc = json.loads((out / f"drone-{d.drone + 1}.plan").read_text())
+        fence = _fence_m(plan, doc)
+        fences.append(fence)
+        assert fence.is_valid and fence.exterior.is_ccw
+        assert fence.contains(plan.area.polygon_m)
+        for other in plan.drones:  # any drone may take over another's strip
+            for point in (other.launch_m, *other.path_m):
+                assert fence.exterior.distance(ShapelyPoint(point)) >= plan.coverage_radius_m
+                assert fence.contains(ShapelyPoint(point))
+    assert all(f.equals_exact(fences[0], 1e-6) for f in fences)  # one fence for the fleet
+    grown = plan.area.polygon_m.convex_hull.buffer(2.5 * plan.coverage_radius_m)
+    assert grown.contains(fences[0])  # an envelope, not a blanket over the map
+
+
+def test_exported_plan_reads_back_as_the_area(plan: FleetPlan, out: Path, tmp_path: Path) -> None:
+    for k in range(1, len(plan.drones) + 1):
+        area = read_area(out / f"drone-{k}.plan")
+        assert area.vertices_deg == plan.area.vertices_deg
+    # Saved again by QGC (which drops keys it does not know), the fence is the area.
+    doc = json.loads((out / "drone-1.plan").read_text())
+    del doc["sweepSearch"]
+    (tmp_path / "resaved.plan").write_text(json.dumps(doc))
+    area = read_area(tmp_path / "resaved.plan")
+    assert area.polygon_m.contains(plan.area.polygon_m.buffer(-1.0))
+    assert area.area_m2 > plan.area.area_m2
+
+
+def test_plan_fence_reads_back_through_mavsdk(
+    plan: FleetPlan, out: Path, ardupilot_importer: MissionRaw
+) -> None:
+    doc = json.loads((out / "drone-1.plan").read_text())
+    ring = doc["geoFence"]["polygons"][0]["polygon"]
+    data = ardupilot_importer.import_qgroundcontrol_mission(str(out / "drone-1.plan"))
+    fence = data.geofence_items
+    assert len(fence) == len(ring)
+    for theirs, (lat, lon) in zip(fence, ring, strict=True):
+        assert theirs.command == mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+        assert theirs.mission_type == mavlink2.MAV_MISSION_TYPE_FENCE
+        assert theirs.param1 == len(ring)  # vertex count, on every vertex
+        assert abs(theirs.x * 1e-7 - lat) <= LATLON_TOL_DEG
+        assert abs(theirs.y * 1e-7 - lon) <= LATLON_TOL_DEG
+    assert len(data.mission_items) == len(drone_mission_items(plan, 0)) + 1
 
 
 # --- .waypoints through pymavlink -------------------------------------------------------------
