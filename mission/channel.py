@@ -16,8 +16,6 @@ import logging
 import math
 from dataclasses import dataclass
 
-from scipy.optimize import brentq, minimize_scalar
-
 from mission.config import RadioConfig
 from mission.errors import InvalidConfig
 
@@ -99,6 +97,8 @@ def coverage_radius_m(
     L_P grows monotonically with r at a fixed altitude (longer slant range, lower elevation and
     so a lower LoS probability), so the root is unique and found by bracketing.
     """
+    from scipy.optimize import brentq  # 0.4 s to import: only when R_d is derived
+
     if path_loss_db(altitude_m, 0.0, env, frequency_hz) >= threshold_db:
         return 0.0
     # Free-space loss alone reaches the threshold at this slant range: an upper bracket.
@@ -119,6 +119,8 @@ def optimal_elevation_deg(env: Environment) -> float:
     depends on the environment only, not on frequency or threshold. Found by a bounded 1-D
     maximisation after a coarse scan (the LoS term can make the objective multi-modal).
     """
+    from scipy.optimize import minimize_scalar
+
 
     def neg_log_radius(theta_deg: float) -> float:
         return _excess_loss_db(theta_deg, env) * math.log(10) / 20 - math.log(

@@ -27,14 +27,15 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 import shapely
-from scipy import fft as sp_fft
-from scipy import sparse
-from scipy.spatial import cKDTree
 from shapely.geometry.base import BaseGeometry
+
+if TYPE_CHECKING:
+    from scipy import sparse
 
 FloatArray = npt.NDArray[np.float64]
 Vec = tuple[float, float]
@@ -113,6 +114,8 @@ class _Grid:
         self.k = math.floor(rc + 1e-9)
         ii, jj = np.mgrid[-self.k: self.k + 1, -self.k: self.k + 1]
         self.kernel = (ii * ii + jj * jj <= rc * rc + 1e-9).astype(float)
+        from scipy import fft as sp_fft  # scipy costs ~0.4 s to import: only where used
+
         self.fft_shape = tuple(sp_fft.next_fast_len(s + 2 * self.k, real=True) for s in shape)
         self.kernel_fft = sp_fft.rfft2(self.kernel.astype(np.float32), s=self.fft_shape)
 
@@ -120,6 +123,8 @@ class _Grid:
         """Users within R_d of every cell centre (the disk is symmetric: its own adjoint).
 
         In single precision (twice as fast; errors ~1e-6 of the largest count)."""
+        from scipy import fft as sp_fft
+
         full = sp_fft.irfft2(sp_fft.rfft2(w.astype(np.float32), s=self.fft_shape)
                              * self.kernel_fft, s=self.fft_shape)
         return np.asarray(full[self.k: self.k + self.shape[0], self.k: self.k + self.shape[1]],
@@ -127,6 +132,8 @@ class _Grid:
 
     def interpolation(self, points: FloatArray) -> sparse.csr_matrix:
         """(samples, cells) bilinear weights of the four cell centres around each point."""
+        from scipy import sparse
+
         nx, ny = self.shape
         u = (points - self.origin) / self.cell_m
         i0 = np.clip(np.floor(u[:, 0]).astype(np.int64), 0, nx - 2)
@@ -154,6 +161,8 @@ def _sample_spacing(points: FloatArray) -> float:
     """Median distance from a sample to its nearest other sample (on up to 2000 of them)."""
     if len(points) < 2:
         return 0.0
+    from scipy.spatial import cKDTree
+
     probe = points[:: max(1, len(points) // 2000)]
     dist, _ = cKDTree(points).query(probe, k=2)
     d = dist[:, 1]

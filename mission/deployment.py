@@ -11,12 +11,13 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy import fft as sp_fft
-from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 logger = logging.getLogger(__name__)
 
@@ -72,6 +73,9 @@ def assign_drones(
     out = [UNASSIGNED] * len(drones)
     if len(drones) == 0 or len(targets) == 0:
         return out
+    # scipy costs ~0.4 s to import: only where it is used
+    from scipy.optimize import linear_sum_assignment
+
     cost = np.linalg.norm(drones[:, None, :] - targets[None, :, :], axis=-1)
     rows, cols = linear_sum_assignment(cost)
     for r, c in zip(rows, cols, strict=True):
@@ -90,6 +94,8 @@ def _covered_mask(users: FloatArray, positions: FloatArray, radius_m: float) -> 
             dy = users[:, 1] - p[1]
             out |= dx * dx + dy * dy <= r2
         return out
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(positions)
     # A hair beyond R so that users exactly on the edge count (distance <= R).
     bound = radius_m * (1 + 1e-12) + 1e-9
@@ -122,12 +128,16 @@ class _CountGrid:
         self.k = math.ceil(rc)
         ii, jj = np.mgrid[-self.k : self.k + 1, -self.k : self.k + 1]
         kernel = (ii * ii + jj * jj <= rc * rc).astype(float)
+        from scipy import fft as sp_fft
+
         self.fft_shape = tuple(
             sp_fft.next_fast_len(s + 2 * self.k, real=True) for s in self.shape
         )
         self.kernel_fft = sp_fft.rfft2(kernel, s=self.fft_shape)
 
     def best_cell_centre(self, points: FloatArray) -> FloatArray:
+        from scipy import fft as sp_fft
+
         hist, _, _ = np.histogram2d(points[:, 0], points[:, 1], bins=self.shape, range=self.range)
         full = sp_fft.irfft2(sp_fft.rfft2(hist, s=self.fft_shape) * self.kernel_fft,
                              s=self.fft_shape)
@@ -199,6 +209,8 @@ def _place_one(
 ) -> tuple[FloatArray, int]:
     """Best disk for the ``free`` users: the better of refining ``start`` (if given) and
     refining the grid's best cell; exact among boundary circles when the users are sparse."""
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(free)
     step, min_step = grid.cell_m, grid.cell_m / 64
     best = _refine(tree, grid.best_cell_centre(free), radius_m, step, min_step)

@@ -15,17 +15,19 @@ import csv
 import io
 import math
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 import shapely
-from scipy.spatial import cKDTree
 from shapely.geometry.base import BaseGeometry
 
 from mission.config import UsersConfig
 from mission.errors import InvalidConfig, InvalidUsers
 from mission.frame import LocalFrame
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -66,6 +68,9 @@ class UserField:
         clusters = np.asarray(self.clusters_m, dtype=float).reshape(-1, 2)
         clusters.setflags(write=False)
         object.__setattr__(self, "clusters_m", clusters)
+        # scipy costs ~0.4 s to import: only where it is used
+        from scipy.spatial import cKDTree
+
         object.__setattr__(self, "_tree", cKDTree(users if len(users) else np.zeros((0, 2))))
 
     @property

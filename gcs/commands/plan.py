@@ -11,18 +11,21 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-
-from rich.console import Console
-from rich.table import Table
+from typing import TYPE_CHECKING
 
 from gcs.config_io import add_area_flag, add_common_flags, load_area, scenario_from_args
-from gcs.exports import FIRMWARE_TYPES, write_plan_outputs
 from gcs.output_dir import check_target, staged_output
-from mission.area import OperatingArea
-from mission.channel import radius_and_altitude
 from mission.config import ScenarioConfig
 from mission.errors import InvalidArea
-from mission.plan import FleetPlan, plan_fleet
+
+if TYPE_CHECKING:  # numpy, shapely, pyproj, scipy, rich: imported where used (a fast --help)
+    from rich.table import Table
+
+    from mission.area import OperatingArea
+    from mission.plan import FleetPlan
+
+# gcs.exports.qgc_plan.FIRMWARE_TYPES' keys, spelled out so the parser needs no gcs.exports.
+AUTOPILOTS = ("ardupilot", "px4")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -34,7 +37,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_area_flag(p, default="the config's [area]")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
                    help="sweep the convex hull of a non-convex area instead of refusing it")
-    p.add_argument("--autopilot", choices=sorted(FIRMWARE_TYPES), default="ardupilot",
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot",
                    help="firmwareType written into the .plan files (default: ardupilot)")
     p.add_argument("--out", metavar="DIR", required=True,
                    help="output folder (created if missing; existing files of other names stay)")
@@ -44,6 +47,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def build_plan(args: argparse.Namespace) -> tuple[FleetPlan, str]:
     """The fleet plan the flags and config describe, and the scenario's name."""
+    from mission.channel import radius_and_altitude
+
     config = scenario_from_args(args)
     area = load_area(args, config)
     radius_m, altitude_m = radius_and_altitude(config.radio, config.fleet.altitude_m)
@@ -59,6 +64,8 @@ def build_plan(args: argparse.Namespace) -> tuple[FleetPlan, str]:
 
 def _plan_fleet(args: argparse.Namespace, config: ScenarioConfig, area: OperatingArea,
                 radius_m: float, altitude_m: float) -> FleetPlan:
+    from mission.plan import plan_fleet
+
     return plan_fleet(
         area,
         drones=config.fleet.drones,
@@ -75,6 +82,8 @@ def _plan_fleet(args: argparse.Namespace, config: ScenarioConfig, area: Operatin
 
 
 def _summary(plan: FleetPlan, out: Path) -> Table:
+    from rich.table import Table
+
     table = Table(title=f"plan -> {out}", caption=(
         f"lanes at {plan.sweep_direction_deg:.1f} deg, spacing {plan.lane_spacing_m:.0f} m, "
         f"R_d {plan.coverage_radius_m:.0f} m, altitude {plan.altitude_m:.0f} m"))
@@ -90,6 +99,10 @@ def _summary(plan: FleetPlan, out: Path) -> Table:
 def run(args: argparse.Namespace) -> int:
     out = check_target(Path(args.out))
     plan, name = build_plan(args)
+    from rich.console import Console  # after the checks: bad input is answered at once
+
+    from gcs.exports import FIRMWARE_TYPES, write_plan_outputs
+
     with staged_output(out) as staging:
         write_plan_outputs(plan, staging, name=name, firmware_type=FIRMWARE_TYPES[args.autopilot])
     Console().print(_summary(plan, out))

@@ -17,9 +17,7 @@ import logging
 import time
 from dataclasses import replace
 from pathlib import Path
-
-from rich.console import Console
-from rich.table import Table
+from typing import TYPE_CHECKING
 
 from gcs.config_io import (
     add_area_flag,
@@ -29,14 +27,19 @@ from gcs.config_io import (
     scenario_from_args,
 )
 from gcs.output_dir import check_target, staged_output
-from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
-from mission.area import OperatingArea
 from mission.config import ScenarioConfig
-from mission.deployment import best_placement, served_users
 from mission.errors import InvalidInput, InvalidUsers
-from mission.strategies import ALGORITHMS
-from sitl_mock.simulator import SimulationResult, simulate
-from sitl_mock.user_field import UserField, generate_user_field, load_users_csv
+
+if TYPE_CHECKING:  # the simulator, numpy, shapely, rich: imported where used (a fast --help)
+    from rich.table import Table
+
+    from mission.area import OperatingArea
+    from sitl_mock.simulator import SimulationResult
+    from sitl_mock.user_field import UserField
+
+# mission.strategies.ALGORITHMS, spelled out so the parser needs no strategy module (a test
+# holds the two equal).
+ALGORITHMS = ("sweep-search", "random", "attractive")
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +89,8 @@ def _algorithm(text: str) -> str:
 def load_users(path: str | None, config: ScenarioConfig, area: OperatingArea, seed: int,
                *, field: str = "--users") -> UserField:
     """Users from a CSV (``--users`` or the config's ``users.file``) or drawn with ``seed``."""
+    from sitl_mock.user_field import generate_user_field, load_users_csv
+
     if path is None and config.users.file is not None:
         path, field = config.users.file, "users.file"
     if path is None:
@@ -104,6 +109,8 @@ def load_users(path: str | None, config: ScenarioConfig, area: OperatingArea, se
 
 
 def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: float) -> Table:
+    from rich.table import Table
+
     table = Table(title=f"simulate {result.algorithm} (seed {result.seed}) -> {out}")
     table.add_column("")
     table.add_column("value", justify="right")
@@ -133,6 +140,12 @@ def run(args: argparse.Namespace) -> int:
     config = replace(config, seed=seed)
     area = load_area(args, config)
     users = load_users(args.users, config, area, seed)
+    from rich.console import Console
+
+    from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
+    from mission.deployment import best_placement, served_users
+    from sitl_mock.simulator import simulate
+
     start = time.perf_counter()
     result = simulate(config, area, users, algorithm=algorithm, seed=seed)
     wall_s = time.perf_counter() - start
