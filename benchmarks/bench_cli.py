@@ -49,7 +49,7 @@ def in_process_plan_s(config: str, out: Path) -> dict[str, float]:
     add_common_flags(parser)
     args = parser.parse_args(["--config", config])
     start = time.perf_counter()
-    plan, name = build_plan(args)
+    plan, name, _ = build_plan(args)
     planned = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     write_plan_outputs(plan, out, name=name)

@@ -32,6 +32,7 @@ CONVEX_DEPTH_FRACTION = 1e-3
 DEFAULT_CENTRE_DEG = (-33.75, 150.70)
 
 _SWAP_HINT = "GeoJSON order is [lon, lat]"
+EARTH_RADIUS_M = 6_371_008.8  # mean radius: only to compare distances, not to navigate
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -258,6 +259,24 @@ def area_from_geojson(
             raise InvalidArea(field, f"position {i} ({pos!r}) is not [lon, lat]", _SWAP_HINT)
         vertices.append((float(pos[1]), float(pos[0])))
     return area_from_latlon(vertices, allow_convex_hull=allow_convex_hull, field=field)
+
+
+def haversine_m(a_deg: tuple[float, float], b_deg: tuple[float, float]) -> float:
+    """Great-circle distance between two (lat, lon) points, metres."""
+    lat1, lon1, lat2, lon2 = map(math.radians, (*a_deg, *b_deg))
+    h = (math.sin((lat2 - lat1) / 2) ** 2
+         + math.cos(lat1) * math.cos(lat2) * math.sin((lon2 - lon1) / 2) ** 2)
+    return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+
+
+def swapped_distance_m(area: OperatingArea, point_deg: tuple[float, float]) -> float | None:
+    """How far ``point_deg`` lies from the area's nearest vertex with lat and lon swapped.
+
+    None when the swap gives no valid area (a longitude beyond +-90 cannot be a latitude).
+    """
+    if any(abs(lon) > 90.0 for _, lon in area.vertices_deg):
+        return None
+    return min(haversine_m(point_deg, (lon, lat)) for lat, lon in area.vertices_deg)
 
 
 def rectangle_area(

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 from shapely.geometry import Point as ShapelyPoint
 
-from mission.area import OperatingArea
+from mission.area import OperatingArea, swapped_distance_m
 from mission.config import check_proportions
 from mission.decomposition import SubArea, SweepDirection, decompose, optimal_sweep_direction
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
@@ -99,6 +99,14 @@ def _launch_m(area: OperatingArea, launch_deg: tuple[float, float], field: str) 
     x, y = area.frame.point_to_local(lat, lon)
     away_m = area.polygon_m.distance(ShapelyPoint(x, y))
     if not away_m <= MAX_LAUNCH_DISTANCE_M:
+        swapped_m = swapped_distance_m(area, (lat, lon))
+        if swapped_m is not None and swapped_m <= MAX_LAUNCH_DISTANCE_M:
+            raise InvalidArea(
+                "area", f"lies {away_m / 1000:.0f} km from the launch point ({lat:g}, {lon:g}), "
+                f"but within {swapped_m / 1000:.1f} km of it with latitude and longitude swapped",
+                "give the area's vertices in the file's order (GeoJSON and KML: lon,lat; "
+                ".plan and .poly: lat,lon)",
+            )
         raise InvalidFleet(
             field, f"({lat:g}, {lon:g}) is {away_m / 1000:.0f} km from the area",
             "check the signs (south and west are negative) and the order (LAT,LON)",

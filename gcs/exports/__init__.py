@@ -8,6 +8,7 @@ are 1-based; :class:`~mission.plan.DronePlan.drone` is 0-based.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from shapely.geometry import MultiPoint
@@ -17,6 +18,7 @@ from gcs.exports.kml import kml_text
 from gcs.exports.plan_json import plan_json_text
 from gcs.exports.qgc_plan import FIRMWARE_ARDUPILOT, FIRMWARE_TYPES, plan_text
 from gcs.exports.wpl import wpl_text
+from mission.feasibility import PlanWarning
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
 
@@ -62,7 +64,8 @@ def fence_deg(plan: FleetPlan) -> list[tuple[float, float]]:
 
 
 def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
-                       firmware_type: int = FIRMWARE_ARDUPILOT) -> list[Path]:
+                       firmware_type: int = FIRMWARE_ARDUPILOT,
+                       warnings: Sequence[PlanWarning] = ()) -> list[Path]:
     """Write every plan output into ``folder`` (which must exist); return the files written."""
     folder = Path(folder)
     written: list[Path] = []
@@ -85,7 +88,7 @@ def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
                                          area_deg=plan.area.vertices_deg))
         put(f"drone-{k}.waypoints", wpl_text(items, home_deg=home))
     put("plan.kml", kml_text(plan))
-    put("plan.json", plan_json_text(plan, name=name))
+    put("plan.json", plan_json_text(plan, name=name, warnings=warnings))
     save_map(plan, folder / "map.png")
     written.append(folder / "map.png")
     return written

@@ -3,17 +3,22 @@
 Fleet-wide: sweep direction (compass bearing of the lanes), minimum width, lane spacing,
 coverage radius R_d, altitude, speed. Per drone (``drone`` 1-based, as in file names): launch
 point, proportion, sub-area, lanes, turns, path length and estimated time (seed section 3.1).
+``warnings``: what :mod:`mission.feasibility` found (a path beyond the battery's endurance, a
+launch point far from the area, swapped coordinates), each with its rule, drone and message.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
+from mission.feasibility import PlanWarning
 from mission.plan import FleetPlan
 
 
-def plan_summary(plan: FleetPlan, *, name: str = "") -> dict[str, Any]:
+def plan_summary(plan: FleetPlan, *, name: str = "",
+                 warnings: Sequence[PlanWarning] = ()) -> dict[str, Any]:
     frame = plan.area.frame
     drones = []
     for d in plan.drones:
@@ -43,8 +48,11 @@ def plan_summary(plan: FleetPlan, *, name: str = "") -> dict[str, Any]:
         "speed_m_s": float(plan.speed_m_s),
         "estimated_time_s": max((float(d.estimated_time_s) for d in plan.drones), default=0.0),
         "drones": drones,
+        "warnings": [{"rule": w.rule, "drone": w.drone, "message": w.message} for w in warnings],
     }
 
 
-def plan_json_text(plan: FleetPlan, *, name: str = "") -> str:
-    return json.dumps(plan_summary(plan, name=name), indent=2, allow_nan=False) + "\n"
+def plan_json_text(plan: FleetPlan, *, name: str = "",
+                   warnings: Sequence[PlanWarning] = ()) -> str:
+    return json.dumps(plan_summary(plan, name=name, warnings=warnings), indent=2,
+                      allow_nan=False) + "\n"

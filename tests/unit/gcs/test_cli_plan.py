@@ -221,3 +221,93 @@ def test_demo_sweeps_in_a_few_minutes(tmp_path: Path, capsys: pytest.CaptureFixt
     assert rc == 0, err
     summary = json.loads((out / "plan.json").read_text())
     assert summary["estimated_time_s"] < 360.0  # sweep plus transit, before any search
+
+
+# --- honest planning --------------------------------------------------------------------------
+
+
+def test_replanning_with_fewer_drones_removes_the_old_drone_files(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "a.geojson", geojson_polygon(SMALL_LATLON))
+    out = tmp_path / "out"
+    assert _plan(capsys, "--area", str(area), "--drones", "3", "--coverage-radius", "100",
+                 "--out", str(out))[0] == 0
+    (out / "drone-notes.txt").write_text("mine")
+    assert _plan(capsys, "--area", str(area), "--drones", "2", "--coverage-radius", "100",
+                 "--out", str(out))[0] == 0
+    names = {p.name for p in out.iterdir()}
+    assert "drone-2.plan" in names and "drone-2.waypoints" in names
+    assert "drone-3.plan" not in names and "drone-3.waypoints" not in names
+    assert (out / "drone-notes.txt").read_text() == "mine"
+
+
+def test_a_path_beyond_the_battery_is_planned_with_a_warning(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = _write(tmp_path, "c.toml", "[fleet]\ndrones = 2\nbattery_capacity_s = 1500.0\n"
+                                        "[radio]\ncoverage_radius_m = 30.0\n")
+    area = _write(tmp_path, "a.geojson", geojson_polygon(SMALL_LATLON))
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--config", str(config), "--area", str(area), "--out", str(out))
+    assert rc == 0, err
+    lines = err.splitlines()
+    assert len(lines) == 2
+    assert all(line.startswith("sweepsearch plan: warning: drone ") for line in lines)
+    assert "beyond its endurance of 25.0 min" in lines[0]
+    summary = json.loads((out / "plan.json").read_text())
+    assert [(w["rule"], w["drone"]) for w in summary["warnings"]] == [("endurance", 1),
+                                                                      ("endurance", 2)]
+    assert all(d["estimated_time_s"] > 1500.0 for d in summary["drones"])
+
+
+def test_a_plan_within_the_battery_has_no_warnings(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "a.geojson", geojson_polygon(SMALL_LATLON))
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--area", str(area), "--drones", "2", "--out", str(out))
+    assert rc == 0 and err == ""
+    assert json.loads((out / "plan.json").read_text())["warnings"] == []
+
+
+# A 1 deg x 1 deg square (~10 000 km^2): one drone at 10 m/s with R_d 500 m needs ~280 h.
+ONE_DEGREE_LATLON = [(-34.0, 150.0), (-34.0, 151.0), (-33.0, 151.0), (-33.0, 150.0)]
+
+
+def test_an_area_beyond_a_day_is_refused_unless_forced(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "big.geojson", geojson_polygon(ONE_DEGREE_LATLON))
+    out = tmp_path / "out"
+    rc, stdout, err = _plan(capsys, "--area", str(area), "--drones", "1", "--out", str(out))
+    assert rc == 2 and err.count("\n") == 1
+    assert err.startswith("sweepsearch plan: error: --area: the busiest of the 1 drones needs")
+    assert "more than one day" in err and "--force" in err
+    _assert_nothing_written(out)
+    rc, _, err = _plan(capsys, "--area", str(area), "--drones", "1", "--force",
+                       "--out", str(out))
+    assert rc == 0, err
+    assert json.loads((out / "plan.json").read_text())["estimated_time_s"] > 24 * 3600
+
+
+def test_a_launch_far_from_the_area_is_planned_with_a_warning(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    area = _write(tmp_path, "a.geojson", geojson_polygon(SMALL_LATLON))
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--area", str(area), "--drones", "2", "--launch=-34.40,151.21",
+                       "--out", str(out))
+    assert rc == 0
+    assert err.startswith("sweepsearch plan: warning: the launch point (--launch) is 55 km")
+    rules = [w["rule"] for w in json.loads((out / "plan.json").read_text())["warnings"]]
+    assert rules == ["far_launch"]
+
+
+def test_swapped_coordinates_are_named_when_the_launch_gives_them_away(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Cape Town as [lat, lon] in a GeoJSON file: a valid spot in the Atlantic, 8000 km away.
+    cape_town = [(-33.95, 18.40), (-33.95, 18.45), (-33.92, 18.45), (-33.92, 18.40)]
+    ring = [[lat, lon] for lat, lon in cape_town] + [[cape_town[0][0], cape_town[0][1]]]
+    area = _write(tmp_path, "swapped.geojson", {"type": "Polygon", "coordinates": [ring]})
+    out = tmp_path / "out"
+    rc, _, err = _plan(capsys, "--area", str(area), "--launch=-33.93,18.42", "--out", str(out))
+    assert rc == 2 and err.count("\n") == 1
+    assert err.startswith("sweepsearch plan: error: --area: lies 8")
+    assert "with latitude and longitude swapped" in err
+    _assert_nothing_written(out)
