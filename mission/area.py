@@ -204,6 +204,35 @@ def area_from_latlon(
     return OperatingArea(frame=frame, polygon_m=hull, vertices_deg=tuple(chosen))
 
 
+def _join_at_antimeridian(parts: list[Any]) -> list[list[float]] | None:
+    """One [lon, lat] ring from a MultiPolygon cut at +-180 deg (RFC 7946 3.1.9), else None.
+
+    The parts must be hole-free rings that all touch the antimeridian, on both sides of it,
+    and make one polygon once the western ones are shifted by 360 deg.
+    """
+    try:
+        rings = [[(float(p[0]), float(p[1])) for p in part[0]] for part in parts
+                 if isinstance(part, list) and len(part) == 1]
+    except (TypeError, ValueError, IndexError):
+        return None
+    if len(rings) != len(parts) or len(rings) < 2:
+        return None
+    east = [r for r in rings if any(lon >= 180.0 - 1e-9 for lon, _ in r)]
+    west = [r for r in rings if any(lon <= -180.0 + 1e-9 for lon, _ in r)]
+    if not east or not west or len(east) + len(west) != len(rings):
+        return None
+    try:
+        polygons = [Polygon(r) for r in east] + [Polygon([(lon + 360.0, lat) for lon, lat in r])
+                                                 for r in west]
+        joined = shapely.union_all(polygons)
+    except (ValueError, shapely.errors.GEOSException):
+        return None
+    if not isinstance(joined, Polygon):
+        return None
+    joined = shapely.simplify(joined, 0.0)  # drop the vertices left on the cut
+    return [[lon - 360.0 if lon > 180.0 else lon, lat] for lon, lat in joined.exterior.coords]
+
+
 def _polygon_geometry(obj: Any, field: str) -> Mapping[str, Any]:
     """The one Polygon geometry inside a GeoJSON Polygon, Feature or FeatureCollection."""
     if not isinstance(obj, Mapping):
@@ -231,6 +260,9 @@ def _polygon_geometry(obj: Any, field: str) -> Mapping[str, Any]:
         coords = obj.get("coordinates")
         if isinstance(coords, list) and len(coords) == 1:
             return {"type": "Polygon", "coordinates": coords[0]}
+        joined = _join_at_antimeridian(coords) if isinstance(coords, list) else None
+        if joined is not None:
+            return {"type": "Polygon", "coordinates": [joined]}
         n = len(coords) if isinstance(coords, list) else 0
         raise InvalidArea(field, f"MultiPolygon with {n} parts", "give one polygon")
     if kind == "Polygon":

@@ -4,12 +4,19 @@ Positions are [lon, lat]; each ring is closed and counter-clockwise. Properties:
 (1-based, as in the ``drone-K`` file names), ``proportion``, ``sweep_direction_deg`` (compass
 bearing of the lanes) and ``area_m2``. The file reads back through ``--area``-style loaders
 (each Feature alone is a valid operating area).
+
+A sub-area across the antimeridian is cut there into a MultiPolygon of two parts, as RFC 7946
+section 3.1.9 asks, so that no ring spans 360 degrees of longitude; ``--area`` joins the parts
+again (:func:`mission.area.area_from_geojson`).
 """
 
 from __future__ import annotations
 
 import json
 from typing import Any
+
+from shapely.geometry import Polygon, box
+from shapely.geometry.polygon import orient
 
 from mission.decomposition import SubArea
 from mission.frame import LocalFrame
@@ -27,12 +34,47 @@ def ring_deg(frame: LocalFrame, sub_area: SubArea) -> list[list[float]]:
     return ring
 
 
+def _closed_ccw(polygon: Polygon, shift_deg: float) -> list[list[float]]:
+    exterior = orient(polygon.simplify(0.0)).exterior  # no near-duplicates from the cut
+    ring = [[float(lon) + shift_deg, float(lat)] for lon, lat in exterior.coords]
+    ring[-1] = list(ring[0])
+    return ring
+
+
+def _polygons(geometry: Any) -> list[Polygon]:
+    """The polygons of a cut, without the points and lines where it only touches the cut."""
+    parts = getattr(geometry, "geoms", [geometry])
+    return [p for p in parts if isinstance(p, Polygon) and p.area > 0]
+
+
+def split_at_antimeridian(ring: list[list[float]]) -> dict[str, Any]:
+    """A GeoJSON Polygon of a closed [lon, lat] ring, or a MultiPolygon cut at +-180 deg.
+
+    The ring is unwrapped (no step over 180 deg of longitude), cut by the meridian it crosses
+    with straight edges in lon/lat as GeoJSON draws them, and the part beyond shifted back.
+    """
+    lons = [ring[0][0]]
+    for (lon0, _), (lon1, _) in zip(ring, ring[1:], strict=False):
+        step = (lon1 - lon0 + 180.0) % 360.0 - 180.0
+        lons.append(lons[-1] + step)
+    if all(-180.0 <= lon <= 180.0 for lon in lons):
+        return {"type": "Polygon", "coordinates": [[[lon, lat] for lon, lat in ring]]}
+    cut = 180.0 if max(lons) > 180.0 else -180.0
+    whole = Polygon([(lon, lat) for lon, (_, lat) in zip(lons, ring, strict=True)])
+    west, east = box(cut - 360.0, -90.0, cut, 90.0), box(cut, -90.0, cut + 360.0, 90.0)
+    inside, beyond = (whole.intersection(west), whole.intersection(east)) if cut > 0 else \
+        (whole.intersection(east), whole.intersection(west))
+    parts = [_closed_ccw(p, 0.0) for p in _polygons(inside)]
+    parts += [_closed_ccw(p, -360.0 if cut > 0 else 360.0) for p in _polygons(beyond)]
+    return {"type": "MultiPolygon", "coordinates": [[part] for part in parts]}
+
+
 def areas_document(plan: FleetPlan) -> dict[str, Any]:
     features = []
     for d in plan.drones:
         features.append({
             "type": "Feature",
-            "geometry": {"type": "Polygon", "coordinates": [ring_deg(plan.area.frame, d.sub_area)]},
+            "geometry": split_at_antimeridian(ring_deg(plan.area.frame, d.sub_area)),
             "properties": {
                 "drone": d.drone + 1,
                 "proportion": float(d.sub_area.proportion),

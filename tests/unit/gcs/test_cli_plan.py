@@ -207,9 +207,24 @@ def test_area_across_the_antimeridian_plans(tmp_path: Path,
                        "--launch=-17.04,179.96", "--out", str(out))
     assert rc == 0, err
     areas = json.loads((out / "areas.geojson").read_text())
+    kinds = []
     for feature in areas["features"]:
-        lons = [lon for lon, _ in feature["geometry"]["coordinates"][0]]
-        assert all(-180.0 <= lon <= 180.0 for lon in lons)
+        geometry = feature["geometry"]
+        kinds.append(geometry["type"])
+        polygons = geometry["coordinates"] if geometry["type"] == "MultiPolygon" \
+            else [geometry["coordinates"]]
+        for (ring,) in polygons:  # RFC 7946 3.1.9: no ring crosses the antimeridian
+            lons = [lon for lon, _ in ring]
+            assert all(-180.0 <= lon <= 180.0 for lon in lons)
+            assert max(lons) - min(lons) < 1.0
+        # each Feature reads back as its sub-area, the cut parts joined again
+        sub = tmp_path / f"sub-{feature['properties']['drone']}.geojson"
+        sub.write_text(json.dumps(feature))
+        assert _plan(capsys, "--area", str(sub), "--drones", "1", "--coverage-radius", "500",
+                     "--launch=-17.04,179.96", "--out", str(tmp_path / "again"))[0] == 0
+        again = json.loads((tmp_path / "again" / "plan.json").read_text())
+        assert again["area_m2"] == pytest.approx(feature["properties"]["area_m2"], rel=1e-4)
+    assert "MultiPolygon" in kinds  # the area straddles 180 deg, so some strip is cut there
     summary = json.loads((out / "plan.json").read_text())
     assert sum(d["area_m2"] for d in summary["drones"]) == pytest.approx(summary["area_m2"])
     assert 1.1e8 < summary["area_m2"] < 1.2e8  # 0.1 deg x 0.1 deg near 17 S

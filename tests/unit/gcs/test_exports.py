@@ -373,3 +373,33 @@ def test_staged_output_failure_removes_the_parents_it_created(tmp_path: Path) ->
         (staging / "x").write_text("half")
         raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_ring_across_the_antimeridian_is_cut_there_and_joined_on_reading() -> None:
+    from gcs.exports.geojson_out import split_at_antimeridian
+    from tests.shapes import ANTIMERIDIAN_LATLON
+
+    ring = [[lon, lat] for lat, lon in ANTIMERIDIAN_LATLON] + [[179.95, -17.05]]
+    geometry = split_at_antimeridian(ring)
+    assert geometry["type"] == "MultiPolygon" and len(geometry["coordinates"]) == 2
+    sides = []
+    for (part,) in geometry["coordinates"]:
+        lons = [lon for lon, _ in part]
+        assert part[0] == part[-1]
+        assert max(lons) - min(lons) == pytest.approx(0.05, abs=1e-9)
+        sides.append(1 if min(lons) > 0 else -1)
+    assert sorted(sides) == [-1, 1]
+    joined = area_from_geojson(geometry)
+    assert joined.vertices_deg == area_from_latlon(ANTIMERIDIAN_LATLON).vertices_deg
+    # a ring that does not cross stays one Polygon, as written
+    east = [[179.90, -17.05], [179.95, -17.05], [179.95, -16.95], [179.90, -17.05]]
+    assert split_at_antimeridian(east) == {"type": "Polygon", "coordinates": [east]}
+
+
+def test_a_multipolygon_not_cut_at_the_antimeridian_is_still_refused() -> None:
+    from mission.errors import InvalidArea
+
+    a = [[[150.0, -30.0], [150.1, -30.0], [150.1, -29.9], [150.0, -30.0]]]
+    b = [[[151.0, -30.0], [151.1, -30.0], [151.1, -29.9], [151.0, -30.0]]]
+    with pytest.raises(InvalidArea, match="MultiPolygon with 2 parts"):
+        area_from_geojson({"type": "MultiPolygon", "coordinates": [a, b]})
