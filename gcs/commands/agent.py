@@ -21,7 +21,6 @@ import contextlib
 import logging
 from typing import Any
 
-from gcs.agent import Agent, cancel_and_wait
 from gcs.config_io import (
     add_area_flag,
     add_common_flags,
@@ -29,13 +28,8 @@ from gcs.config_io import (
     parse_float,
     scenario_from_args,
 )
-from gcs.control_center import LAUNCH_ZONE_FACTOR
-from gcs.link import GCS_SYSTEM_ID, open_link, parse_connection
-from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, RemoteBus
-from gcs.vehicle import connect_vehicle
 from mission.errors import InvalidInput
 from mission.mission_items import NAV_WAYPOINT
-from mission.strategies import SweepSearch
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +69,14 @@ def _int(text: str, field: str) -> int:
 
 
 async def run_agent(args: argparse.Namespace) -> int:
+    # The agent's stack (pymavlink, numpy, scipy) is imported here, not for --help.
+    from gcs.agent import Agent, cancel_and_wait
     from gcs.commands.run import floor_timeouts
+    from gcs.control_center import LAUNCH_ZONE_FACTOR
+    from gcs.link import GCS_SYSTEM_ID, open_link, parse_connection
+    from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, RemoteBus
+    from gcs.vehicle import connect_vehicle
+    from mission.strategies import SweepSearch
     from sitl_mock.simulator import fleet_plan
 
     config = scenario_from_args(args)

@@ -26,10 +26,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
+from typing import TYPE_CHECKING
 
 from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
 from gcs.output_dir import check_target, staged_output
@@ -49,6 +46,9 @@ from sitl_mock.campaign import (
     check_algorithms,
     run_campaign,
 )
+
+if TYPE_CHECKING:  # rich: imported where a table or a progress bar is drawn
+    from rich.table import Table
 
 log = logging.getLogger(__name__)
 
@@ -301,6 +301,8 @@ def figure_png(result: CampaignResult, path: Path) -> None:
 
 
 def _console_table(result: CampaignResult) -> Table:
+    from rich.table import Table
+
     table = Table(title="campaign: served / full-knowledge bound")
     for col in ("scenario", "algorithm", *[f"{m:g} T_lb" for m in LOWER_BOUND_MULTIPLES],
                 "t99 s", "sweep end", "crossover s"):
@@ -327,6 +329,15 @@ def peak_memory_mb() -> tuple[float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
     out = check_target(Path(args.out))
     seeds = parse_seeds(args.seeds)
     algorithms = check_algorithms([a.strip() for a in args.algorithms.split(",") if a.strip()])

@@ -30,13 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from gcs.config_io import default_config_text, default_scenario, parse_float
-from gcs.live_view import LiveView
 from gcs.output_dir import check_target
-from gcs.result_io import write_users_csv
-from mission.area import area_from_config
 from mission.config import ScenarioConfig
 from mission.errors import InvalidInput
-from sitl_mock.mock.fleet import free_udp_ports
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +99,8 @@ def start_mock_fleet(*, config_path: Path, users_csv: Path | None, drones: int,
                      autopilot: str, speedup: float, extra: list[str] | None = None,
                      log_path: Path | None = None) -> MockFleetProcess:
     """Start ``sweepsearch sitl`` for ``drones`` drones on free ports (not waiting for it)."""
+    from sitl_mock.mock.fleet import free_udp_ports  # numpy, pyproj: not for --help
+
     try:
         base = free_udp_ports(drones + 1)
     except OSError as exc:
@@ -125,6 +123,8 @@ def start_mock_fleet(*, config_path: Path, users_csv: Path | None, drones: int,
 
 def demo_inputs(out: Path, config: ScenarioConfig) -> tuple[Any, Any, Path, Path]:
     """The area, the user field, and the config and users files the mock fleet reads."""
+    from gcs.result_io import write_users_csv
+    from mission.area import area_from_config
     from sitl_mock.user_field import generate_user_field
 
     area = area_from_config(config.area)
@@ -213,6 +213,8 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
     area, users, _, _ = demo_inputs(out, config)
     fleet = RealFleet(real.fleet, binary, config.fleet.drones, speedup=speedup,
                       launch_deg=_launch(config, area), log_dir=out / "sitl")
+    from gcs.live_view import LiveView
+
     view = LiveView(title=f"sweepsearch demo ({args.autopilot}, x{speedup:g}) -> {out}")
     emulators = None
     old_sigterm = signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM stops the fleet too
@@ -255,6 +257,8 @@ def run(args: argparse.Namespace) -> int:
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
                              drones=config.fleet.drones, autopilot=args.autopilot,
                              speedup=speedup, log_path=out / "sitl.log")
+    from gcs.live_view import LiveView
+
     view = LiveView(title=f"sweepsearch demo ({args.autopilot}, x{speedup:g}) -> {out}")
     view.event(f"mock fleet: {config.fleet.drones} x {args.autopilot} on udp "
                f"{fleet.api_port_base}..{fleet.api_port_base + config.fleet.drones - 1}; "

@@ -20,7 +20,7 @@ import logging
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.config_io import (
     add_area_flag,
@@ -29,16 +29,17 @@ from gcs.config_io import (
     parse_float,
     scenario_from_args,
 )
-from gcs.control_center import ControlCenter
-from gcs.link import MavLink, open_link, parse_connection
-from gcs.live_view import LiveView
 from gcs.output_dir import check_target
-from gcs.run_state import load_state
-from gcs.tlog import TlogWriter
-from gcs.vehicle import Vehicle, connect_vehicle
-from mission.area import OperatingArea
 from mission.config import MavlinkConfig, ScenarioConfig
 from mission.errors import InvalidInput, LinkError, SweepSearchError
+
+if TYPE_CHECKING:  # the control center, pymavlink, numpy: imported where used (a fast --help)
+    from gcs.control_center import ControlCenter
+    from gcs.link import MavLink
+    from gcs.live_view import LiveView
+    from gcs.tlog import TlogWriter
+    from gcs.vehicle import Vehicle
+    from mission.area import OperatingArea
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +99,9 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
                         timeout_s: float = CONNECT_TIMEOUT_S
                         ) -> tuple[list[Vehicle | None], list[str | None], list[MavLink]]:
     """One vehicle (or None and a message) per drone; links to close at the end."""
+    from gcs.link import open_link
+    from gcs.vehicle import Vehicle, connect_vehicle
+
     loop = asyncio.get_running_loop()
     mav = floor_timeouts(config.mavlink, speedup)
     if len(connections) == drones:
@@ -176,6 +180,10 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
               agents_connection: str | None = None, remote_agents: Sequence[int] | None = None
               ) -> dict[str, Any]:
     """Connect, fly the whole mission, write result.json, the tlog and the report."""
+    from gcs.control_center import ControlCenter
+    from gcs.link import open_link
+    from gcs.run_state import load_state
+    from gcs.tlog import TlogWriter
     from sitl_mock.simulator import fleet_plan
 
     plan = fleet_plan(config, area)
@@ -244,6 +252,9 @@ def run(args: argparse.Namespace) -> int:
     area = load_area(args, config)
     users = _load_users(args.users, config, area)
     speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    from gcs.link import parse_connection
+    from gcs.live_view import LiveView
+
     timeout = parse_float(args.connect_timeout, "--connect-timeout", unit="seconds")
     for conn in args.connect:  # a typo is bad input (exit 2), not an unreachable drone
         parse_connection(conn)

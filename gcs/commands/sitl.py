@@ -13,7 +13,7 @@ import contextlib
 import logging
 import signal
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.config_io import (
     add_area_flag,
@@ -23,11 +23,10 @@ from gcs.config_io import (
     scenario_from_args,
 )
 from mission.errors import InvalidInput, InvalidUsers
-from sitl_mock.mock.clock import ScaledClock
-from sitl_mock.mock.faults import LinkFaults
 from sitl_mock.mock.flavours import FLAVOURS
-from sitl_mock.mock.fleet import FleetFaults, FleetPorts, MockFleet, fleet_configs
-from sitl_mock.mock.mission_server import MissionTiming
+
+if TYPE_CHECKING:  # the mock fleet pulls numpy and pyproj: imported in run (a fast --help)
+    from sitl_mock.mock.fleet import FleetFaults, FleetPorts
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +101,9 @@ def parse_kill(text: str, drones: int) -> tuple[int, float]:
 
 
 def faults_from_args(args: argparse.Namespace, drones: int) -> FleetFaults:
+    from sitl_mock.mock.faults import LinkFaults
+    from sitl_mock.mock.fleet import FleetFaults
+
     link = LinkFaults(loss=_probability(args.loss, "--loss"),
                       duplicate=_probability(args.duplicate, "--duplicate"),
                       reorder=_probability(args.reorder, "--reorder"),
@@ -156,6 +158,9 @@ def area_for(args: argparse.Namespace, config: Any, users_text: str | None) -> A
 
 
 def run(args: argparse.Namespace) -> int:
+    from sitl_mock.mock.fleet import FleetPorts, fleet_configs
+    from sitl_mock.mock.mission_server import MissionTiming
+
     config = scenario_from_args(args)
     users_text = _read_users(args)
     area = area_for(args, config, users_text)
@@ -184,6 +189,9 @@ def run(args: argparse.Namespace) -> int:
 
 async def _serve(configs: Any, ports: FleetPorts, faults: FleetFaults, speedup: float,
                  field: Any, config: Any) -> int:
+    from sitl_mock.mock.clock import ScaledClock
+    from sitl_mock.mock.fleet import MockFleet
+
     fleet = MockFleet(configs, ports=ports, faults=faults, clock=ScaledClock(speedup))
     await fleet.start()
     loop = asyncio.get_running_loop()

@@ -47,13 +47,15 @@ def test_importing_the_cli_imports_no_heavy_library() -> None:
     assert got["heavy"] == []
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["plan", "--help"], ["simulate", "--help"],
-                                  ["emulate", "--help"], ["plan", "--bogus"],
+@pytest.mark.parametrize("argv", [["--help"], *[[name, "--help"] for name in cli.SUBCOMMANDS],
+                                  ["plan", "--bogus"], ["run", "--out", "x"],
                                   ["bogus-command"]],
                          ids=lambda a: " ".join(a))
 def test_help_and_argument_errors_import_no_heavy_library(argv: list[str]) -> None:
     got = _imported_after(f"from gcs.cli import main\nmain({argv!r})")
-    assert got["heavy"] == []
+    # campaign's parser lists sitl_mock.campaign's algorithms and bands, which need numpy
+    allowed = {"numpy", "shapely", "pyproj"} if argv[0] == "campaign" else set()
+    assert set(got["heavy"]) <= allowed  # type: ignore[arg-type]
     assert got["rc"] == (0 if "--help" in argv else 2)
 
 
