@@ -32,6 +32,7 @@ CONVEX_DEPTH_FRACTION = 1e-3
 DEFAULT_CENTRE_DEG = (-33.75, 150.70)
 
 _SWAP_HINT = "GeoJSON order is [lon, lat]"
+EARTH_RADIUS_M = 6_371_008.8  # mean radius: only to compare distances, not to navigate
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -203,6 +204,35 @@ def area_from_latlon(
     return OperatingArea(frame=frame, polygon_m=hull, vertices_deg=tuple(chosen))
 
 
+def _join_at_antimeridian(parts: list[Any]) -> list[list[float]] | None:
+    """One [lon, lat] ring from a MultiPolygon cut at +-180 deg (RFC 7946 3.1.9), else None.
+
+    The parts must be hole-free rings that all touch the antimeridian, on both sides of it,
+    and make one polygon once the western ones are shifted by 360 deg.
+    """
+    try:
+        rings = [[(float(p[0]), float(p[1])) for p in part[0]] for part in parts
+                 if isinstance(part, list) and len(part) == 1]
+    except (TypeError, ValueError, IndexError):
+        return None
+    if len(rings) != len(parts) or len(rings) < 2:
+        return None
+    east = [r for r in rings if any(lon >= 180.0 - 1e-9 for lon, _ in r)]
+    west = [r for r in rings if any(lon <= -180.0 + 1e-9 for lon, _ in r)]
+    if not east or not west or len(east) + len(west) != len(rings):
+        return None
+    try:
+        polygons = [Polygon(r) for r in east] + [Polygon([(lon + 360.0, lat) for lon, lat in r])
+                                                 for r in west]
+        joined = shapely.union_all(polygons)
+    except (ValueError, shapely.errors.GEOSException):
+        return None
+    if not isinstance(joined, Polygon):
+        return None
+    joined = shapely.simplify(joined, 0.0)  # drop the vertices left on the cut
+    return [[lon - 360.0 if lon > 180.0 else lon, lat] for lon, lat in joined.exterior.coords]
+
+
 def _polygon_geometry(obj: Any, field: str) -> Mapping[str, Any]:
     """The one Polygon geometry inside a GeoJSON Polygon, Feature or FeatureCollection."""
     if not isinstance(obj, Mapping):
@@ -230,6 +260,9 @@ def _polygon_geometry(obj: Any, field: str) -> Mapping[str, Any]:
         coords = obj.get("coordinates")
         if isinstance(coords, list) and len(coords) == 1:
             return {"type": "Polygon", "coordinates": coords[0]}
+        joined = _join_at_antimeridian(coords) if isinstance(coords, list) else None
+        if joined is not None:
+            return {"type": "Polygon", "coordinates": [joined]}
         n = len(coords) if isinstance(coords, list) else 0
         raise InvalidArea(field, f"MultiPolygon with {n} parts", "give one polygon")
     if kind == "Polygon":
@@ -258,6 +291,24 @@ def area_from_geojson(
             raise InvalidArea(field, f"position {i} ({pos!r}) is not [lon, lat]", _SWAP_HINT)
         vertices.append((float(pos[1]), float(pos[0])))
     return area_from_latlon(vertices, allow_convex_hull=allow_convex_hull, field=field)
+
+
+def haversine_m(a_deg: tuple[float, float], b_deg: tuple[float, float]) -> float:
+    """Great-circle distance between two (lat, lon) points, metres."""
+    lat1, lon1, lat2, lon2 = map(math.radians, (*a_deg, *b_deg))
+    h = (math.sin((lat2 - lat1) / 2) ** 2
+         + math.cos(lat1) * math.cos(lat2) * math.sin((lon2 - lon1) / 2) ** 2)
+    return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+
+
+def swapped_distance_m(area: OperatingArea, point_deg: tuple[float, float]) -> float | None:
+    """How far ``point_deg`` lies from the area's nearest vertex with lat and lon swapped.
+
+    None when the swap gives no valid area (a longitude beyond +-90 cannot be a latitude).
+    """
+    if any(abs(lon) > 90.0 for _, lon in area.vertices_deg):
+        return None
+    return min(haversine_m(point_deg, (lon, lat)) for lat, lon in area.vertices_deg)
 
 
 def rectangle_area(

@@ -1,6 +1,6 @@
 """``sweepsearch simulate``: one run of the fast simulator, written to result.json and tracks.csv.
 
-    sweepsearch simulate --area A.geojson [--users U.csv] --drones N [--proportions ..]
+    sweepsearch simulate --area AREA [--users U.csv] --drones N [--proportions ..]
         [--launch=LAT,LON] --algorithm sweep-search|random|attractive --seed S
         --time-limit T --out DIR [--config C.toml] [common flags]
 
@@ -17,20 +17,29 @@ import logging
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from rich.console import Console
-from rich.table import Table
-
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_area_flag,
+    add_common_flags,
+    load_area,
+    parse_float,
+    scenario_from_args,
+)
 from gcs.output_dir import check_target, staged_output
-from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
-from mission.area import OperatingArea
 from mission.config import ScenarioConfig
-from mission.deployment import best_placement, served_users
 from mission.errors import InvalidInput, InvalidUsers
-from mission.strategies import ALGORITHMS
-from sitl_mock.simulator import SimulationResult, simulate
-from sitl_mock.user_field import UserField, generate_user_field, load_users_csv
+
+if TYPE_CHECKING:  # the simulator, numpy, shapely, rich: imported where used (a fast --help)
+    from rich.table import Table
+
+    from mission.area import OperatingArea
+    from sitl_mock.simulator import SimulationResult
+    from sitl_mock.user_field import UserField
+
+# mission.strategies.ALGORITHMS, spelled out so the parser needs no strategy module (a test
+# holds the two equal).
+ALGORITHMS = ("sweep-search", "random", "attractive")
 
 log = logging.getLogger(__name__)
 
@@ -41,9 +50,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="run the fast simulator once: result.json and tracks.csv",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("--area", metavar="A.geojson",
-                   help="operating area: a GeoJSON Polygon or a FeatureCollection with one "
-                        "(default: the config's [area])")
+    add_area_flag(p, default="the config's [area]")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
                    help="sweep the convex hull of a non-convex area instead of refusing it")
     p.add_argument("--users", metavar="U.csv",
@@ -82,6 +89,8 @@ def _algorithm(text: str) -> str:
 def load_users(path: str | None, config: ScenarioConfig, area: OperatingArea, seed: int,
                *, field: str = "--users") -> UserField:
     """Users from a CSV (``--users`` or the config's ``users.file``) or drawn with ``seed``."""
+    from sitl_mock.user_field import generate_user_field, load_users_csv
+
     if path is None and config.users.file is not None:
         path, field = config.users.file, "users.file"
     if path is None:
@@ -100,6 +109,8 @@ def load_users(path: str | None, config: ScenarioConfig, area: OperatingArea, se
 
 
 def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: float) -> Table:
+    from rich.table import Table
+
     table = Table(title=f"simulate {result.algorithm} (seed {result.seed}) -> {out}")
     table.add_column("")
     table.add_column("value", justify="right")
@@ -129,6 +140,12 @@ def run(args: argparse.Namespace) -> int:
     config = replace(config, seed=seed)
     area = load_area(args, config)
     users = load_users(args.users, config, area, seed)
+    from rich.console import Console
+
+    from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
+    from mission.deployment import best_placement, served_users
+    from sitl_mock.simulator import simulate
+
     start = time.perf_counter()
     result = simulate(config, area, users, algorithm=algorithm, seed=seed)
     wall_s = time.perf_counter() - start
