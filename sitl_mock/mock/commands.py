@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from sitl_mock.mock.vehicle import MockVehicle
 
 FORCE_DISARM_MAGIC = 21196.0
+MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME = 9  # newer than this pymavlink
 VELOCITY_TARGET_TIMEOUT_S = 3.0  # ArduPilot GUIDED velocity command timeout
 
 
@@ -68,7 +69,8 @@ class Commands:
                                     msg.z], msg.frame)
             self.command(link, cmd, src, now)
         elif kind == "MISSION_SET_CURRENT":
-            if msg.target_system == v.sysid and not v.progress.set_current(int(msg.seq), now):
+            if msg.target_system == v.sysid and not v.progress.set_current(int(msg.seq), now,
+                                                                          link=link):
                 v.statustext(f"Mission: no item {msg.seq}", mav.MAV_SEVERITY_WARNING)
                 v.progress.send_current(now, link=link)
         elif kind == "SET_MODE":
@@ -150,6 +152,12 @@ class Commands:
     # ------------------------------------------------------------------ commands
     def command(self, link: Link, cmd: Cmd, src: Source, now: float) -> None:
         handler = COMMANDS.get(cmd.command)
+        if cmd.frame is None and cmd.command == mav.MAV_CMD_DO_REPOSITION and (
+                not self.v.flavour.reposition_command_long):
+            handler = None  # ArduPilot: a position command only as COMMAND_INT
+        if cmd.command == mav.MAV_CMD_DO_SET_MISSION_CURRENT and (
+                not self.v.flavour.set_current_command):
+            handler = None  # PX4 SITL answers it MAV_RESULT_UNSUPPORTED (measured)
         if handler is None:
             self._ack(link, cmd, mav.MAV_RESULT_UNSUPPORTED, src, now)
             return
@@ -167,9 +175,9 @@ class Commands:
         if cmd.p[0] >= 0.5:
             if v.armed:
                 return mav.MAV_RESULT_ACCEPTED, []
-            if now - v.boot_s < v.flavour.arm_settle_s:
-                v.statustext("PreArm: EKF attitude is bad", mav.MAV_SEVERITY_CRITICAL)
-                return mav.MAV_RESULT_TEMPORARILY_REJECTED, []
+            if now - v.boot_s < v.ekf_settle_s:
+                v.statustext(v.flavour.arm_not_ready_text, mav.MAV_SEVERITY_CRITICAL)
+                return v.flavour.arm_not_ready_result, []
             if v.mode in v.flavour.arm_refused_in:
                 v.statustext("Arm: Mode not armable", mav.MAV_SEVERITY_CRITICAL)
                 return mav.MAV_RESULT_FAILED, []
@@ -214,7 +222,7 @@ class Commands:
     def mission_start(self, cmd: Cmd, link: Link, now: float) -> tuple[int, list[Any]]:
         v = self.v
         if not v.mission.has_mission:
-            return mav.MAV_RESULT_FAILED, []
+            return v.flavour.mission_start_empty_result, []
         first = int(cmd.p[0]) if math.isfinite(cmd.p[0]) else 0
         if first > 0 and not v.mission.set_current(first):
             return mav.MAV_RESULT_DENIED, []
@@ -226,7 +234,7 @@ class Commands:
 
     def set_current(self, cmd: Cmd, link: Link, now: float) -> tuple[int, list[Any]]:
         seq = int(cmd.p[0]) if math.isfinite(cmd.p[0]) else -1
-        if not self.v.progress.set_current(seq, now):
+        if not self.v.progress.set_current(seq, now, link=link):
             return mav.MAV_RESULT_DENIED, []
         return mav.MAV_RESULT_ACCEPTED, []
 
@@ -245,6 +253,9 @@ class Commands:
     def reposition(self, cmd: Cmd, link: Link, now: float) -> tuple[int, list[Any]]:
         v = self.v
         lat, lon, alt = cmd.p[4], cmd.p[5], cmd.p[6]
+        frames = v.flavour.reposition_int_frames
+        if cmd.frame is not None and frames is not None and cmd.frame not in frames:
+            return MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME, []
         if not v.in_air:
             return mav.MAV_RESULT_DENIED, []
         if (math.isfinite(lat) and not -90 <= lat <= 90) or (

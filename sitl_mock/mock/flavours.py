@@ -1,8 +1,12 @@
 """What differs between ArduPilot Copter and PX4 as the mock imitates them.
 
 Each flavour is a frozen value: custom-mode encoding, mission-protocol habits (home at item 0,
-legacy MISSION_REQUEST, atomic upload, partial writes), default streams, and boot quirks. The
-vehicle asks the flavour, never tests its name.
+legacy MISSION_REQUEST, atomic upload, partial writes, what a download gives back), default
+streams, boot quirks and which commands are taken in which form. The vehicle asks the flavour,
+never tests its name. The values are measured: ``python -m sitl_mock.transcript`` runs one
+scripted client session against ArduCopter SITL / PX4 SITL and against the mock, and
+``tests/unit/sitl_mock/test_transcript.py`` holds the mock to the recorded sessions
+(``tests/sitl/transcripts/*.json``).
 
 Modes are named by behaviour (:data:`BEHAVIOURS`): ``HOLD``, ``MISSION``, ``GUIDED``, ``RTL``,
 ``LAND``, ``TAKEOFF``; each flavour maps its own custom modes onto them.
@@ -42,7 +46,7 @@ class Flavour:
     home_at_item0: bool  # mission seq 0 is home; uploads of item 0 are ignored
     partial_write: bool  # MISSION_WRITE_PARTIAL_LIST supported
     streams_by_default: bool  # telemetry flows before anyone asks
-    arm_settle_s: float  # arming TEMPORARILY_REJECTED until this vehicle time ("EKF")
+    arm_settle_s: float  # arming refused until this vehicle time ("EKF"; VehicleConfig overrides)
     boot_no_space_s: float  # a MISSION_COUNT before this time gets NO_SPACE, once
     mission_capacity: int
     takeoff_param7_amsl: bool  # NAV_TAKEOFF param7 is AMSL (PX4) or relative (ArduPilot)
@@ -52,6 +56,30 @@ class Flavour:
     # a new mission keeps the current index (ArduCopter in AUTO: "Auto mission changed,
     # restarted command", measured on SITL: it then flies to the new list's item there)
     upload_keeps_current: bool = False
+    # how arming is refused while the EKF settles: the MAV_RESULT and the STATUSTEXT
+    arm_not_ready_result: int = 1  # MAV_RESULT_TEMPORARILY_REJECTED
+    arm_not_ready_text: str = "PreArm: EKF attitude is bad"
+    home_fix_s: float = 0.0  # home (mission item 0, HOME_POSITION) unknown until then
+    rejects_nan_params: bool = False  # NaN only where the command allows it (ArduPilot)
+    download_normalised: bool = False  # items come back in the autopilot's storage form
+    mission_current_unasked: bool = True  # MISSION_CURRENT pushed on change, streams or not
+    reached_do_items: bool = False  # MISSION_ITEM_REACHED for DO items too
+    reposition_command_long: bool = True  # DO_REPOSITION accepted as COMMAND_LONG
+    # COMMAND_INT frames DO_REPOSITION is accepted in (others: UNSUPPORTED_MAV_FRAME); None: all
+    reposition_int_frames: frozenset[int] | None = None
+    do_items_in_mission_frame: bool = False  # a DO item in a global frame: MAV_MISSION_UNSUPPORTED
+    auto_without_mission: bool = False  # DO_SET_MODE AUTO.MISSION accepted with no mission
+    waypoint_nan_param3_as_0: bool = False  # NAV_WAYPOINT's NaN param3 comes back as 0
+    set_current_command: bool = True  # MAV_CMD_DO_SET_MISSION_CURRENT supported
+    hold_mode_after_mission: bool = False  # the last item reached: the HOLD mode (PX4 Hold)
+    # ArduPilot's mission protocol, measured with the pymavlink probe on ArduCopter SITL:
+    # an item out of sequence (or a duplicate) is answered MISSION_ACK INVALID_SEQUENCE, the
+    # last item re-sent after the ACK MISSION_ACK ERROR, a legacy MISSION_REQUEST a float
+    # MISSION_ITEM, and a cleared mission has no items at all (not even home)
+    strict_item_sequence: bool = False
+    legacy_request_float_item: bool = False
+    clear_removes_home: bool = False
+    mission_start_empty_result: int = 4  # MISSION_START without a mission: MAV_RESULT_FAILED
     params: dict[str, float] = field(default_factory=dict)
 
     def custom_mode(self, mode: str) -> int:
@@ -100,13 +128,24 @@ ARDUPILOT = Flavour(
     home_at_item0=True,
     partial_write=True,
     streams_by_default=False,
-    arm_settle_s=5.0,
+    arm_settle_s=40.0,  # measured on ArduCopter SITL: 42.8 s ("Need Position Estimate")
     boot_no_space_s=3.0,
     mission_capacity=700,
     takeoff_param7_amsl=False,
     takeoff_needs_guided=True,
     arm_refused_in=frozenset({"AUTO", "RTL", "LAND", "BRAKE"}),
     upload_keeps_current=True,
+    arm_not_ready_result=4,  # MAV_RESULT_FAILED
+    arm_not_ready_text="Arm: Need Position Estimate",
+    home_fix_s=15.0,
+    rejects_nan_params=True,
+    download_normalised=True,
+    mission_current_unasked=False,
+    reached_do_items=True,
+    reposition_command_long=False,
+    strict_item_sequence=True,
+    legacy_request_float_item=True,
+    clear_removes_home=True,
     params={"SYSID_THISMAV": 1.0, "WPNAV_SPEED": 1000.0, "WPNAV_RADIUS": 200.0,
             "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "PILOT_TKOFF_ALT": 0.0,
             "BATT_CAPACITY": 5200.0, "FS_GCS_ENABLE": 0.0, "ARMING_CHECK": 1.0},
@@ -141,6 +180,15 @@ PX4 = Flavour(
     takeoff_param7_amsl=True,
     takeoff_needs_guided=False,
     offboard_needs_setpoints=True,
+    # measured on PX4 SITL (tests/sitl/transcripts/px4.json)
+    reposition_int_frames=frozenset({5}),  # MAV_FRAME_GLOBAL_INT only, altitude AMSL
+    do_items_in_mission_frame=True,
+    reached_do_items=True,
+    waypoint_nan_param3_as_0=True,
+    set_current_command=False,
+    hold_mode_after_mission=True,  # "Mission finished, loitering": AUTO.LOITER
+    auto_without_mission=True,
+    mission_start_empty_result=2,  # MAV_RESULT_DENIED
     params={"MAV_SYS_ID": 1.0, "MIS_TAKEOFF_ALT": 2.5, "MPC_XY_CRUISE": 5.0,
             "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5,
             "NAV_ACC_RAD": 2.0, "RTL_RETURN_ALT": 30.0, "COM_DISARM_LAND": 2.0},

@@ -40,8 +40,19 @@ class MissionProgress:
         self._jumps: dict[int, int] = {}  # DO_JUMP seq -> repeats left
         self._version = vehicle.mission.version
 
-    def send_current(self, now: float, *, link: Link | None = None) -> None:
-        self.v.send(self.v.telemetry.mission_current(), now, link=link)
+    def send_current(self, now: float, *, link: Link | None = None,
+                     reply_to: Link | None = None) -> None:
+        """MISSION_CURRENT on a change: to ``link``, or to every link (ArduPilot: to the links
+        that stream it and to ``reply_to``, the link that set it; it pushes nothing else)."""
+        v = self.v
+        msg = v.telemetry.mission_current()
+        if link is not None or v.flavour.mission_current_unasked:
+            v.send(msg, now, link=link)
+            return
+        for k in v.links:
+            if (k is reply_to or mav.MAVLINK_MSG_ID_MISSION_CURRENT in k.streams) and (
+                    not v.silent):
+                k.send(msg, now)
 
     def after_change(self, now: float) -> None:
         """React to a changed stored mission (upload, clear)."""
@@ -65,13 +76,14 @@ class MissionProgress:
         self.load_item(now)
         self.send_current(now)
 
-    def set_current(self, seq: int, now: float) -> bool:
-        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT; False if there is no item ``seq``."""
+    def set_current(self, seq: int, now: float, *, link: Link | None = None) -> bool:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT from ``link``; False if there is no
+        item ``seq``."""
         if not self.v.mission.set_current(seq):
             return False
         self.done = False
         self.load_item(now)
-        self.send_current(now)
+        self.send_current(now, reply_to=link)
         return True
 
     def load_item(self, now: float) -> None:
@@ -89,7 +101,7 @@ class MissionProgress:
                     v.speed_m_s = it.param2
                 elif it.param2 == -1:
                     v.speed_m_s = v.cruise_m_s
-                seq = self._advance(seq, now, reached=False)
+                seq = self._advance(seq, now, reached=v.flavour.reached_do_items)
                 continue
             if it.command == mav.MAV_CMD_DO_JUMP:
                 left = self._jumps.setdefault(seq, int(it.param2))
@@ -107,6 +119,10 @@ class MissionProgress:
                 v.flight.rtl_stage = "climb"
                 return
             if it.command not in NAV_WITH_TARGET:
+                seq = self._advance(seq, now, reached=v.flavour.reached_do_items)
+                continue
+            if it.command == mav.MAV_CMD_NAV_TAKEOFF and v.in_air:
+                # already flying: both autopilots move on with no MISSION_ITEM_REACHED
                 seq = self._advance(seq, now, reached=False)
                 continue
             v.target = self._item_target(it)
@@ -145,6 +161,9 @@ class MissionProgress:
     def finish(self, now: float) -> None:
         self.done = True
         self.v.hold_here()
+        if self.v.flavour.hold_mode_after_mission and self.v.behaviour == "MISSION":
+            self.v.mode = self.v.flavour.mode_for["HOLD"]
+            self.v.behaviour = "HOLD"
         self.send_current(now)
         self.v.statustext("Mission finished")
 

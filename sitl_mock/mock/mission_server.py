@@ -13,7 +13,11 @@ routes it to the link its partner was heard on. Follows https://mavlink.io/en/se
 - a repeated last item after the ACK gets the ACK again (the client missed it);
 - download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST(_INT) -> MISSION_ITEM_INT
   (always the INT form, also for a legacy MISSION_REQUEST), a seq out of range ->
-  MISSION_ACK INVALID_SEQUENCE;
+  MISSION_ACK INVALID_SEQUENCE; ArduPilot answers from its storage form (float frames, DO
+  items in frame 0, NaN as 0, ``current`` 0), PX4 as uploaded but a waypoint's NaN param3 as 0;
+- ArduPilot refuses NaN parameters except where the command allows one (param4, the yaw, of
+  NAV_WAYPOINT / LAND / TAKEOFF: MAV_MISSION_INVALID_PARAMn); PX4 refuses DO items in a
+  global frame (MAV_MISSION_UNSUPPORTED: they go in MAV_FRAME_MISSION);
 - MISSION_CLEAR_ALL, MISSION_COUNT 0 (clear), MISSION_WRITE_PARTIAL_LIST (ArduPilot);
 - fence and rally: an empty list is accepted, anything else gets NO_SPACE;
 - every error gets its MAV_MISSION_RESULT: NO_SPACE, INVALID_SEQUENCE, UNSUPPORTED_FRAME,
@@ -239,7 +243,8 @@ class MissionServer:
         types = (MISSION, FENCE, RALLY) if mission_type == ALL else (mission_type,)
         for t in types:
             self._store(t, [])
-            if t == MISSION and not self.flavour.home_at_item0:
+            if t == MISSION and (not self.flavour.home_at_item0
+                                 or self.flavour.clear_removes_home):
                 self.stored[MISSION] = []
 
     def _validate(self, item: StoredItem) -> int:
@@ -248,6 +253,15 @@ class MissionServer:
             return mav.MAV_MISSION_UNSUPPORTED_FRAME
         if item.command not in SUPPORTED_COMMANDS:
             return mav.MAV_MISSION_UNSUPPORTED
+        if (self.flavour.do_items_in_mission_frame and item.frame in GLOBAL_FRAMES
+                and item.command not in POSITION_COMMANDS | {mav.MAV_CMD_DO_SET_ROI_LOCATION}):
+            return mav.MAV_MISSION_UNSUPPORTED  # PX4: DO items in MAV_FRAME_MISSION
+        if self.flavour.rejects_nan_params:  # ArduPilot's AP_Mission::sanity_check_params
+            may_be_nan = _NAN_ALLOWED.get(item.command, ())
+            params = (item.param1, item.param2, item.param3, item.param4)
+            for k, value in enumerate(params):
+                if math.isinf(value) or (math.isnan(value) and k not in may_be_nan):
+                    return mav.MAV_MISSION_INVALID_PARAM1 + k
         if item.command in POSITION_COMMANDS and item.frame in GLOBAL_FRAMES:
             if not -90e7 <= item.x <= 90e7:
                 return mav.MAV_MISSION_INVALID_PARAM5_X
@@ -315,8 +329,11 @@ class MissionServer:
             done = self._done
             if done is not None and done.partner == src and done.mission_type == mtype and (
                     seq == done.last_seq):
-                return [self._ack(src, mav.MAV_MISSION_ACCEPTED, mtype)]
+                return [self._ack(src, mav.MAV_MISSION_ERROR if self.flavour.strict_item_sequence
+                                  else mav.MAV_MISSION_ACCEPTED, mtype)]
             return []
+        if seq != up.expected and self.flavour.strict_item_sequence:
+            return [self._ack(src, mav.MAV_MISSION_INVALID_SEQUENCE, mtype)]  # keeps waiting
         if seq != up.expected:
             if seq < up.expected:  # a duplicate: answer it only if our request may be lost
                 up.retries = 0
@@ -384,9 +401,18 @@ class MissionServer:
             return [self._ack(src, mav.MAV_MISSION_INVALID_SEQUENCE, mtype)]
         it = items[seq]
         current = 1 if (mtype == MISSION and seq == self.current_seq) else 0
+        if self.flavour.download_normalised:
+            item = _as_stored_by_ardupilot(src, it, mtype)
+            if msg.get_type() == "MISSION_REQUEST" and self.flavour.legacy_request_float_item:
+                return [_float_item(item)]
+            return [item]
+        p3 = it.param3
+        if it.command == mav.MAV_CMD_NAV_WAYPOINT and math.isnan(p3) and (
+                self.flavour.waypoint_nan_param3_as_0):
+            p3 = 0.0  # PX4 keeps no NaN pass radius (measured: NaN params 1, 2, 4 come back)
         return [mav.MAVLink_mission_item_int_message(
             src[0], src[1], seq, it.frame, it.command, current, it.autocontinue,
-            it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype)]
+            it.param1, it.param2, p3, it.param4, it.x, it.y, it.z, mtype)]
 
     def _on_clear(self, msg: Any, src: Source, now_s: float) -> list[Any]:
         mtype = getattr(msg, "mission_type", MISSION)
@@ -396,6 +422,43 @@ class MissionServer:
         self._done = None
         self._clear(mtype)
         return [self._ack(src, mav.MAV_MISSION_ACCEPTED, mtype)]
+
+
+# param indexes (0-based) ArduPilot lets be NaN, per command; every other NaN is refused
+_NAN_ALLOWED: dict[int, tuple[int, ...]] = {
+    mav.MAV_CMD_NAV_WAYPOINT: (3,), mav.MAV_CMD_NAV_LAND: (3,), mav.MAV_CMD_NAV_TAKEOFF: (3,),
+    mav.MAV_CMD_NAV_VTOL_TAKEOFF: (3,), mav.MAV_CMD_NAV_VTOL_LAND: (2, 3),
+}
+# ArduPilot keeps positions as float-frame locations: the _INT frames come back without _INT
+_FLOAT_FRAME = {mav.MAV_FRAME_GLOBAL_INT: mav.MAV_FRAME_GLOBAL,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+
+
+def _as_stored_by_ardupilot(to: Source, it: StoredItem, mission_type: int) -> Any:
+    """A download as ArduPilot answers it: the item rebuilt from its storage form.
+
+    Measured on ArduCopter SITL (tests/sitl/transcripts/ardupilot.json): position items in the
+    float frames (GLOBAL_RELATIVE_ALT_INT -> GLOBAL_RELATIVE_ALT), items without a position
+    (DO_CHANGE_SPEED ...) in frame 0 with x = y = z = 0, NaN parameters as 0, the altitude in
+    whole centimetres, and ``current`` 0 on every item.
+    """
+    if it.command in POSITION_COMMANDS or it.seq == 0:
+        frame = _FLOAT_FRAME.get(it.frame, it.frame)
+        x, y, z = it.x, it.y, round(it.z * 100) / 100
+    else:
+        frame, x, y, z = mav.MAV_FRAME_GLOBAL, 0, 0, 0.0
+    p = [0.0 if math.isnan(v) else v for v in (it.param1, it.param2, it.param3, it.param4)]
+    return mav.MAVLink_mission_item_int_message(to[0], to[1], it.seq, frame, it.command, 0,
+                                                it.autocontinue, *p, x, y, z, mission_type)
+
+
+def _float_item(it: Any) -> Any:
+    """MISSION_ITEM (float x / y, degrees in the global frames) from a MISSION_ITEM_INT."""
+    x, y = (it.x / 1e7, it.y / 1e7) if it.frame in GLOBAL_FRAMES else (float(it.x), float(it.y))
+    return mav.MAVLink_mission_item_message(
+        it.target_system, it.target_component, it.seq, it.frame, it.command, it.current,
+        it.autocontinue, it.param1, it.param2, it.param3, it.param4, x, y, it.z, it.mission_type)
 
 
 def _item_from(msg: Any, mission_type: int) -> StoredItem:

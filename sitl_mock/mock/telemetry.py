@@ -59,10 +59,8 @@ DATA_STREAMS: dict[int, tuple[int, ...]] = {
                                    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
     mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
-    mav.MAV_DATA_STREAM_EXTRA3: (mav.MAVLINK_MSG_ID_SYSTEM_TIME, mav.MAVLINK_MSG_ID_BATTERY_STATUS,
-                                 mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                                 mav.MAVLINK_MSG_ID_HOME_POSITION),
-}
+    mav.MAV_DATA_STREAM_EXTRA3: (mav.MAVLINK_MSG_ID_SYSTEM_TIME, mav.MAVLINK_MSG_ID_BATTERY_STATUS),
+}  # ArduCopter sends neither EXTENDED_SYS_STATE nor HOME_POSITION in any of them (measured)
 DATA_STREAMS[mav.MAV_DATA_STREAM_ALL] = tuple(itertools.chain(*DATA_STREAMS.values()))
 
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
@@ -225,7 +223,7 @@ class Telemetry:
                 round(s.alt_m * 1000), _i16(s.vy_m_s * 100), _i16(s.vx_m_s * 100),
                 _i16(-s.vz_m_s * 100), hdg)
         if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
-            healthy = SENSORS if now - v.boot_s >= v.flavour.arm_settle_s \
+            healthy = SENSORS if now - v.boot_s >= v.ekf_settle_s \
                 else SENSORS & ~mav.MAV_SYS_STATUS_PREARM_CHECK
             rem = v.battery_remaining()
             return mav.MAVLink_sys_status_message(SENSORS, SENSORS, healthy, 200,
@@ -243,6 +241,8 @@ class Telemetry:
             yaw = math.atan2(s.vx_m_s, s.vy_m_s) if s.ground_speed_m_s > 0.2 else 0.0
             return mav.MAVLink_attitude_message(ms, 0.0, 0.0, yaw, 0.0, 0.0, 0.0)
         if msg_id == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            if now - v.boot_s < v.ekf_settle_s:
+                return None  # ArduPilot: not before the EKF has its position
             return mav.MAVLink_local_position_ned_message(ms, s.y_m, s.x_m, -s.alt_m, s.vy_m_s,
                                                           s.vx_m_s, -s.vz_m_s)
         if msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:

@@ -69,6 +69,9 @@ class VehicleConfig:
     gps_noise_m: float = 0.0
     seed: int = 0
     physics_dt_s: float = 0.05
+    # arming refused (as the flavour's autopilot refuses it) until this vehicle time after boot;
+    # None: the flavour's measured default (ArduPilot 40 s, PX4 0 s)
+    ekf_settle_s: float | None = None
 
 
 class MockVehicle:
@@ -93,8 +96,13 @@ class MockVehicle:
                 self.params[key] = float(self.sysid)
         self.cruise_m_s = config.cruise_speed_m_s
         self.speed_m_s = self.cruise_m_s
+        self.ekf_settle_s = self.flavour.arm_settle_s if config.ekf_settle_s is None \
+            else config.ekf_settle_s
+        self.home_fix_s = min(self.flavour.home_fix_s, self.ekf_settle_s)
+        self.home_known = self.home_fix_s <= 0
         self.mission = MissionServer(sysid=self.sysid, flavour=self.flavour, timing=config.timing,
-                                     home=home_item(*self.home_deg, self.home_amsl_m),
+                                     home=home_item(*self.home_deg, self.home_amsl_m)
+                                     if self.home_known else home_item(0.0, 0.0, 0.0),
                                      boot_s=clock_now_s())
         self.armed = False
         self.mode = self.flavour.mode_for["HOLD"] if self.flavour.autopilot == MAV_AUTOPILOT_PX4 \
@@ -170,6 +178,8 @@ class MockVehicle:
             t += h
             self.flight.step(h, t)
             self.last_t_s = t
+            if not self.home_known and t - self.boot_s >= self.home_fix_s:
+                self._home_fixed(t)
             if not self.dead:
                 for msg in self.mission.tick(t):
                     self.send(msg, t)
@@ -177,14 +187,21 @@ class MockVehicle:
             self.telemetry.emit(t)
         self.router.flush(now)
 
+    def _home_fixed(self, now: float) -> None:
+        """GPS and EKF origin ready (ArduPilot): home becomes mission item 0, HOME_POSITION."""
+        self.home_known = True
+        self.mission.set_home(home_item(*self.home_deg, self.home_amsl_m))
+        self.send(self.telemetry.home_position(), now)
+
     # ------------------------------------------------------------------ modes
     def set_mode(self, name: str, now: float) -> int:
         """Change mode as the flavour's autopilot would; returns the MAV_RESULT."""
         behaviour = self.flavour.behaviour_of[name]
-        if behaviour == "MISSION" and not self.mission.has_mission:
+        if behaviour == "MISSION" and not self.mission.has_mission and (
+                not self.flavour.auto_without_mission):
             self.statustext("Mission: no mission uploaded", mav.MAV_SEVERITY_WARNING)
             return mav.MAV_RESULT_FAILED
-        if behaviour == "GUIDED" and self.flavour.offboard_needs_setpoints and (
+        if behaviour == "GUIDED" and self.flavour.offboard_needs_setpoints and self.armed and (
                 now - self.last_setpoint_s > OFFBOARD_SETPOINT_TIMEOUT_S):
             return mav.MAV_RESULT_DENIED
         if name == self.mode and behaviour == self.behaviour:

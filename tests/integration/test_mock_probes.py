@@ -4,8 +4,8 @@ PX4 flavour: the MAVSDK probe (native API, 13 checks), the pymavlink probe (26 c
 the mission protocol spec) and the MAVProxy probe (wp load / wp list / modes) must pass every
 check, each against its own drone of one fleet, all at once. ArduPilot flavour: the pymavlink
 probe passes everything except the checks that real ArduPilot fails too (no streams until
-asked, legacy MISSION_REQUEST, non-atomic upload); those must fail, which shows the flavour's
-deviations are real.
+asked, legacy MISSION_REQUEST, non-atomic upload, download rewritten ...: the 14 it fails on
+ArduCopter SITL); those must fail, which shows the flavour's deviations are real.
 """
 
 from __future__ import annotations
@@ -26,8 +26,15 @@ pytestmark = pytest.mark.integration
 PROBES = Path(os.environ.get("SWEEPSEARCH_PROBES",
                              Path(__file__).resolve().parents[3] / "shared" / "probes"))
 SITL = [sys.executable, "-m", "gcs.cli", "sitl"]
-ARDUPILOT_DEVIATIONS = {"telemetry_streams", "mission_upload", "upload_abandoned_keeps_previous",
-                        "gcs_cancel_upload", "takeoff"}
+# the checks real ArduCopter SITL (V4.7.0-dev) fails, measured with the same probe: no streams
+# until asked, legacy MISSION_REQUEST (and a float MISSION_ITEM for one), non-atomic upload,
+# frames and NaN rewritten on download, INVALID_SEQUENCE for an item out of order, ERROR for a
+# last item re-sent after the ACK, no rel_alt / MISSION_CURRENT without streams
+ARDUPILOT_DEVIATIONS = {"telemetry_streams", "mission_upload", "mission_download_compare",
+                        "upload_interrupted_restart", "upload_abandoned_keeps_previous",
+                        "duplicate_item", "out_of_sequence_item", "gcs_cancel_upload",
+                        "final_ack_lost_resend", "out_of_range_request",
+                        "legacy_mission_request", "huge_count", "takeoff", "mission_progress"}
 
 if not PROBES.is_dir():
     pytest.skip(f"probes not found in {PROBES}", allow_module_level=True)
@@ -97,8 +104,8 @@ def test_probes_pass_against_sitl_px4_and_show_the_ardupilot_deviations():
     assert results["mavproxy"][0] == "4 passed, 0 failed", results["mavproxy"][3]
     summary, passed, failed, out = results["pymavlink-ardupilot"]
     assert failed == ARDUPILOT_DEVIATIONS, out
-    assert {"mission_download_compare", "final_ack_lost_resend", "mission_progress",
-            "out_of_sequence_item", "huge_count"} <= passed
+    assert {"vehicle_rerequests_missing_item", "foreign_target_ignored", "count_zero_clears",
+            "download_empty", "mission_clear_all", "arm", "mission_start"} <= passed
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])

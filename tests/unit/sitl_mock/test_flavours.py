@@ -94,7 +94,9 @@ def test_px4_streams_by_default_ardupilot_only_when_asked():
 def test_ardupilot_refuses_arming_while_the_ekf_settles():
     c = Client(ARDUPILOT)
     c.run(1.0)
-    assert c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    # real ArduCopter SITL: MAV_RESULT_FAILED, "Arm: Need Position Estimate", for ~40 s
+    assert c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_FAILED
+    assert "Arm: Need Position Estimate" in c.v.statustexts
     c.run(ARDUPILOT.arm_settle_s)
     assert c.cmd(mav.MAV_CMD_DO_SET_MODE, 1, 4) == mav.MAV_RESULT_ACCEPTED  # GUIDED
     assert c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
@@ -108,12 +110,14 @@ def test_takeoff_while_disarmed_is_refused(flavour, result):
     assert c.cmd(mav.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 10.0) == result
 
 
-@pytest.mark.parametrize("flavour,auto", [(PX4, (1, 4, 4)), (ARDUPILOT, (1, 3, 0))])
-def test_auto_without_a_mission_fails(flavour, auto):
+@pytest.mark.parametrize("flavour,auto,mode_result,start_result", [
+    (PX4, (1, 4, 4), mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_DENIED),  # as PX4 SITL answers
+    (ARDUPILOT, (1, 3, 0), mav.MAV_RESULT_FAILED, mav.MAV_RESULT_FAILED)])
+def test_auto_without_a_mission(flavour, auto, mode_result, start_result):
     c = Client(flavour)
     c.run(0.5)
-    assert c.cmd(mav.MAV_CMD_DO_SET_MODE, *auto) == mav.MAV_RESULT_FAILED
-    assert c.cmd(mav.MAV_CMD_MISSION_START, 0, 0) == mav.MAV_RESULT_FAILED
+    assert c.cmd(mav.MAV_CMD_DO_SET_MODE, *auto) == mode_result
+    assert c.cmd(mav.MAV_CMD_MISSION_START, 0, 0) == start_result
 
 
 def test_unknown_command_is_unsupported_and_request_message_answers():
@@ -174,8 +178,9 @@ def upload(c, items):
         if reqs:
             f, cmd, p1, p2, lat, lon, alt = items[reqs[-1].seq]
             c.got.clear()
+            yaw = math.nan if cmd in (16, 22) else 0.0  # NaN where ArduPilot allows it
             c.send(mav.MAVLink_mission_item_int_message(1, 1, reqs[-1].seq, f, cmd, 0, 1, p1, p2,
-                                                        0, math.nan, round(lat * 1e7),
+                                                        0, yaw, round(lat * 1e7),
                                                         round(lon * 1e7), alt))
     raise AssertionError("upload did not finish")
 
@@ -193,6 +198,7 @@ def test_auto_walks_the_mission_takeoff_speed_change_waypoints_reached_in_order(
         items.insert(0, (0, 16, 0, 0, *HOME, 0.0))
     assert upload(c, items) == mav.MAV_MISSION_ACCEPTED
     first = 1 if flavour.home_at_item0 else 0
+    assert c.cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 42, 1e6) == mav.MAV_RESULT_ACCEPTED
     if flavour is ARDUPILOT:
         assert c.cmd(mav.MAV_CMD_DO_SET_MODE, 1, 4) == mav.MAV_RESULT_ACCEPTED  # GUIDED to arm
     assert c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
@@ -206,7 +212,10 @@ def test_auto_walks_the_mission_takeoff_speed_change_waypoints_reached_in_order(
         speeds.append(c.v.state.ground_speed_m_s)
     assert max(speeds) == pytest.approx(4.0, abs=0.05)  # DO_CHANGE_SPEED, not the 10 m/s cruise
     reached = [m.seq for m in c.of("MISSION_ITEM_REACHED")]
-    assert reached == [first, first + 2, first + 3]  # nav items only, in order
+    if flavour.reached_do_items:  # ArduPilot reports the DO_CHANGE_SPEED done too
+        assert reached == [first, first + 1, first + 2, first + 3]
+    else:
+        assert reached == [first, first + 2, first + 3]  # nav items only, in order
     currents = [m.seq for m in c.of("MISSION_CURRENT")]
     assert currents == sorted(currents) and first + 3 in currents
     x, y = c.v.state.position_m
@@ -271,13 +280,28 @@ def test_parameters_list_read_and_set(flavour, name):
 
 
 def test_set_current_by_command_and_message_only_to_existing_items():
+    c = Client(ARDUPILOT)
+    c.run(3.5)  # past the boot NO_SPACE
+    pts = [c.v.frame.point_to_geodetic(0.0, 20.0 * k) for k in range(1, 4)]
+    items = [(0, 16, 0, 0, *HOME, 0.0)] + [(6, 16, 0, 0, *p, 10.0) for p in pts]
+    assert upload(c, items) == mav.MAV_MISSION_ACCEPTED
+    assert c.cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 42, 1e6) == mav.MAV_RESULT_ACCEPTED
+    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 2) == mav.MAV_RESULT_ACCEPTED
+    assert c.of("MISSION_CURRENT")[-1].seq == 2
+    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 4) == mav.MAV_RESULT_DENIED
+    c.got.clear()
+    c.send(mav.MAVLink_mission_set_current_message(1, 1, 1))
+    c.run(0.1)
+    assert c.of("MISSION_CURRENT")[-1].seq == 1 and c.v.mission.current_seq == 1
+
+
+def test_px4_takes_mission_set_current_but_not_the_command():
     c = Client(PX4)
     c.run(0.2)
     pts = [c.v.frame.point_to_geodetic(0.0, 20.0 * k) for k in range(1, 4)]
     assert upload(c, [(6, 16, 0, 0, *p, 10.0) for p in pts]) == mav.MAV_MISSION_ACCEPTED
-    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 2) == mav.MAV_RESULT_ACCEPTED
-    assert c.of("MISSION_CURRENT")[-1].seq == 2
-    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 3) == mav.MAV_RESULT_DENIED
+    # PX4 SITL answers MAV_CMD_DO_SET_MISSION_CURRENT with MAV_RESULT_UNSUPPORTED (measured)
+    assert c.cmd(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 2) == mav.MAV_RESULT_UNSUPPORTED
     c.got.clear()
     c.send(mav.MAVLink_mission_set_current_message(1, 1, 1))
     c.run(0.1)

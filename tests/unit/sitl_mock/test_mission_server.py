@@ -244,7 +244,7 @@ def test_count_zero_and_clear_all_clear_the_mission():
     a = server(ARDUPILOT)
     upload(a, wps(3))
     a.handle(mav.MAVLink_mission_clear_all_message(1, 1, 0), GCS, 2.0)
-    assert len(a.items) == 1  # home stays at 0
+    assert a.items == []  # ArduCopter SITL: a cleared mission downloads as 0 items, home too
 
 
 def test_fence_and_rally_accept_an_empty_list_only_and_unknown_types_are_unsupported():
