@@ -785,6 +785,7 @@ class ControlCenter:
                        if r.phase in ("failed", "lost")],
             "restarts": self.state.restarts,
             "agent_failovers": self.agent_failovers,
+            "rejected_frames": self.rejected_frames(),
             "agents": {str(k + 1): {"steps": a.steps, "users_samples": a.samples,
                                     "steps_without_users": a.missing,
                                     "command_failures": a.executor.failures,
@@ -797,6 +798,19 @@ class ControlCenter:
             out["users"] = int(self.users.size)
             if self._oracle is not None:
                 out["full_knowledge_served"] = self._oracle
+        return out
+
+    def rejected_frames(self) -> dict[str, int]:
+        """Frames dropped by the links (broken, or from a second source for a system id) and
+        USERS from a component that is not the payload's, over every link of this run."""
+        links = {id(v.link): v.link for v in self.vehicles if v is not None}
+        if self.agents_link is not None:
+            links[id(self.agents_link)] = self.agents_link
+        out = {"bad_frame": 0, "other_source": 0}
+        for link in links.values():
+            for reason, n in getattr(link, "rejected", {}).items():
+                out[reason] = out.get(reason, 0) + n
+        out["users_component"] = sum(v.users_rejected for v in self.vehicles if v is not None)
         return out
 
     def write_result(self) -> None:

@@ -9,6 +9,13 @@ A :class:`MavLink` owns one transport: it parses packets in a background task, a
 packet seen and sent to a tlog, hands each message to the listeners registered for its system
 id (so one link can carry many vehicles), and sends a GCS HEARTBEAT at a fixed period.
 The dialect is fixed (ardupilotmega, MAVLink 2), never chosen by an environment variable.
+
+Without signing, a link trusts what it can see (issue 9): each datagram is parsed on its own,
+so a broken frame never swallows the next one (a stream link keeps a partial frame, which the
+next read continues); a system id is taken from the one source (UDP address) that first spoke
+for it, and frames for it from any other source are dropped; a ``udpin`` link answers at most
+:data:`MAX_UDP_PEERS` peers, the most recently heard. Every dropped frame is counted in
+:attr:`MavLink.rejected`.
 """
 
 from __future__ import annotations
@@ -16,7 +23,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import Callable
+from collections import Counter, OrderedDict
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -34,6 +42,10 @@ GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 DEFAULT_HEARTBEAT_PERIOD_S = 1.0
 _UDP_MAX_BYTES = 65535
+MAX_UDP_PEERS = 8
+"""Peers a ``udpin`` link answers, the most recently heard: a ground station, MAVProxy or
+mavlink-router in front of a few vehicles is a handful of addresses; spoofed source ports must
+not make every send a flood (20,000 ports took one send 297 ms)."""
 
 Message = Any  # a pymavlink MAVLink_message; pymavlink ships no type stubs
 Listener = Callable[[Message], None]
@@ -84,12 +96,26 @@ def parse_connection(text: str) -> ConnectionSpec:
     raise LinkError("connect", f"cannot read connection string {text!r}", fix)
 
 
+Source = Hashable | None
+"""Where a read came from: a UDP ``(host, port)``; None on a stream (one peer only)."""
+
+
 class Transport(Protocol):
-    """Bytes in, bytes out; :meth:`recv` raises :class:`LinkError` when the transport is gone."""
+    """Bytes in, bytes out; :meth:`recv` raises :class:`LinkError` when the transport is gone.
+
+    ``datagrams``: every read is a whole datagram (UDP), so a frame never continues into the
+    next read. :meth:`recv_from` also says where the read came from; :meth:`note_peer` tells a
+    transport that answers whoever talks to it (``udpin``) that a source sent valid MAVLink.
+    """
 
     name: str
+    datagrams: bool
 
     async def recv(self) -> bytes: ...
+
+    async def recv_from(self) -> tuple[bytes, Source]: ...
+
+    def note_peer(self, source: Source) -> None: ...
 
     def send(self, data: bytes) -> None: ...
 
@@ -103,8 +129,9 @@ class _Closed(Exception):
 class MemoryTransport:
     """One end of an in-memory pair; ``loss`` drops outgoing packets for fault tests."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, *, datagrams: bool = True) -> None:
         self.name = name
+        self.datagrams = datagrams
         self.peer: MemoryTransport | None = None
         self._inbox: asyncio.Queue[bytes | None] = asyncio.Queue()
         self.drop: Callable[[bytes], bool] | None = None
@@ -115,6 +142,12 @@ class MemoryTransport:
         if data is None:
             raise LinkError(self.name, "transport closed", "reopen the link")
         return data
+
+    async def recv_from(self) -> tuple[bytes, Source]:
+        return await self.recv(), None
+
+    def note_peer(self, source: Source) -> None:
+        pass
 
     def send(self, data: bytes) -> None:
         if self.closed or self.peer is None or self.peer.closed:
@@ -128,8 +161,10 @@ class MemoryTransport:
         self._inbox.put_nowait(None)
 
 
-def memory_pair(name: str = "memory") -> tuple[MemoryTransport, MemoryTransport]:
-    a, b = MemoryTransport(f"{name}:a"), MemoryTransport(f"{name}:b")
+def memory_pair(name: str = "memory", *, datagrams: bool = True
+                ) -> tuple[MemoryTransport, MemoryTransport]:
+    a = MemoryTransport(f"{name}:a", datagrams=datagrams)
+    b = MemoryTransport(f"{name}:b", datagrams=datagrams)
     a.peer, b.peer = b, a
     return a, b
 
@@ -149,7 +184,10 @@ class _Datagrams(asyncio.DatagramProtocol):
 
 
 class UdpTransport:
-    """``udpin`` answers every peer it has heard; ``udpout`` sends to one fixed address."""
+    """``udpin`` answers the peers it heard last (at most :data:`MAX_UDP_PEERS`); ``udpout``
+    sends to one fixed address."""
+
+    datagrams = True
 
     def __init__(self, name: str, transport: asyncio.DatagramTransport, protocol: _Datagrams,
                  remote: tuple[str, int] | None) -> None:
@@ -157,7 +195,8 @@ class UdpTransport:
         self._transport = transport
         self._protocol = protocol
         self._remote = remote
-        self.peers: list[tuple[str, int]] = []
+        self._peers: OrderedDict[tuple[str, int], None] = OrderedDict()  # oldest first
+        self.peers_dropped = 0
 
     @classmethod
     async def open(cls, spec: ConnectionSpec) -> UdpTransport:
@@ -178,14 +217,35 @@ class UdpTransport:
     def local_port(self) -> int:
         return int(self._transport.get_extra_info("sockname")[1])
 
-    async def recv(self) -> bytes:
+    @property
+    def peers(self) -> list[tuple[str, int]]:
+        return list(self._peers)
+
+    async def recv_from(self) -> tuple[bytes, Source]:
         item = await self._protocol.inbox.get()
         if item is None:
             raise LinkError(self.name, "UDP socket closed", "reopen the link")
-        data, addr = item
-        if self._remote is None and addr not in self.peers:
-            self.peers.append(addr)
+        return item
+
+    async def recv(self) -> bytes:
+        """A datagram, its source answered from now on (for users without a parser)."""
+        data, addr = await self.recv_from()
+        self.note_peer(addr)
         return data
+
+    def note_peer(self, source: Source) -> None:
+        if self._remote is not None or not isinstance(source, tuple):
+            return
+        if source in self._peers:
+            self._peers.move_to_end(source)
+            return
+        self._peers[source] = None
+        if len(self._peers) > MAX_UDP_PEERS:
+            old, _ = self._peers.popitem(last=False)
+            if self.peers_dropped == 0:
+                log.warning("%s: more than %d peers; answering the %d heard last (%s:%d "
+                            "dropped)", self.name, MAX_UDP_PEERS, MAX_UDP_PEERS, *old)
+            self.peers_dropped += 1
 
     def send(self, data: bytes) -> None:
         if self._transport.is_closing():
@@ -193,7 +253,7 @@ class UdpTransport:
         if self._remote is not None:
             self._transport.sendto(data)
         else:
-            for addr in self.peers:
+            for addr in self._peers:
                 self._transport.sendto(data, addr)
 
     def close(self) -> None:
@@ -201,6 +261,8 @@ class UdpTransport:
 
 
 class TcpTransport:
+    datagrams = False
+
     def __init__(self, name: str, reader: asyncio.StreamReader,
                  writer: asyncio.StreamWriter) -> None:
         self.name = name
@@ -227,6 +289,12 @@ class TcpTransport:
             raise LinkError(self.name, "TCP connection closed by the peer", "reconnect")
         return data
 
+    async def recv_from(self) -> tuple[bytes, Source]:
+        return await self.recv(), None
+
+    def note_peer(self, source: Source) -> None:
+        pass
+
     def send(self, data: bytes) -> None:
         if not self._writer.is_closing():
             self._writer.write(data)
@@ -237,6 +305,8 @@ class TcpTransport:
 
 class SerialTransport:
     """A serial port through pymavlink's mavutil (the only place it is used), read in a thread."""
+
+    datagrams = False
 
     def __init__(self, name: str, conn: Any) -> None:
         self.name = name
@@ -265,6 +335,12 @@ class SerialTransport:
                 return bytes(data)
             await asyncio.sleep(0.005)
         raise LinkError(self.name, "serial port closed", "reopen the link")
+
+    async def recv_from(self) -> tuple[bytes, Source]:
+        return await self.recv(), None
+
+    def note_peer(self, source: Source) -> None:
+        pass
 
     def send(self, data: bytes) -> None:
         if not self._closed:
@@ -304,6 +380,9 @@ class MavLink:
         self._heard = asyncio.Event()
         self.sent = 0
         self.received = 0
+        self._sources: dict[int, Source] = {}  # system id -> the source first heard for it
+        self._foreign: set[tuple[int, Source]] = set()  # logged once each
+        self.rejected: Counter[str] = Counter()  # "bad_frame", "other_source"
 
     def start(self) -> MavLink:
         if not self._tasks:
@@ -374,17 +453,56 @@ class MavLink:
                 except Exception:  # one bad listener must not stop the link
                     log.exception("%s: listener failed on %s", self.name, msg.get_type())
 
+    def _parse(self, data: bytes) -> list[Message]:
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some malformed frames even when robust
+            msgs = [mavlink.MAVLink_bad_data(bytearray(data), "parser error")]
+            self._reset_parser()
+        if self.transport.datagrams and self._mav.buf_len() > 0:
+            # a frame cut at the datagram's end: UDP never continues it in the next datagram
+            msgs.append(mavlink.MAVLink_bad_data(self._mav.buf[self._mav.buf_index:],
+                                                 "truncated"))
+            self._reset_parser()
+        return msgs
+
+    def _reset_parser(self) -> None:
+        self._mav.buf = bytearray()
+        self._mav.buf_index = 0
+        self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+    def _trusted(self, sysid: int, source: Source) -> bool:
+        """A system id is taken from the first source that spoke for it (the one router of a
+        shared link carries many); without signing a second source can only be a forger or a
+        misrouted copy."""
+        first = self._sources.setdefault(sysid, source)
+        if first == source:
+            return True
+        if (sysid, source) not in self._foreign:
+            self._foreign.add((sysid, source))
+            log.warning("%s: system %d also heard from %s; only %s is trusted for it, frames "
+                        "from elsewhere are ignored", self.name, sysid, source, first)
+        return False
+
     async def _receive(self) -> None:
         try:
             while True:
-                data = await self.transport.recv()
-                for msg in self._mav.parse_buffer(data) or ():
+                data, source = await self.transport.recv_from()
+                accepted = False
+                for msg in self._parse(data):
                     if msg.get_type() == "BAD_DATA":
+                        self.rejected["bad_frame"] += 1
                         continue
+                    if not self._trusted(msg.get_srcSystem(), source):
+                        self.rejected["other_source"] += 1
+                        continue
+                    accepted = True
                     self.received += 1
                     if self.tlog is not None:
                         self.tlog.write(bytes(msg.get_msgbuf()))
                     self.dispatch(msg)
+                if accepted:
+                    self.transport.note_peer(source)
         except LinkError as exc:
             self.error = exc
             log.warning("%s", exc)

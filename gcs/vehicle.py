@@ -162,6 +162,9 @@ class Vehicle:
         self._command_lock = asyncio.Lock()
         self._streams_off: frozenset[int] = frozenset()  # switched off by request_streams
         self._stream_off_sent: dict[int, float] = {}
+        # the payload's count, routed by the autopilot, or re-sent by the autopilot itself
+        self._users_compids = frozenset({self.config.users_component, compid})
+        self.users_rejected = 0  # USERS from any other component of this system
         link.add_listener(self._on_message, sysid=sysid)
 
     # ---------------------------------------------------------------- telemetry
@@ -247,7 +250,9 @@ class Vehicle:
         elif kind == "HOME_POSITION" and from_autopilot:
             self.home_deg = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
         elif kind == "NAMED_VALUE_INT" and msg.name == USERS_NAME:
-            # the user-count payload may be another component of this system
+            if msg.get_srcComponent() not in self._users_compids:
+                self.users_rejected += 1
+                return
             t = replace(t, users=UsersSample(users=int(msg.value),
                                              time_boot_ms=int(msg.time_boot_ms),
                                              received_s=self.now_s()))

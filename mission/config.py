@@ -94,6 +94,7 @@ class MavlinkConfig:
     link_lost_after_s: float = 5.0
     arm_retry_s: float = 2.0
     arm_attempts: int = 10
+    users_component: int = 25  # the user-count payload's MAVLink component (MAV_COMP_ID_USER1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -279,6 +280,9 @@ def validate(c: ScenarioConfig) -> None:
     for key in ("mission_retries", "command_retries", "arm_attempts"):
         if getattr(m, key) < 1:
             raise InvalidConfig(f"mavlink.{key}", "must be at least 1", "give a count >= 1")
+    if not 1 <= m.users_component <= 255:
+        raise InvalidConfig("mavlink.users_component", f"{m.users_component} is not a MAVLink "
+                            "component id", "give a component id in 1..255 (the emulator: 25)")
 
 
 def check_proportions(proportions: tuple[float, ...], drones: int, *, key: str) -> None:

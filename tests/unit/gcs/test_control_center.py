@@ -98,3 +98,32 @@ def test_the_deployment_serves_the_most_users_together_from_every_sample(tmp_pat
     assert served_users(users, dep.positions_m, radius) > served_users(users, ranked, radius) + 500
     center._union = dep
     assert center._deployment_now() == dep.positions_m
+
+
+async def test_result_json_counts_every_rejected_frame(tmp_path):
+    """Broken frames and frames from a second source on each link, and USERS from a component
+    that is not the payload's, are counted in result.json (issue 9, trust without signing)."""
+    import asyncio
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from gcs.link import MavLink, memory_pair
+    from gcs.vehicle import Vehicle
+    from mission.area import area_from_config
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    ours, theirs = memory_pair()
+    link = MavLink(ours, heartbeat_period_s=None).start()
+    vehicles = [Vehicle(link, k + 1, config=config.mavlink) for k in range(len(plan.drones))]
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=99)
+    theirs.send(b"\xfd\x09")  # a broken frame
+    theirs.send(mavlink.MAVLink_named_value_int_message(5, b"USERS", 3997).pack(mav))
+    await asyncio.sleep(0.05)
+    await link.close()
+    center = ControlCenter(config=config, plan=plan, vehicles=vehicles, out=tmp_path)
+    assert center.result_dict()["rejected_frames"] == {"bad_frame": 1, "other_source": 0,
+                                                       "users_component": 1}

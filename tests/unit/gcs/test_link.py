@@ -111,3 +111,23 @@ async def test_silence_and_a_dead_transport_are_link_errors():
         await asyncio.sleep(0.01)
         with pytest.raises(LinkError, match="closed"):
             link.send(link.heartbeat_message())
+
+
+async def test_a_stream_continues_a_frame_in_the_next_read_a_datagram_never_does():
+    """TCP and serial reads cut frames anywhere; a UDP datagram is whole, so a frame cut at its
+    end is broken and dropped (counted), never joined with the next datagram's bytes."""
+    mav = mavlink.MAVLink(None, srcSystem=9, srcComponent=1)
+    frames = [bytes(mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(mav))
+              for _ in range(3)]
+    wire = b"".join(frames)
+    for datagrams, reads, expected in ((False, [wire[:5], wire[5:20], wire[20:]], 3),
+                                       (True, [frames[0][:5], frames[1], frames[2]], 2)):
+        ours, theirs = memory_pair(datagrams=datagrams)
+        seen = []
+        async with MavLink(ours, heartbeat_period_s=None) as link:
+            link.add_listener(seen.append)
+            for chunk in reads:
+                theirs.send(chunk)
+            await asyncio.sleep(0.05)
+        assert len(seen) == expected
+        assert link.rejected["bad_frame"] == 3 - expected

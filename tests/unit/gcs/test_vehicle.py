@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 from collections import deque
 
 import pytest
@@ -194,13 +195,16 @@ async def test_battery_charge_state_is_kept_across_sys_status():
     await teardown(ap, link)
 
 
-async def test_users_count_from_any_component_of_the_system_with_vehicle_time():
-    ap, link, v = await rig()
-    payload = mavlink.MAVLink(None, srcSystem=5, srcComponent=154)
+async def test_users_count_from_the_configured_component_with_vehicle_time():
+    ap, link, _ = await rig()
+    v = Vehicle(link, 5, config=dataclasses.replace(FAST, users_component=154))
+    other, payload = (mavlink.MAVLink(None, srcSystem=5, srcComponent=c) for c in (25, 154))
+    ap.transport.send(mavlink.MAVLink_named_value_int_message(1000, b"USERS", 99).pack(other))
     ap.transport.send(mavlink.MAVLink_named_value_int_message(123456, b"USERS", 37)
                       .pack(payload))
     await v.wait_until(lambda t: t.users is not None, timeout_s=1.0, what="USERS")
     assert (v.telemetry.users.users, v.telemetry.users.time_boot_ms) == (37, 123456)
+    assert v.users_rejected == 1
     await teardown(ap, link)
 
 
