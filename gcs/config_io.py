@@ -18,7 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mission.config import ScenarioConfig, check_proportions, config_from_toml
+from mission.config import MAX_DRONES, ScenarioConfig, check_proportions, config_from_toml
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet, InvalidInput
 
 if TYPE_CHECKING:
@@ -128,14 +128,31 @@ def parse_float(text: str, field: str, *, unit: str, positive: bool = True) -> f
     return value
 
 
+MIN_SPEEDUP = 0.1
+MAX_SPEEDUP = 100.0
+"""The mock ticks at best every 2 ms of wall time: at 100x a drone at 10 m/s moves 2 m a tick,
+inside the 5 m waypoint acceptance radius; much faster it would step past waypoints (and 1e9
+hung the fleet). Below 0.1x a 1.5 s protocol timeout takes 15 s of wall time."""
+
+
+def parse_speedup(text: str, field: str = "--speedup") -> float:
+    """A simulator speedup (the vehicles' clock over the wall clock) in its allowed range."""
+    value = parse_float(text, field, unit="times real time")
+    if not MIN_SPEEDUP <= value <= MAX_SPEEDUP:
+        raise InvalidInput(field, f"must be in {MIN_SPEEDUP:g}..{MAX_SPEEDUP:g}, got {text}",
+                           f"give a speedup in {MIN_SPEEDUP:g}..{MAX_SPEEDUP:g} times real time")
+    return value
+
+
 def parse_drones(text: str, field: str = "--drones") -> int:
     try:
         value = int(text)
     except (TypeError, ValueError) as exc:
-        raise InvalidFleet(field, f"{text!r} is not a whole number", "give a drone count >= 1"
-                           ) from exc
-    if value < 1:
-        raise InvalidFleet(field, f"must be at least 1, got {value}", "give a drone count >= 1")
+        raise InvalidFleet(field, f"{text!r} is not a whole number",
+                           f"give a drone count in 1..{MAX_DRONES}") from exc
+    if not 1 <= value <= MAX_DRONES:
+        raise InvalidFleet(field, f"must be in 1..{MAX_DRONES}, got {value}",
+                           f"give a drone count in 1..{MAX_DRONES}")
     return value
 
 

@@ -28,6 +28,10 @@ MIN_AREA_M2 = 1.0  # a polygon whose convex hull is smaller than this has zero a
 # diagonal, and still count as convex: straight edges in degrees are slightly curved in metres
 # (a vertex on a 10 km edge along a parallel at 60 deg lies ~3 m inside the hull).
 CONVEX_DEPTH_FRACTION = 1e-3
+MAX_RADIUS_M = 75_000.0
+"""Every corner within this of the area's centre (at most 150 km across): the azimuthal-
+equidistant frame's scale error at distance r is about r^2 / (6 R^2), 2e-5 (1.7 m) at 75 km,
+inside the 5 m waypoint acceptance radius; a 150 km square already takes a fleet days."""
 # Where the seed's Table 2 square goes when a config gives no area at all (the configs/ scenarios).
 DEFAULT_CENTRE_DEG = (-33.75, 150.70)
 
@@ -107,6 +111,19 @@ def check_nonzero_area(xy_m: np.ndarray, *, field: str) -> None:
             field,
             f"encloses {hull_area:.3g} m^2, effectively zero area (vertices on one line?)",
             "give corners that enclose the area",
+        )
+
+
+def check_extent(xy_m: np.ndarray, *, field: str) -> None:
+    """Every vertex within :data:`MAX_RADIUS_M` of the frame's centre."""
+    radius_m = float(np.max(np.hypot(xy_m[:, 0], xy_m[:, 1])))
+    if not math.isfinite(radius_m) or radius_m > MAX_RADIUS_M:
+        across = f"{2 * radius_m / 1e3:,.0f} km" if math.isfinite(radius_m) else "half the globe"
+        raise InvalidArea(
+            field,
+            f"spans {across}; the local frame allows at most {2 * MAX_RADIUS_M / 1e3:.0f} km "
+            "across (longitudes are taken the short way round, across the antimeridian if so)",
+            "split the area into parts at most 150 km across and fly one run each",
         )
 
 
@@ -190,6 +207,7 @@ def area_from_latlon(
     frame = LocalFrame.centred_on(lats, lons)
     x, y = frame.to_local(lats, lons)
     xy = np.column_stack([x, y])
+    check_extent(xy, field=field)
     check_nonzero_area(xy, field=field)
     check_simple(xy, field=field)
     check_convex(xy, allow_convex_hull=allow_convex_hull, field=field)
@@ -273,6 +291,7 @@ def rectangle_area(
     frame = LocalFrame(lat0_deg=float(lat), lon0_deg=float(lon))
     poly = orient(box(-width_m / 2, -height_m / 2, width_m / 2, height_m / 2), sign=1.0)
     xy = np.asarray(poly.exterior.coords)[:-1]
+    check_extent(xy, field=field)
     lats, lons = frame.to_geodetic(xy[:, 0], xy[:, 1])
     vertices = tuple((float(a), float(b)) for a, b in zip(lats, lons, strict=True))
     return OperatingArea(frame=frame, polygon_m=poly, vertices_deg=vertices)

@@ -18,6 +18,19 @@ from mission.errors import InvalidConfig
 
 ENVIRONMENTS = ("suburban", "urban", "dense_urban", "highrise_urban")
 
+# Bounds on the numbers a user sets (issue 9: 1e-9 s or 100,000 drones hung every command).
+MAX_DRONES = 100
+"""Drones are MAVLink systems 1..N, which must stay below the emulator's stand-in id (200) and
+the ground station's (255); a 100-drone plan already takes some ten seconds."""
+MIN_SAMPLE_PERIOD_S = 0.1
+"""The emulator asks positions at 4 per T_s: 40 Hz at 0.1 s, under the mock's 50 Hz stream cap
+and about a third of a 57600-baud radio."""
+MAX_SAMPLE_PERIOD_S = 60.0
+"""At 10 m/s samples 60 s apart are 600 m apart, wider than a cluster: none would be seen."""
+MAX_ALTITUDE_M = 5000.0
+"""Above the service ceiling of any multirotor base station (and far above every airspace
+limit); MAVLink carries altitudes in mm as int32, at most 2,147 km."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class AreaConfig:
@@ -228,14 +241,18 @@ def validate(c: ScenarioConfig) -> None:
     _positive("area.width_m", a.width_m)
     _positive("area.height_m", a.height_m)
     f = c.fleet
-    if f.drones < 1:
-        raise InvalidConfig("fleet.drones", f"must be at least 1, got {f.drones}", "give >= 1")
+    if not 1 <= f.drones <= MAX_DRONES:
+        raise InvalidConfig("fleet.drones", f"must be in 1..{MAX_DRONES}, got {f.drones}",
+                            f"give a drone count in 1..{MAX_DRONES}")
     if f.proportions is not None:
         check_proportions(f.proportions, f.drones, key="fleet.proportions")
     _latlon("fleet.launch_deg", f.launch_deg)
     _positive("fleet.speed_m_s", f.speed_m_s)
     _positive("fleet.max_accel_m_s2", f.max_accel_m_s2)
     _positive("fleet.altitude_m", f.altitude_m, allow_none=True)
+    if f.altitude_m is not None and f.altitude_m > MAX_ALTITUDE_M:
+        raise InvalidConfig("fleet.altitude_m", f"must be at most {MAX_ALTITUDE_M:g} m, got "
+                            f"{f.altitude_m:g}", f"give an altitude in (0, {MAX_ALTITUDE_M:g}] m")
     _positive("fleet.acceptance_radius_m", f.acceptance_radius_m)
     _positive("fleet.battery_capacity_s", f.battery_capacity_s)
     r = c.radio
@@ -250,6 +267,10 @@ def validate(c: ScenarioConfig) -> None:
     _positive("radio.path_loss_threshold_db", r.path_loss_threshold_db)
     s = c.search
     _positive("search.sample_period_s", s.sample_period_s)
+    if not MIN_SAMPLE_PERIOD_S <= s.sample_period_s <= MAX_SAMPLE_PERIOD_S:
+        raise InvalidConfig("search.sample_period_s", f"must be in {MIN_SAMPLE_PERIOD_S:g}.."
+                            f"{MAX_SAMPLE_PERIOD_S:g} s, got {s.sample_period_s:g}",
+                            f"give a period in {MIN_SAMPLE_PERIOD_S:g}..{MAX_SAMPLE_PERIOD_S:g} s")
     if not math.isfinite(s.threshold_users) or s.threshold_users < 0:
         raise InvalidConfig("search.threshold_users", "must be >= 0", "give a user count >= 0")
     _positive("search.lane_spacing_m", s.lane_spacing_m, allow_none=True)

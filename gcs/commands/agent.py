@@ -22,7 +22,12 @@ import logging
 from typing import Any
 
 from gcs.agent import Agent, cancel_and_wait
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_common_flags,
+    load_area,
+    parse_speedup,
+    scenario_from_args,
+)
 from gcs.control_center import LAUNCH_ZONE_FACTOR
 from gcs.link import GCS_SYSTEM_ID, open_link, parse_connection
 from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, RemoteBus
@@ -80,7 +85,7 @@ async def run_agent(args: argparse.Namespace) -> int:
         raise InvalidInput("--drone", f"drone {k + 1} of a {len(plan.drones)}-drone plan",
                            f"give --drone 1..{len(plan.drones)}")
     sysid = _int(args.sysid, "--sysid") if args.sysid else k + 1
-    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    speedup = parse_speedup(args.speedup)
     parse_connection(args.connect)
     parse_connection(args.gcs)
     frame = plan.area.frame

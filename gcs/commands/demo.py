@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.config_io import default_config_text, default_scenario, parse_float
+from gcs.config_io import default_config_text, default_scenario, parse_speedup
 from gcs.live_view import LiveView
 from gcs.output_dir import check_target
 from gcs.result_io import write_users_csv
@@ -242,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs.commands.run import fly, summary_line
 
     out = check_target(Path(args.out))
-    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    speedup = parse_speedup(args.speedup)
     if args.autopilot in REAL_AUTOPILOTS:
         return run_real(args, out, speedup)
     if args.sitl:

@@ -22,7 +22,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_common_flags,
+    load_area,
+    parse_float,
+    parse_speedup,
+    scenario_from_args,
+)
 from gcs.control_center import ControlCenter
 from gcs.link import MavLink, open_link, parse_connection
 from gcs.live_view import LiveView
@@ -237,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
                                                           unit="seconds"))
     area = load_area(args, config)
     users = _load_users(args.users, config, area)
-    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    speedup = parse_speedup(args.speedup)
     timeout = parse_float(args.connect_timeout, "--connect-timeout", unit="seconds")
     for conn in args.connect:  # a typo is bad input (exit 2), not an unreachable drone
         parse_connection(conn)

@@ -15,7 +15,13 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from gcs.config_io import add_common_flags, load_area, parse_float, scenario_from_args
+from gcs.config_io import (
+    add_common_flags,
+    load_area,
+    parse_float,
+    parse_speedup,
+    scenario_from_args,
+)
 from mission.errors import InvalidInput, InvalidUsers
 from sitl_mock.mock.clock import ScaledClock
 from sitl_mock.mock.faults import LinkFaults
@@ -96,6 +102,19 @@ def parse_kill(text: str, drones: int) -> tuple[int, float]:
     return n, parse_float(t, "--kill", unit="seconds", positive=False)
 
 
+MAX_PORT = 65535
+
+
+def check_port(value: int | None, flag: str, *, span: int = 1) -> None:
+    """A UDP port (or the first of ``span`` consecutive ones) that exists."""
+    if value is None:
+        return
+    top = MAX_PORT - span + 1
+    if not 1 <= value <= top:
+        what = "port" if span == 1 else f"first of {span} ports"
+        raise InvalidInput(flag, f"{value} is not a usable {what}", f"give a port in 1..{top}")
+
+
 def faults_from_args(args: argparse.Namespace, drones: int) -> FleetFaults:
     link = LinkFaults(loss=_probability(args.loss, "--loss"),
                       duplicate=_probability(args.duplicate, "--duplicate"),
@@ -155,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     users_text = _read_users(args)
     area = area_for(args, config, users_text)
     seed = config.seed if args.seed is None else args.seed
-    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    speedup = parse_speedup(args.speedup)
     drones = config.fleet.drones
     flavour = FLAVOURS[args.autopilot]
     faults = faults_from_args(args, drones)
@@ -169,6 +188,10 @@ def run(args: argparse.Namespace) -> int:
                             accel_m_s2=config.fleet.max_accel_m_s2,
                             acceptance_radius_m=config.fleet.acceptance_radius_m,
                             battery_capacity_s=config.fleet.battery_capacity_s, timing=timing)
+    check_port(args.gcs_port, "--gcs-port")
+    check_port(args.api_port_base, "--api-port-base", span=drones)  # drone i: base + i
+    check_port(args.payload_port_base, "--payload-port-base", span=drones)
+    check_port(args.bind_port_base, "--bind-port-base", span=2 * drones)  # two per drone
     ports = FleetPorts(api_port_base=args.api_port_base, gcs_port=args.gcs_port,
                        payload_port_base=args.payload_port_base,
                        bind_port_base=args.bind_port_base)

@@ -274,3 +274,14 @@ def test_any_convex_polygon_anywhere_round_trips(polygon: Polygon, lat0: float,
     x2, y2 = frame.to_local([v[0] for v in area.vertices_deg], [v[1] for v in area.vertices_deg])
     moved = polygon.exterior.distance(shapely.points(np.column_stack([x2, y2])))
     assert np.max(moved) < 0.01
+
+
+def test_an_area_at_most_150_km_across() -> None:
+    from mission.area import MAX_RADIUS_M, rectangle_area
+
+    side_m = MAX_RADIUS_M * math.sqrt(2.0)  # corners exactly MAX_RADIUS_M from the centre
+    rectangle_area((-33.9, 151.2), side_m - 1.0, side_m - 1.0)
+    with pytest.raises(InvalidArea, match="150 km across"):
+        rectangle_area((-33.9, 151.2), side_m + 1.0, side_m + 1.0)
+    with pytest.raises(InvalidArea, match="spans 2,"):  # 20 deg across the antimeridian
+        area_from_latlon([(0.0, -170.0), (0.0, 170.0), (10.0, 170.0), (10.0, -170.0)])

@@ -131,3 +131,16 @@ def test_integers_are_accepted_for_float_keys() -> None:
     c = config_from_toml("[fleet]\nspeed_m_s = 12\n[radio]\ncoverage_radius_m = 300")
     assert c.fleet.speed_m_s == 12.0 and isinstance(c.fleet.speed_m_s, float)
     assert c.radio.coverage_radius_m == 300.0
+
+
+@pytest.mark.parametrize("section, key, inside, outside", [
+    ("fleet", "drones", 100, 101),
+    ("search", "sample_period_s", 0.1, 0.099),
+    ("search", "sample_period_s", 60.0, 60.1),
+    ("fleet", "altitude_m", 5000.0, 5001.0),
+    ("mavlink", "users_component", 255, 256),
+])
+def test_bounds_just_inside_and_just_outside(section, key, inside, outside) -> None:
+    config_from_dict({section: {key: inside}})
+    with pytest.raises(InvalidConfig, match=rf"{section}\.{key}: must|{section}\.{key}: .*not a"):
+        config_from_dict({section: {key: outside}})
