@@ -11,7 +11,9 @@ x / y are degrees (param5 / param6) in the global frames, raw numbers otherwise.
 
 from __future__ import annotations
 
+import logging
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -25,8 +27,11 @@ from sitl_mock.mock.mission_server import GLOBAL_FRAMES, home_item
 if TYPE_CHECKING:
     from sitl_mock.mock.vehicle import MockVehicle
 
+log = logging.getLogger(__name__)
+
 FORCE_DISARM_MAGIC = 21196.0
 VELOCITY_TARGET_TIMEOUT_S = 3.0  # ArduPilot GUIDED velocity command timeout
+MAX_SETPOINT_SPEED_M_S = 100.0  # faster velocity setpoints are ignored, not flown
 
 
 @dataclass
@@ -34,6 +39,15 @@ class Cmd:
     command: int
     p: list[float]  # p[0..6] = param1..param7 (param5/6 in degrees for COMMAND_INT)
     frame: int | None  # COMMAND_INT frame, None for COMMAND_LONG
+
+
+MAX_ALT_M = 100_000.0
+"""Altitudes beyond this (AMSL or relative) are refused: MAVLink sends them in mm as int32,
+which overflows at 2,147 km and would break every later GLOBAL_POSITION_INT."""
+
+
+def valid_alt(alt: float) -> bool:
+    return math.isfinite(alt) and -MAX_ALT_M <= alt <= MAX_ALT_M
 
 
 def valid_latlon(lat: float, lon: float) -> bool:
@@ -46,6 +60,7 @@ class Commands:
 
     def __init__(self, vehicle: MockVehicle) -> None:
         self.v = vehicle
+        self._warned: set[int] = set()  # commands whose bad parameters were logged
 
     # ------------------------------------------------------------------ messages
     def handle(self, link: Link, msg: Any, src: Source, now: float) -> None:
@@ -136,15 +151,16 @@ class Commands:
                                                mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
                                                mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
                 z = msg.alt if rel else msg.alt - v.home_amsl_m
-                if math.isfinite(z):
+                if valid_alt(z):
                     v.target = (x, y, max(z, 0.5))
                     v.velocity_target = None
                 return
-        elif pos_ok and all(math.isfinite(c) for c in (msg.x, msg.y, msg.z)):
+        elif pos_ok and all(valid_alt(c) for c in (msg.x, msg.y, msg.z)):
             v.target = (v.home_xy_m[0] + msg.y, v.home_xy_m[1] + msg.x, max(-msg.z, 0.5))
             v.velocity_target = None
             return
-        if vel_ok and all(math.isfinite(c) for c in (msg.vx, msg.vy, msg.vz)):
+        if vel_ok and all(math.isfinite(c) and abs(c) <= MAX_SETPOINT_SPEED_M_S
+                          for c in (msg.vx, msg.vy, msg.vz)):
             v.velocity_target = (msg.vx, msg.vy, msg.vz, now + VELOCITY_TARGET_TIMEOUT_S)
 
     # ------------------------------------------------------------------ commands
@@ -153,7 +169,16 @@ class Commands:
         if handler is None:
             self._ack(link, cmd, mav.MAV_RESULT_UNSUPPORTED, src, now)
             return
-        result, after = handler(self, cmd, link, now)
+        try:
+            result, after = handler(self, cmd, link, now)
+        except (ValueError, OverflowError, ArithmeticError, struct.error) as exc:
+            # a number the handler cannot use (NaN or inf where a whole number is needed):
+            # MAVLink's answer to a supported command with invalid parameters is DENIED
+            if cmd.command not in self._warned:
+                self._warned.add(cmd.command)
+                log.warning("sysid %d: command %d denied, unusable parameters %s (%s)",
+                            self.v.sysid, cmd.command, cmd.p, exc)
+            result, after = mav.MAV_RESULT_DENIED, []
         self._ack(link, cmd, result, src, now)
         for msg in after:
             self.v.send(msg, now, link=link)
@@ -197,6 +222,8 @@ class Commands:
         if not px4 and v.in_air:
             return mav.MAV_RESULT_FAILED, []
         alt = cmd.p[6]
+        if math.isfinite(alt) and not valid_alt(alt):
+            return mav.MAV_RESULT_DENIED, []
         minimum = v.params.get("MIS_TAKEOFF_ALT", 2.5)
         if v.flavour.takeoff_param7_amsl:
             alt = max(alt - v.home_amsl_m, minimum) if math.isfinite(alt) else minimum
@@ -248,7 +275,8 @@ class Commands:
         if not v.in_air:
             return mav.MAV_RESULT_DENIED, []
         if (math.isfinite(lat) and not -90 <= lat <= 90) or (
-                math.isfinite(lon) and not -180 <= lon <= 180):
+                math.isfinite(lon) and not -180 <= lon <= 180) or (
+                math.isfinite(alt) and not valid_alt(alt)):
             return mav.MAV_RESULT_DENIED, []
         px4 = v.flavour.autopilot == MAV_AUTOPILOT_PX4
         if not px4 and v.mode != "GUIDED":
@@ -265,14 +293,14 @@ class Commands:
             z = alt if relative else alt - v.home_amsl_m
         v.target = (x, y, max(z, 0.5))
         if math.isfinite(cmd.p[0]) and cmd.p[0] > 0:
-            v.speed_m_s = cmd.p[0]
+            v.speed_m_s = min(cmd.p[0], v.cfg.max_speed_m_s)
         return mav.MAV_RESULT_ACCEPTED, []
 
     def change_speed(self, cmd: Cmd, link: Link, now: float) -> tuple[int, list[Any]]:
         v = self.v
         speed = cmd.p[1]
         if math.isfinite(speed) and speed > 0:
-            v.speed_m_s = speed
+            v.speed_m_s = min(speed, v.cfg.max_speed_m_s)  # as the autopilots clamp it
         elif speed == -1:
             v.speed_m_s = v.cruise_m_s
         else:
@@ -299,6 +327,8 @@ class Commands:
 
     def get_interval(self, cmd: Cmd, link: Link, now: float) -> tuple[int, list[Any]]:
         msg_id = int(cmd.p[0]) if math.isfinite(cmd.p[0]) else -1
+        if not 0 <= msg_id <= 65535:  # not a message id
+            return mav.MAV_RESULT_DENIED, []
         us = self.v.telemetry.interval_us(link, msg_id)
         return mav.MAV_RESULT_ACCEPTED, [mav.MAVLink_message_interval_message(msg_id, us)]
 
@@ -308,7 +338,7 @@ class Commands:
             lat, lon, alt = *v.telemetry.geo(), v.home_amsl_m + v.state.alt_m
         else:
             lat, lon, alt = cmd.p[4], cmd.p[5], cmd.p[6]
-            if not valid_latlon(lat, lon) or not math.isfinite(alt):
+            if not valid_latlon(lat, lon) or not valid_alt(alt):
                 return mav.MAV_RESULT_DENIED, []
         v.home_deg = (lat, lon)
         v.home_amsl_m = alt

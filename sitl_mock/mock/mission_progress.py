@@ -92,6 +92,12 @@ class MissionProgress:
                 seq = self._advance(seq, now, reached=False)
                 continue
             if it.command == mav.MAV_CMD_DO_JUMP:
+                if not (math.isfinite(it.param1) and math.isfinite(it.param2)):
+                    # no item to jump to, no count: skipped, as an unusable DO item is
+                    v.statustext(f"Mission: DO_JUMP {seq} has no target, skipped",
+                                 mav.MAV_SEVERITY_WARNING)
+                    seq = self._advance(seq, now, reached=False)
+                    continue
                 left = self._jumps.setdefault(seq, int(it.param2))
                 target = int(it.param1)
                 if left != 0 and v.mission.first_seq <= target < len(items):

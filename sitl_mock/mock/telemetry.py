@@ -49,6 +49,10 @@ DEFAULT_STREAMS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mav.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
 }
+MIN_STREAM_INTERVAL_S = 0.02
+"""No stream faster than 50 Hz of vehicle time, whatever a client asks (1 us on eleven streams
+multiplied the output 150-fold): this project's fastest request is 40 Hz, four positions per
+T_s at the shortest T_s (0.1 s)."""
 ON_REQUEST = (mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mav.MAVLINK_MSG_ID_HEARTBEAT)
 # REQUEST_DATA_STREAM groups (ArduPilot's SRx_ streams)
 DATA_STREAMS: dict[int, tuple[int, ...]] = {
@@ -93,7 +97,7 @@ class Telemetry:
         """REQUEST_DATA_STREAM: start or stop one of ArduPilot's stream groups on ``link``."""
         for msg_id in DATA_STREAMS.get(int(msg.req_stream_id), ()):
             if msg.start_stop and msg.req_message_rate > 0:
-                iv = 1.0 / msg.req_message_rate
+                iv = max(1.0 / msg.req_message_rate, MIN_STREAM_INTERVAL_S)
                 link.streams[msg_id] = Stream(iv, now_s + iv)
             else:
                 link.streams.pop(msg_id, None)
@@ -110,7 +114,7 @@ class Telemetry:
             iv = DEFAULT_STREAMS_S[msg_id]
             link.streams[msg_id] = Stream(iv, now_s + iv)
         elif math.isfinite(interval_us) and interval_us > 0:
-            iv = max(interval_us / 1e6, 0.001)
+            iv = max(interval_us / 1e6, MIN_STREAM_INTERVAL_S)
             link.streams[msg_id] = Stream(iv, now_s + iv)
         else:
             return mav.MAV_RESULT_DENIED
