@@ -24,6 +24,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from sitl_mock.mock.link import parse_datagram
 from sitl_mock.mock.transport import UdpTransport
 
 log = logging.getLogger(__name__)
@@ -153,13 +154,15 @@ class _UdpLink:
         self.remote = remote
         self.mav = mav.MAVLink(None, srcSystem=counter.own_sysid, srcComponent=counter.compid)
         self.mav.robust_parsing = True
+        self.ignored = 0  # datagrams from elsewhere and broken frames
         transport.set_receiver(self._on_datagram)
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        try:
-            msgs = self.mav.parse_buffer(data) or []
-        except Exception:
+        if addr != self.remote:  # only the drone's payload port speaks for the drone
+            self.ignored += 1
             return
+        msgs, bad = parse_datagram(self.mav, data)
+        self.ignored += bad
         now = time.monotonic()
         for m in msgs:
             if m.get_type() != "BAD_DATA":

@@ -122,23 +122,35 @@ class Link:
             self._deliver_out(data)
 
     def parse(self, data: bytes) -> list[Any]:
-        try:
-            msgs = self.mav.parse_buffer(data) or []
-        except Exception:  # pymavlink raises on some malformed frames even when robust
-            self.bad_frames += 1
-            msgs = []
-        if self.mav.buf_len() > 0:  # a truncated frame: UDP never continues it in the next
-            self.bad_frames += 1  # datagram, so do not let it swallow the next one
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
-            self.mav.expected_length = mav.HEADER_LEN_V1 + 2
-        good = []
-        for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                self.bad_frames += 1
-            else:
-                good.append(m)
+        good, bad = parse_datagram(self.mav, data)
+        self.bad_frames += bad
         return good
+
+
+def parse_datagram(codec: Any, data: bytes) -> tuple[list[Any], int]:
+    """The messages of one whole datagram and how many broken frames it held.
+
+    A frame cut at the datagram's end is dropped: UDP never continues it in the next datagram,
+    so its bytes must not swallow the next one's real frames.
+    """
+    bad = 0
+    try:
+        msgs = codec.parse_buffer(data) or []
+    except Exception:  # pymavlink raises on some malformed frames even when robust
+        bad += 1
+        msgs = []
+    if codec.buf_len() > 0:
+        bad += 1
+        codec.buf = bytearray()
+        codec.buf_index = 0
+        codec.expected_length = mav.HEADER_LEN_V1 + 2
+    good = []
+    for m in msgs:
+        if m.get_type() == "BAD_DATA":
+            bad += 1
+        else:
+            good.append(m)
+    return good, bad
 
 
 class Router:

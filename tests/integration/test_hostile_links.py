@@ -193,3 +193,35 @@ async def test_spoofed_source_ports_keep_a_bounded_peer_list():
     assert len(sent) <= cap
     assert drone_addr in sent
     assert link.rejected["other_source"] == 10_000
+
+
+def test_the_emulator_hears_only_its_drone_and_never_joins_datagrams():
+    """The user-field emulator's link (sitl_mock.emulator): a broken frame between the drone's
+    datagrams loses nothing, and a HEARTBEAT or position from any other address is ignored (it
+    would make the emulator count for the wrong system or the wrong place)."""
+    from mission.frame import LocalFrame
+    from sitl_mock.emulator import DroneCounter, _UdpLink
+    from sitl_mock.mock.transport import memory_pair
+
+    class Field:
+        frame = LocalFrame(-33.9, 151.2)
+
+        @staticmethod
+        def count_within(xy, radius_m):
+            return 5
+
+    ours, drone_end = memory_pair("emulator", "drone")
+    counter = DroneCounter(Field(), radius_m=100.0, period_s=0.5)
+    link = _UdpLink(counter, ours, drone_end.local_addr)
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    forger = mavlink.MAVLink(None, srcSystem=9, srcComponent=1)
+    link._on_datagram(bytes(heartbeat().pack(forger)), ("127.0.0.1", 666))
+    drone_end.send(bytes(heartbeat().pack(mav)), ours.local_addr)
+    for i in range(100):
+        drone_end.send(bytes(position(-33.9, t_ms=1000 + 100 * i).pack(mav)), ours.local_addr)
+        drone_end.send(b"\xfd", ours.local_addr)
+        link._on_datagram(bytes(position(-34.5, t_ms=1000 + 100 * i).pack(mav)),
+                          ("127.0.0.1", 666))
+    ours.pump()
+    assert counter.sysid == 3
+    assert counter.positions == 100
