@@ -47,6 +47,9 @@ MAX_UDP_PEERS = 8
 mavlink-router in front of a few vehicles is a handful of addresses; spoofed source ports must
 not make every send a flood (20,000 ports took one send 297 ms)."""
 
+FOREIGN_SOURCES_LOGGED = 16
+"""Second sources logged (once each); beyond, only counted: spoofed ports must not grow memory."""
+
 Message = Any  # a pymavlink MAVLink_message; pymavlink ships no type stubs
 Listener = Callable[[Message], None]
 
@@ -381,7 +384,7 @@ class MavLink:
         self.sent = 0
         self.received = 0
         self._sources: dict[int, Source] = {}  # system id -> the source first heard for it
-        self._foreign: set[tuple[int, Source]] = set()  # logged once each
+        self._foreign: set[tuple[int, Source]] = set()  # the second sources logged
         self.rejected: Counter[str] = Counter()  # "bad_frame", "other_source"
 
     def start(self) -> MavLink:
@@ -478,7 +481,7 @@ class MavLink:
         first = self._sources.setdefault(sysid, source)
         if first == source:
             return True
-        if (sysid, source) not in self._foreign:
+        if len(self._foreign) < FOREIGN_SOURCES_LOGGED and (sysid, source) not in self._foreign:
             self._foreign.add((sysid, source))
             log.warning("%s: system %d also heard from %s; only %s is trusted for it, frames "
                         "from elsewhere are ignored", self.name, sysid, source, first)

@@ -81,8 +81,8 @@ async def test_a_broken_frame_never_swallows_the_next_datagram():
         for i in range(1000):
             drone.send(users(i, t_ms=i))
             drone.raw(b"\xfd\x09\x00" if i % 10 == 9 else b"\xfd")
-            if i % 20 == 19:
-                await asyncio.sleep(0.002)  # let the receiver read: no socket-buffer overflow
+            if i % 20 == 19:  # let the receiver catch up: a full socket buffer drops datagrams
+                await until(lambda n=i + 1: len(got) >= n, timeout_s=0.5)
         await until(lambda: len(got) == 1000)
     finally:
         drone.close()
