@@ -246,8 +246,8 @@ class UdpTransport:
         if len(self._peers) > MAX_UDP_PEERS:
             old, _ = self._peers.popitem(last=False)
             if self.peers_dropped == 0:
-                log.warning("%s: more than %d peers; answering the %d heard last (%s:%d "
-                            "dropped)", self.name, MAX_UDP_PEERS, MAX_UDP_PEERS, *old)
+                log.warning("%s: more than %d peers; answering the %d heard last (%s "
+                            "dropped)", self.name, MAX_UDP_PEERS, MAX_UDP_PEERS, old)
             self.peers_dropped += 1
 
     def send(self, data: bytes) -> None:
