@@ -144,6 +144,11 @@ def report_markdown(result: dict[str, Any]) -> str:
                      f"{t['t']:.0f} s ({t['remainder_m2'] / 1e6:.2f} km^2 unswept)")
     if result.get("restarts"):
         lines.append(f"- control center restarts: {result['restarts']}")
+    rejected = result.get("rejected_frames") or {}
+    if any(rejected.values()):  # a forger, a noisy link or a misconfigured router
+        lines.append(f"- frames rejected: {rejected.get('bad_frame', 0)} broken, "
+                     f"{rejected.get('other_source', 0)} from a second source of a system id, "
+                     f"{rejected.get('users_component', 0)} USERS from another component")
     lines += ["", "| # | lat | lon | users | drone | t (s) |", "|---|---|---|---|---|---|"]
     for i, s in enumerate(result["detected"], 1):
         lines.append(f"| {i} | {s['lat']:.6f} | {s['lon']:.6f} | {s['users']} | {s['drone']} | "

@@ -127,3 +127,7 @@ async def test_result_json_counts_every_rejected_frame(tmp_path):
     center = ControlCenter(config=config, plan=plan, vehicles=vehicles, out=tmp_path)
     assert center.result_dict()["rejected_frames"] == {"bad_frame": 1, "other_source": 0,
                                                        "users_component": 1}
+    from gcs.report import report_markdown
+
+    assert ("- frames rejected: 1 broken, 0 from a second source of a system id, 1 USERS from "
+            "another component") in report_markdown(center.result_dict())
