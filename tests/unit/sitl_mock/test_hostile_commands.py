@@ -7,6 +7,7 @@ from __future__ import annotations
 import logging
 import math
 import random
+import struct
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
@@ -128,4 +129,49 @@ def test_a_one_microsecond_message_interval_is_clamped(caplog):
     per_stream = {i: sum(1 for m in after if m.get_msgId() == i) for i in streams}
     assert max(per_stream.values()) <= 2.0 * 50 + 1  # 50 Hz of vehicle time per stream
     assert len(after) <= before + 2.0 * 50 * len(streams)
+    no_tracebacks(caplog)
+
+
+MOCK_TYPES = ["COMMAND_LONG", "COMMAND_INT", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
+              "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK",
+              "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "SET_MODE", "REQUEST_DATA_STREAM",
+              "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "TIMESYNC",
+              "SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT",
+              "NAMED_VALUE_INT", "MISSION_REQUEST_PARTIAL_LIST", "MISSION_WRITE_PARTIAL_LIST"]
+
+
+@pytest.mark.parametrize("flavour", [PX4, ARDUPILOT], ids=["px4", "ardupilot"])
+def test_generated_frames_never_crash_the_mock(flavour, caplog):
+    """Every message type the mock reads, aimed at it, with extreme field values (plus broken
+    frames): no traceback, and it still answers a normal client afterwards. ``FUZZ_FRAMES``
+    sets the count (10,000 per flavour here)."""
+    import os
+
+    from tests.unit.gcs.test_link_fuzz import extreme_message
+
+    rig = Rig(flavour)
+    rig.run(0.5)
+    rng = random.Random(7)
+    count = int(os.environ.get("FUZZ_FRAMES", "10000"))
+    for i in range(count):
+        msg = extreme_message(rng, rng.choice(MOCK_TYPES))
+        for field in ("target_system", "target_component"):
+            if hasattr(msg, field) and rng.random() < 0.9:
+                setattr(msg, field, 1 if field == "target_system" else rng.choice([0, 1]))
+        try:
+            buf = bytes(msg.pack(rig.mav))
+        except (struct.error, OverflowError, ValueError, TypeError):
+            continue
+        rig.mav.seq = (rig.mav.seq + 1) % 256
+        if rng.random() < 0.1:
+            buf = buf[:rng.randrange(len(buf))]
+        rig.mine.send(buf, rig.theirs.local_addr)
+        if i % 20 == 0:
+            rig.run(0.01, dt=0.005)
+            rig.inbox.clear()
+    rig.run(0.5)
+    rig.inbox.clear()
+    rig.send(mav.MAVLink_command_long_message(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0))
+    rig.run(0.5)
+    assert any(m.get_type() == "HOME_POSITION" for m in rig.inbox)
     no_tracebacks(caplog)
