@@ -25,7 +25,7 @@ from gcs.config_io import (
     add_area_flag,
     add_common_flags,
     load_area,
-    parse_float,
+    parse_speedup,
     scenario_from_args,
 )
 from mission.errors import InvalidInput
@@ -87,7 +87,7 @@ async def run_agent(args: argparse.Namespace) -> int:
         raise InvalidInput("--drone", f"drone {k + 1} of a {len(plan.drones)}-drone plan",
                            f"give --drone 1..{len(plan.drones)}")
     sysid = _int(args.sysid, "--sysid") if args.sysid else k + 1
-    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    speedup = parse_speedup(args.speedup)
     parse_connection(args.connect)
     parse_connection(args.gcs)
     frame = plan.area.frame

@@ -27,6 +27,7 @@ from gcs.config_io import (
     add_common_flags,
     load_area,
     parse_float,
+    parse_speedup,
     scenario_from_args,
 )
 from gcs.output_dir import check_target
@@ -251,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
                                                           unit="seconds"))
     area = load_area(args, config)
     users = _load_users(args.users, config, area)
-    speedup = parse_float(args.speedup, "--speedup", unit="times real time")
+    speedup = parse_speedup(args.speedup)
     from gcs.link import parse_connection
     from gcs.live_view import LiveView
 
