@@ -272,6 +272,9 @@ class MissionUpload(_Transaction):
         self._waiting_out_no_space = False
         self.restarts = 0
         self._stray_error: int | None = None
+        # an error answer to the last item taken as the repeat's (ACK_LOST): named if the
+        # download then shows the mission was not stored after all
+        self.last_item_answer: int | None = None
         self.counts_sent = 0  # MISSION_COUNTs of the current transfer (since the last restart)
 
     @property
@@ -333,11 +336,14 @@ class MissionUpload(_Transaction):
             self.counts_sent = 0
             self._arm(now_s, self.config.mission_timeout_s, fresh=True)
             return [self._count()]
-        if self._phase == "ack" and self._tries > 0:
-            # an error after we resent the last item: the vehicle may have committed the
-            # upload and lost its first ACK, then refused the stray repeat; a download decides
-            log.info("%s answered %s to a resent last item", self.vehicle,
+        if self._phase == "ack" and (self._tries > 0 or code == MAV_MISSION_ERROR):
+            # an error after the last item went out twice (resent by us, or duplicated by the
+            # link): the vehicle may have committed the upload and refused the repeat
+            # (ArduPilot answers it MAV_MISSION_ERROR, its ACCEPTED lost or overtaken); a
+            # download decides
+            log.info("%s answered %s to a repeated last item", self.vehicle,
                      mission_result_name(code))
+            self.last_item_answer = code
             return self._finish(UploadStatus.ACK_LOST)
         if code == MAV_MISSION_ERROR and self._phase == "items" and self.counts_sent > 1:
             # PX4's answer to a resent count that arrived once it was past item 0 ("WPM: REJ.
@@ -464,6 +470,13 @@ class MissionDownload(_Transaction):
                 return []  # a late duplicate
             self.items[msg.seq] = WireItem.from_message(msg)
             return self._next(now_s, fresh=True)
+        if kind == "MISSION_ACK" and msg.type in (MAV_MISSION_ERROR,
+                                                   MAV_MISSION_INVALID_SEQUENCE):
+            # ArduPilot's late answer to a repeat of the upload's items (a link that
+            # duplicates or reorders): not about this download, whose own timeouts decide
+            log.info("%s: %s during a download; ignored", self.vehicle,
+                     mission_result_name(msg.type))
+            return []
         if kind == "MISSION_ACK" and msg.type != MAV_MISSION_ACCEPTED:
             return self._fail(UploadRejected(
                 "mission download", f"{self.vehicle} answered {mission_result_name(msg.type)}",

@@ -45,6 +45,7 @@ from gcs.mission_client import (
     UploadStatus,
     decode_mission,
     encode_mission,
+    mission_result_name,
     same_mission,
 )
 from gcs.tlog import TlogWriter
@@ -159,6 +160,7 @@ class Vehicle:
         self._taps: list[Callable[[Message], None]] = []
         self._heartbeat = asyncio.Event()
         self._mission_lock = asyncio.Lock()
+        self._last_item_answer: int | None = None  # see MissionUpload.last_item_answer
         self._command_lock = asyncio.Lock()
         self._streams_off: frozenset[int] = frozenset()  # switched off by request_streams
         self._stream_off_sent: dict[int, float] = {}
@@ -415,6 +417,12 @@ class Vehicle:
                     items, got):
                 await self._set_current_locked(start_seq)
         if not same_mission(items, got):
+            refused = self._last_item_answer
+            if status is UploadStatus.ACK_LOST and refused is not None:
+                raise UploadRejected("mission upload", f"{self.name} answered "
+                                     f"{mission_result_name(refused)} and holds {len(got)} "
+                                     "other items", "fix the mission for this autopilot and "
+                                     "upload again")
             if status is UploadStatus.ACK_LOST:
                 raise UploadTimeout("mission upload", f"{self.name} never acknowledged the "
                                     f"upload and holds {len(got)} other items",
@@ -434,6 +442,7 @@ class Vehicle:
             tx = MissionUpload(wire, config=self.config, **self._targets())
             try:
                 status: UploadStatus = await self._run(tx)
+                self._last_item_answer = tx.last_item_answer
                 return status
             except UploadTimeout:
                 unanswered += not tx.progressed

@@ -24,7 +24,7 @@ PROBES = Path(os.environ.get("SWEEPSEARCH_PROBES",
 def test_mavsdk_probe_passes_against_real_px4(px4_launcher, real_fleet):
     if not (PROBES / "mavsdk_probe.py").is_file():
         pytest.skip(f"probes not found in {PROBES}: set SWEEPSEARCH_PROBES")
-    fleet = real_fleet("px4", px4_launcher, 1, speedup=2.0)
+    fleet = real_fleet("px4", px4_launcher, 1, speedup=1.0)
     port = int(fleet.instances[0].gcs_connect.rsplit(":", 1)[1])
     proc = subprocess.run([sys.executable, str(PROBES / "mavsdk_probe.py"), "--url",
                            f"udpin://127.0.0.1:{port}", "--api", "native", "--timeout", "120"],

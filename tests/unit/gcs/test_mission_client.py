@@ -186,8 +186,7 @@ def test_no_space_for_ever_is_rejected_naming_the_result():
     assert kinds(v.received).count("MISSION_COUNT") == 1 + CFG.mission_retries
 
 
-@pytest.mark.parametrize("code, name", [(1, "MAV_MISSION_ERROR"),
-                                        (2, "MAV_MISSION_UNSUPPORTED_FRAME"),
+@pytest.mark.parametrize("code, name", [(2, "MAV_MISSION_UNSUPPORTED_FRAME"),
                                         (3, "MAV_MISSION_UNSUPPORTED"),
                                         (5, "MAV_MISSION_INVALID"),
                                         (14, "MAV_MISSION_DENIED")])
@@ -198,6 +197,15 @@ def test_error_ack_is_rejected_naming_the_mav_mission_result(code, name):
     with pytest.raises(UploadRejected, match=name) as err:
         tx.result()
     assert err.value.field == "mission upload" and "vehicle 1" in err.value.problem
+
+
+def test_error_ack_to_the_last_item_is_left_to_the_download():
+    # MAV_MISSION_ERROR is also ArduPilot's answer to a repeat of the last item after it
+    # committed: the transaction cannot tell, the confirming download does (test_vehicle)
+    v = MissionResponder(reject_with=1)
+    tx = upload()
+    drive(tx, v)
+    assert tx.result() is UploadStatus.ACK_LOST and tx.last_item_answer == 1
 
 
 def test_invalid_sequence_for_a_repeated_item_does_not_end_the_upload():
@@ -268,6 +276,24 @@ def test_error_ack_to_a_resent_last_item_is_ambiguous_so_ack_lost():
     tx = upload()
     drive(tx, v)
     assert tx.result() is UploadStatus.ACK_LOST
+
+
+def test_error_ack_to_a_duplicated_last_item_overtaking_the_accept_is_ack_lost():
+    """The link delivers the last item twice; ArduPilot accepts the first and answers the
+    repeat MAV_MISSION_ERROR, and that answer arrives first: a download decides."""
+
+    class Duplicated(MissionResponder):
+        def _handle(self, msg):
+            out = super()._handle(msg)
+            if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == len(ITEMS) - 1:
+                out = super()._handle(msg) + out  # the repeat's answer overtakes
+            return out
+
+    v = Duplicated(ack_after_done=1)
+    tx = upload()
+    drive(tx, v)
+    assert tx.result() is UploadStatus.ACK_LOST
+    assert same_mission(ITEMS, decode_mission(v.stored, home_at_zero=False))
 
 
 def test_resent_last_item_reaccepted_is_accepted():
@@ -484,3 +510,17 @@ def test_a_stalled_download_resumes_with_the_items_it_already_has():
     drive(again, v)
     assert same_mission(ITEMS, decode_mission(again.result(), home_at_zero=False))
     assert [m.seq for m in v.received if m.get_type() == "MISSION_REQUEST_INT"] == [3, 4]
+
+
+def test_a_late_error_answer_to_the_uploads_repeat_does_not_end_the_download():
+    """ArduPilot answers a repeated upload item MAV_MISSION_ERROR; over a link that reorders,
+    that answer can arrive during the confirming download."""
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    tx = MissionDownload(config=CFG, **TARGET)
+    tx.start(0.0)
+    tx.on_message(m.MAVLink_mission_count_message(255, 190, 1, 0), 0.1)
+    tx.on_message(m.MAVLink_mission_ack_message(255, 190, 1, 0), 0.2)  # MAV_MISSION_ERROR
+    assert not tx.done
+    tx.on_message(stored()[0].to_message(255, 190), 0.3)
+    assert tx.done and len(tx.result()) == 1

@@ -74,9 +74,11 @@ async def test_lost_final_ack_is_confirmed_by_download():
     await teardown(ap, link)
 
 
-async def test_rejected_upload_names_the_result():
-    ap, link, v = await rig(reject_with=2)
-    with pytest.raises(UploadRejected, match="MAV_MISSION_UNSUPPORTED_FRAME"):
+@pytest.mark.parametrize("code, name", [(1, "MAV_MISSION_ERROR"),
+                                        (2, "MAV_MISSION_UNSUPPORTED_FRAME")])
+async def test_rejected_upload_names_the_result(code, name):
+    ap, link, v = await rig(reject_with=code)
+    with pytest.raises(UploadRejected, match=name):
         await v.upload_mission(ITEMS)
     await teardown(ap, link)
 
