@@ -85,7 +85,8 @@ class DroneTrack:
     """What the bus knows of one drone: its latest position and velocity (local frame).
 
     ``launching`` is true while the drone is within the launch zone (see :class:`Agent`);
-    ``alt_m`` is its height above home, when known.
+    ``alt_m`` is its height above home, when known; ``clock_rate`` its vehicle seconds per
+    wall second (a sped-up simulator's), to age the track by.
     """
 
     position_m: Vec
@@ -93,6 +94,7 @@ class DroneTrack:
     t_s: float
     launching: bool = False
     alt_m: float | None = None
+    clock_rate: float = 1.0
     received_s: float = field(default_factory=time.monotonic)
 
 
@@ -180,9 +182,13 @@ class FleetBus:
             if alt_m is not None and tr.alt_m is not None and (
                     abs(alt_m - tr.alt_m) >= vertical_separation_m):
                 continue
-            if other != drone and not tr.launching and math.dist(
-                    tr.position_m, position_m) < range_m:
-                out.append(Track(position_m=tr.position_m, velocity_m_s=tr.velocity_m_s))
+            # where it is now: the track is up to a step old (T_s, plus the link), and two
+            # drones closing at 20 m/s cover 10 m of d_safe + margin in half a second
+            age_s = max(0.0, now_s - tr.received_s) * tr.clock_rate
+            pos = (tr.position_m[0] + tr.velocity_m_s[0] * age_s,
+                   tr.position_m[1] + tr.velocity_m_s[1] * age_s)
+            if other != drone and not tr.launching and math.dist(pos, position_m) < range_m:
+                out.append(Track(position_m=pos, velocity_m_s=tr.velocity_m_s))
         return tuple(out)
 
 
@@ -512,7 +518,8 @@ class Agent:
             self.launch_m = self._positions[0][1]
         launching = math.dist(pos, self.launch_m) < self.launch_zone_m
         self.bus.tracks[self.drone] = DroneTrack(position_m=pos, velocity_m_s=vel, t_s=t_s,
-                                                 launching=launching, alt_m=self._alt_m)
+                                                 launching=launching, alt_m=self._alt_m,
+                                                 clock_rate=self.vehicle.clock_rate)
         neighbours = () if launching else self.bus.neighbours(
             self.drone, pos, self.neighbour_range_m, alt_m=self._alt_m,
             vertical_separation_m=self.vertical_separation_m)

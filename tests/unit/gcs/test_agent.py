@@ -188,3 +188,15 @@ async def test_a_replaced_mission_is_flown_from_the_start_waypoint_at_once(autop
     finally:
         await ap.stop()
         await link.close()
+
+
+def test_neighbours_are_where_their_last_track_says_they_are_by_now():
+    """A track half a wall second old, of a vehicle running 10x: 5 s of its flight later."""
+    import time
+
+    bus = FleetBus(dedupe_m=250.0)
+    bus.tracks[1] = DroneTrack(position_m=(100.0, 0.0), velocity_m_s=(-10.0, 0.0), t_s=1.0,
+                               clock_rate=10.0, received_s=time.monotonic() - 0.5)
+    (near,) = bus.neighbours(0, (0.0, 0.0), 500.0)
+    assert near.position_m[0] == pytest.approx(50.0, abs=1.0)
+    assert near.velocity_m_s == (-10.0, 0.0)

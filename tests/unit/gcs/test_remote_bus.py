@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 
+import pytest
+
 from gcs.agent import DroneTrack, FleetBus
 from gcs.link import MavLink, memory_pair
 from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, BusBridge, RemoteBus
@@ -86,7 +88,7 @@ async def test_tracks_go_both_ways_for_collision_avoidance():
         assert await _until(lambda: 0 in remote.tracks
                             and remote.tracks[0].velocity_m_s == (-2.0, 0.0))
         near = remote.neighbours(1, (10.0, 20.0), 50.0)
-        assert len(near) == 1 and near[0].position_m == (30.0, 20.0)
+        assert len(near) == 1 and near[0].position_m == pytest.approx((30.0, 20.0), abs=0.5)
         assert remote.neighbours(1, (10.0, 20.0), 5.0) == ()
     finally:
         await _close(ground, air, bridge, remote)
