@@ -417,8 +417,10 @@ def _arm_ready(s: Session, timeout_s: float = 150.0) -> dict[str, Any]:
             break
         s.collect(2.0)
     prearm = [t for t in s.statustexts(s.seen[start:]) if "rearm" in t.lower() or "arm" in t]
+    # what refused it is in results; when it was accepted depends on when the session got
+    # there (PX4: at once, 29.3 s or 30.4 s into its boot on a loaded machine), for the reader
     return {"step": "arm_ready", "results": results,
-            "accepted_after_30s_boot": accepted_at is not None and accepted_at >= 30.0,
+            "_accepted_after_30s_boot": accepted_at is not None and accepted_at >= 30.0,
             "_accepted_at_t_boot_s": None if accepted_at is None else round(accepted_at, 1),
             "_statustexts": prearm[:4]}
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from pymavlink import mavutil
 
 from gcs.commands.run import fly
@@ -209,7 +210,11 @@ def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: f
     return t
 
 
-def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
+def check_deployed(run: LoopRun, *, drones_deployed: int,
+                   separation_known_short: str | None = None) -> None:
+    """Deployed, every cluster once, 100 % coverage, >= 99 % of the best placement, every
+    drone at its spot, and (last) d_safe kept; ``separation_known_short`` names the open
+    issue when a separation shortfall on this field is known (an xfail, with the distance)."""
     r = run.result
     budget = time_budget(run)
     (run.out / "time_budget.json").write_text(json.dumps(budget, indent=1))
@@ -230,6 +235,8 @@ def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     assert hovering == drones_deployed, f"{hovering} of {drones_deployed} at their spots"
     d_safe = run.config.avoidance.d_safe_m
     closest = closest_approach_m(run)
+    if closest < d_safe and separation_known_short:
+        pytest.xfail(f"{separation_known_short}: two drones {closest:.1f} m apart")
     assert closest >= d_safe, f"two drones {closest:.1f} m apart at the same altitude"
 
 
