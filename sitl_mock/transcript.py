@@ -303,8 +303,11 @@ def _download(s: Session, step: str) -> dict[str, Any]:
             out["items"].append({"seq": seq, "missing": True})
             continue
         x, y = int(it.x), int(it.y)
+        # ArduPilot downloads every item with current 0; PX4 marks its current item, which
+        # after the same steps was item 0 in one session and none in the next: for the reader
+        current_key = "current" if s.ardupilot else "_current"
         row = {"seq": seq, "type": it.get_type(), "frame": int(it.frame),
-               "command": int(it.command), "current": int(it.current),
+               "command": int(it.command), current_key: int(it.current),
                "autocontinue": int(it.autocontinue),
                "params": [_nan(it.param1), _nan(it.param2), _nan(it.param3), _nan(it.param4)],
                "latlon_set": bool(x or y),
