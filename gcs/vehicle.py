@@ -160,7 +160,6 @@ class Vehicle:
         self._taps: list[Callable[[Message], None]] = []
         self._heartbeat = asyncio.Event()
         self._mission_lock = asyncio.Lock()
-        self._last_item_answer: int | None = None  # see MissionUpload.last_item_answer
         self._command_lock = asyncio.Lock()
         self._streams_off: frozenset[int] = frozenset()  # switched off by request_streams
         self._stream_off_sent: dict[int, float] = {}
@@ -407,7 +406,7 @@ class Vehicle:
         ap = self._need_autopilot()
         wire = encode_mission(items, home_at_zero=ap.home_at_zero, home_deg=self.home_deg)
         async with self._mission_lock:
-            status = await self._upload_locked(wire)
+            status, refused = await self._upload_locked(wire)
             if start_seq is not None and status is UploadStatus.ACCEPTED:
                 await self._set_current_locked(start_seq)
             if not confirm and status is UploadStatus.ACCEPTED:
@@ -417,7 +416,6 @@ class Vehicle:
                     items, got):
                 await self._set_current_locked(start_seq)
         if not same_mission(items, got):
-            refused = self._last_item_answer
             if status is UploadStatus.ACK_LOST and refused is not None:
                 raise UploadRejected("mission upload", f"{self.name} answered "
                                      f"{mission_result_name(refused)} and holds {len(got)} "
@@ -435,15 +433,15 @@ class Vehicle:
                         self.name)
         return status
 
-    async def _upload_locked(self, wire: Sequence[Any]) -> UploadStatus:
-        """Upload; a transfer that timed out is tried again (see :meth:`_give_up`)."""
+    async def _upload_locked(self, wire: Sequence[Any]) -> tuple[UploadStatus, int | None]:
+        """Upload; a transfer that timed out is tried again (see :meth:`_give_up`). Returns
+        the status and :attr:`MissionUpload.last_item_answer`."""
         unanswered = 0
         for attempt in range(self.config.mission_retries + 1):
             tx = MissionUpload(wire, config=self.config, **self._targets())
             try:
                 status: UploadStatus = await self._run(tx)
-                self._last_item_answer = tx.last_item_answer
-                return status
+                return status, tx.last_item_answer
             except UploadTimeout:
                 unanswered += not tx.progressed
                 if attempt == self.config.mission_retries or self._give_up(tx, unanswered):

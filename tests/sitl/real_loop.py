@@ -210,6 +210,11 @@ def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: f
     return t
 
 
+BORDER_SEARCH_SHORT = {3: None, 4: "issue 13: drones 3 and 4 both search the cluster on their "
+                             "border and PCA lets them within d_safe (measured 22-28 m)"}
+"""Per fleet size of the generated fields, the known separation shortfall (see check_deployed)."""
+
+
 def check_deployed(run: LoopRun, *, drones_deployed: int,
                    separation_known_short: str | None = None) -> None:
     """Deployed, every cluster once, 100 % coverage, >= 99 % of the best placement, every

@@ -12,6 +12,7 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
+    BORDER_SEARCH_SHORT,
     check_agrees_with_simulator,
     check_deployed,
     check_resumed,
@@ -23,8 +24,6 @@ from tests.sitl.real_loop import (
 )
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1500)]
-BORDER_SEARCH = {3: None, 4: "issue 13: drones 3 and 4 both search the cluster on their "
-                              "border and PCA lets them within d_safe (measured 22-28 m)"}
 
 SPEEDUP = 10.0
 SMALL_BATTERY = {"SIM_BATT_CAP_AH": 1.2, "BATT_CAPACITY": 1200, "BATT_FS_LOW_ACT": 2,
@@ -47,7 +46,7 @@ def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_f
     finally:
         loop.close()
     check_agrees_with_simulator(run)
-    check_deployed(run, drones_deployed=drones, separation_known_short=BORDER_SEARCH[drones])
+    check_deployed(run, drones_deployed=drones, separation_known_short=BORDER_SEARCH_SHORT[drones])
 
 
 def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path,

@@ -14,6 +14,7 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
+    BORDER_SEARCH_SHORT,
     check_deployed,
     check_resumed,
     crash_and_restart,
@@ -24,8 +25,6 @@ from tests.sitl.real_loop import (
 )
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(1500)]
-BORDER_SEARCH = {3: None, 4: "issue 13: drones 3 and 4 both search the cluster on their "
-                              "border and PCA lets them within d_safe (measured 22-28 m)"}
 
 SPEEDUP = 4.0
 """PX4's speed factor: four SIH instances at 4 fit the 2 cores of the test machines; above
@@ -52,7 +51,7 @@ def test_real_px4_finds_every_cluster_and_deploys(px4_launcher, real_fleet, tmp_
         run = loop.fly()
     finally:
         loop.close()
-    check_deployed(run, drones_deployed=drones, separation_known_short=BORDER_SEARCH[drones])
+    check_deployed(run, drones_deployed=drones, separation_known_short=BORDER_SEARCH_SHORT[drones])
 
 
 def test_killed_instance_is_taken_over_on_lossy_links(px4_launcher, real_fleet, tmp_path,
