@@ -29,7 +29,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from gcs.autopilot import Flavour
@@ -42,6 +42,7 @@ from mission.frame import LocalFrame
 from mission.mission_items import DO_CHANGE_SPEED, NAV_WAYPOINT, MissionItem, nav_index_of_waypoint
 from mission.strategies import Command, Decision, FollowMission, Hold, Observation
 from mission.strategies.base import StrategyBase
+from mission.strategies.observation import SearchInFlight
 from mission.strategies.sweep_search import explained_by
 
 log = logging.getLogger(__name__)
@@ -86,7 +87,8 @@ class DroneTrack:
 
     ``launching`` is true while the drone is within the launch zone (see :class:`Agent`);
     ``alt_m`` is its height above home, when known; ``clock_rate`` its vehicle seconds per
-    wall second (a sped-up simulator's), to age the track by.
+    wall second (a sped-up simulator's), to age the track by; ``searching`` the search it is
+    flying, if any (the others defer encounters of that cluster to it).
     """
 
     position_m: Vec
@@ -96,6 +98,7 @@ class DroneTrack:
     alt_m: float | None = None
     clock_rate: float = 1.0
     received_s: float = field(default_factory=time.monotonic)
+    searching: SearchInFlight | None = None
 
 
 class FleetBus:
@@ -167,6 +170,14 @@ class FleetBus:
 
     def all_spots(self) -> list[Spot]:
         return [*self.detected, *self.candidates]
+
+    def searching(self, drone: int) -> tuple[SearchInFlight, ...]:
+        """The searches the other drones are flying (of tracks heard lately: a drone lost
+        mid-search holds up nobody)."""
+        now_s = time.monotonic()
+        return tuple(tr.searching for other, tr in self.tracks.items()
+                     if other != drone and tr.searching is not None
+                     and now_s - tr.received_s <= TRACK_STALE_S)
 
     def neighbours(self, drone: int, position_m: Vec, range_m: float, *,
                    alt_m: float | None = None,
@@ -517,15 +528,16 @@ class Agent:
         if self.launch_m is None:
             self.launch_m = self._positions[0][1]
         launching = math.dist(pos, self.launch_m) < self.launch_zone_m
-        self.bus.tracks[self.drone] = DroneTrack(position_m=pos, velocity_m_s=vel, t_s=t_s,
-                                                 launching=launching, alt_m=self._alt_m,
-                                                 clock_rate=self.vehicle.clock_rate)
+        self.bus.tracks[self.drone] = DroneTrack(
+            position_m=pos, velocity_m_s=vel, t_s=t_s, launching=launching, alt_m=self._alt_m,
+            clock_rate=self.vehicle.clock_rate,
+            searching=getattr(self.strategy, "search_in_flight", None))
         neighbours = () if launching else self.bus.neighbours(
             self.drone, pos, self.neighbour_range_m, alt_m=self._alt_m,
             vertical_separation_m=self.vertical_separation_m)
         return Observation(t_s=t_s, position_m=pos, velocity_m_s=vel, users=users_count,
                            path_index=self.path_index, detected=self.bus.detected,
-                           neighbours=neighbours)
+                           neighbours=neighbours, searching=self.bus.searching(self.drone))
 
     def _step(self, obs: Observation) -> None:
         decision = self.strategy.step(obs)
@@ -536,6 +548,12 @@ class Agent:
                       self.drone + 1, obs.t_s, obs.path_index, self._raw_current,
                       self.strategy.phase, decision.command)
         self.steps += 1
+        own = self.bus.tracks.get(self.drone)
+        searching = getattr(self.strategy, "search_in_flight", None)
+        if own is not None and own.searching != searching:
+            # at once, not with the next step's track: a neighbour meeting the same cluster
+            # a moment later defers to this search
+            self.bus.tracks[self.drone] = replace(own, searching=searching)
         if decision.reports or decision.candidates:
             self.bus.report(self.drone, decision.reports, decision.candidates,
                             encounter=self._encounter() if decision.reports else None)
@@ -544,7 +562,10 @@ class Agent:
             self.on_step(self, decision)
 
     def _encounter(self) -> tuple[Vec, float] | None:
-        """(breakpoint, heading there) of the search just reported, when known."""
+        """(encounter, heading there) of the search just reported, when known."""
+        arc = getattr(self.strategy, "arc", None)
+        if arc is not None:
+            return arc.encounter_m, arc.heading_rad
         bp = getattr(self.strategy, "breakpoint", None)
         if bp is None:
             return None

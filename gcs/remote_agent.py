@@ -21,8 +21,9 @@ Agent -> control center (the sender's system id names the drone):
 - ``CAND``: a candidate spot, fields as ``SPOT``.
   Reports and candidates are sent again every :data:`RESEND_PERIOD_S` wall seconds for
   :data:`RESEND_COUNT` times (a lost packet heals); the bridge ignores a repeat it has had.
-- ``TRK``: the drone's track: x_m, y_m, z = 1 while launching (else 0), time_usec = vehicle
-  time; followed by ``TRV``: x, y = velocity m/s (east, north), same time_usec.
+- ``TRK``: the drone's track: x_m, y_m, z = 1 while launching + 2 while searching, time_usec =
+  vehicle time; followed by ``TRV``: x, y = velocity m/s (east, north), same time_usec, and
+  while searching by ``TRS``: x, y = the search's encounter, z = its heading (rad).
 - ``STATE`` after every step: x_m, y_m = where the drone is, z = 1000 * phase code
   (:data:`PHASES`) + path index, time_usec = the step's vehicle time; then ``BP``: x, y = the
   breakpoint of the search in flight, z = its path index (-1: none); then ``STATS``: x = steps,
@@ -54,8 +55,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -63,6 +66,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from gcs.agent import DroneTrack, FleetBus, Vec, cancel_and_wait
 from gcs.link import GCS_SYSTEM_ID, MavLink
 from mission.deployment import Spot
+from mission.strategies.observation import SearchInFlight
 
 log = logging.getLogger(__name__)
 
@@ -108,10 +112,14 @@ def spot_messages(kind: str, spot: Spot, encounter: tuple[Vec, float] | None) ->
 def track_messages(track: DroneTrack, number: int | None = None) -> list[Message]:
     """``TRK``/``TRV`` for one track (``number`` appended when the control center sends)."""
     suffix = "" if number is None else str(number)
-    return [debug_vect(f"TRK{suffix}", track.t_s, track.position_m[0], track.position_m[1],
-                       1.0 if track.launching else 0.0),
-            debug_vect(f"TRV{suffix}", track.t_s, track.velocity_m_s[0], track.velocity_m_s[1],
-                       0.0)]
+    flags = (1.0 if track.launching else 0.0) + (2.0 if track.searching is not None else 0.0)
+    out = [debug_vect(f"TRK{suffix}", track.t_s, track.position_m[0], track.position_m[1], flags),
+           debug_vect(f"TRV{suffix}", track.t_s, track.velocity_m_s[0], track.velocity_m_s[1],
+                      0.0)]
+    if track.searching is not None:
+        (ex, ey), heading = track.searching.encounter_m, track.searching.heading_rad
+        out.append(debug_vect(f"TRS{suffix}", track.t_s, ex, ey, heading))
+    return out
 
 
 def registry_messages(detected: Sequence[Spot], version: int) -> list[Message]:
@@ -244,7 +252,7 @@ class RemoteBus(FleetBus):
                     if self.on_change is not None:
                         self.on_change()
             self._det = {i: s for i, s in self._det.items() if i < n}
-        elif name.startswith(("TRK", "TRV")) and len(name) > 3:
+        elif name.startswith(("TRK", "TRV", "TRS")) and len(name) > 3:
             try:
                 d = int(name[3:]) - 1
             except ValueError:
@@ -270,16 +278,18 @@ def _apply_track(tracks: dict[int, DroneTrack], d: int, kind: str, msg: Message)
     t_s = msg.time_usec / 1e6
     old = tracks.get(d)
     if kind == "TRK":
-        vel = old.velocity_m_s if old is not None and old.t_s == t_s else (0.0, 0.0)
-        dict.__setitem__(tracks, d, DroneTrack(position_m=(float(msg.x), float(msg.y)),
-                                               velocity_m_s=vel, t_s=t_s,
-                                               launching=msg.z > 0.5,
-                                               received_s=time.monotonic()))
-    elif old is not None and old.t_s == t_s:
-        dict.__setitem__(tracks, d, DroneTrack(position_m=old.position_m,
-                                               velocity_m_s=(float(msg.x), float(msg.y)),
-                                               t_s=t_s, launching=old.launching,
-                                               received_s=old.received_s))
+        same = old if old is not None and old.t_s == t_s else None
+        flags = int(round(msg.z)) if math.isfinite(msg.z) else 0
+        dict.__setitem__(tracks, d, DroneTrack(
+            position_m=(float(msg.x), float(msg.y)),
+            velocity_m_s=same.velocity_m_s if same is not None else (0.0, 0.0), t_s=t_s,
+            launching=bool(flags & 1), received_s=time.monotonic(),
+            searching=same.searching if same is not None and flags & 2 else None))
+    elif old is not None and old.t_s == t_s and kind == "TRV":
+        dict.__setitem__(tracks, d, replace(old, velocity_m_s=(float(msg.x), float(msg.y))))
+    elif old is not None and old.t_s == t_s and kind == "TRS":
+        dict.__setitem__(tracks, d, replace(old, searching=SearchInFlight(
+            drone=d, encounter_m=(float(msg.x), float(msg.y)), heading_rad=float(msg.z))))
 
 
 class _ProxyStrategy:
@@ -375,7 +385,7 @@ class BusBridge:
         self._seen: set[tuple[int, str, int, float, float]] = set()
         self._encounters: dict[int, tuple[int, tuple[Vec, float]]] = {}
         self._sent_version = -1
-        self._sent_tracks: dict[int, float] = {}
+        self._sent_tracks: dict[int, tuple[float, SearchInFlight | None]] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self.reports_received = 0
         self.last_heard_s: dict[int, float] = {}  # drone -> monotonic time of its last message
@@ -419,7 +429,7 @@ class BusBridge:
             else:
                 self.bus.report(k, [], [spot])
             self.send_registry()
-        elif name in ("TRK", "TRV"):
+        elif name in ("TRK", "TRV", "TRS"):
             _apply_track(self.bus.tracks, k, name, msg)
         elif name in ("STATE", "BP", "STATS") and k in self.proxies:
             self.proxies[k].update(name, msg)
@@ -452,9 +462,9 @@ class BusBridge:
 
     def _forward_tracks(self) -> None:
         for k, tr in list(self.bus.tracks.items()):
-            if self._sent_tracks.get(k) == tr.t_s:
+            if self._sent_tracks.get(k) == (tr.t_s, tr.searching):
                 continue
-            self._sent_tracks[k] = tr.t_s
+            self._sent_tracks[k] = (tr.t_s, tr.searching)
             for m in track_messages(tr, k + 1):
                 self.link.send(m)
 

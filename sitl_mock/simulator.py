@@ -407,8 +407,11 @@ def simulate(
             near = [j for j, dd in zip(others[i], d2, strict=True) if dd < r2]
             neighbours = tuple(Track(position_m=(px_all[j], py_all[j]), velocity_m_s=vel[j])
                                for j in near) if near else ()
+            searching = tuple(sf for j in others[i] if (sf := getattr(
+                strategies[j], "search_in_flight", None)) is not None)
             obs = Observation(t_s=t, position_m=(px, py), velocity_m_s=vel[i], users=users_now,
-                              path_index=veh.index, detected=detected, neighbours=neighbours)
+                              path_index=veh.index, detected=detected, neighbours=neighbours,
+                              searching=searching)
             decision = strategy.step(obs)
             if decision.reports:
                 detected = detected + decision.reports

@@ -32,7 +32,8 @@ class Observation:
     ``path_index`` is the waypoint of the sweep path the autopilot is flying to in AUTO (the
     mission's current item); ``len(path)`` once the last waypoint has been reached.
     ``detected`` holds every spot labelled detected by anyone (the control center's registry);
-    ``neighbours`` the shared tracks of the other drones that might come close.
+    ``neighbours`` the shared tracks of the other drones that might come close;
+    ``searching`` the searches other drones are flying now.
     """
 
     t_s: float
@@ -42,6 +43,16 @@ class Observation:
     path_index: int
     detected: tuple[Spot, ...] = ()
     neighbours: tuple[Track, ...] = ()
+    searching: tuple[SearchInFlight, ...] = ()
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class SearchInFlight:
+    """Another drone's search under way: where its encounter was, and its heading there."""
+
+    drone: int
+    encounter_m: Vec
+    heading_rad: float
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -15,6 +15,12 @@ States:
   cut short when another drone reports a nearby spot meanwhile: that spot may be another
   cluster (tried: it lost clusters on Table 2 seeds); two reports of one cluster are merged by
   the deployment's minimum separation.
+  An encounter whose cluster may be the one another drone is searching right now
+  (:func:`may_share_cluster`) is deferred: the drone sweeps on, and once that search is
+  reported, the encounter is skipped if the report explains it, else searched from where it
+  was met (flown back to). Two drones searching one cluster on their shared border at once fly
+  arcs around one centre, in each other's way (real ArduCopter and PX4, 4 drones: 28 and 22 m
+  against d_safe 30 m).
 - ``return``: GUIDED back to the breakpoint, then ``sweep`` again with
   :class:`FollowMission` from the breakpoint's path index (speed v_0 is the mission's own).
 - ``done``: the last waypoint is reached; the best sample of the whole sweep is offered once
@@ -38,6 +44,7 @@ from mission.strategies.observation import (
     GoTo,
     Hold,
     Observation,
+    SearchInFlight,
     Vec,
 )
 
@@ -121,6 +128,28 @@ def cluster_explains(cluster_m: Vec, encounter_m: Vec, heading_rad: float,
         0.5 * radius_m + CLUSTER_TOLERANCE_M)
 
 
+def _front_half_circle(encounter_m: Vec, heading_rad: float, radius_m: float,
+                       points: int = 33) -> list[Vec]:
+    return [(encounter_m[0] + radius_m * math.cos(heading_rad + a),
+             encounter_m[1] + radius_m * math.sin(heading_rad + a))
+            for a in (-0.5 * math.pi + math.pi * k / (points - 1) for k in range(points))]
+
+
+def may_share_cluster(search: SearchInFlight, encounter_m: Vec, heading_rad: float,
+                      radius_m: float) -> bool:
+    """Could the cluster met at ``encounter_m`` be the one ``search`` is looking for?
+
+    At an encounter the cluster's users come in across the front half of the coverage circle
+    (Fig. 6), so its centre lies within R_c <= R_d / 2 (eq. 7) of that half circle. One
+    cluster can explain both encounters iff the two half circles come within R_d of each
+    other (sampled every 1/32 of the half circle, up to ~5 % of R_d short).
+    """
+    mine = _front_half_circle(encounter_m, heading_rad, radius_m)
+    theirs = _front_half_circle(search.encounter_m, search.heading_rad, radius_m)
+    reach2 = radius_m * radius_m
+    return any((ax - bx) ** 2 + (ay - by) ** 2 <= reach2 for ax, ay in mine for bx, by in theirs)
+
+
 def explained_by(spot: Vec, encounter_m: Vec, heading_rad: float, radius_m: float) -> bool:
     """Could the cluster of a detected ``spot`` be what the drone is entering at an encounter?
 
@@ -180,8 +209,12 @@ class SweepSearch(StrategyBase):
         self._skip_peak = 0
         self._transit_jump_users: int | None = None  # a jump seen on the way to the path
         self._rejoin: Vec | None = None  # where to rejoin the leg after a detour
+        # An encounter left to another drone's search: (where, heading, users there).
+        self._deferred: tuple[Vec, float, int] | None = None
+        self._approach_m: Vec | None = None  # a deferred search's encounter, to fly to first
         self.encounters = 0
         self.skipped = 0
+        self.deferred = 0
 
     def take_candidates(self) -> tuple[Spot, ...]:
         out, self._candidates = self._candidates, ()
@@ -199,6 +232,14 @@ class SweepSearch(StrategyBase):
     @property
     def arc(self) -> SearchArc | None:
         return self._arc
+
+    @property
+    def search_in_flight(self) -> SearchInFlight | None:
+        """The search this drone is flying now, for the other drones to defer to."""
+        if self._state != "arc" or self._arc is None:
+            return None
+        return SearchInFlight(drone=self.drone, encounter_m=self._arc.encounter_m,
+                              heading_rad=self._arc.heading_rad)
 
     def resume_via(self, breakpoint_m: Vec, path_index: int) -> None:
         """Continue a sweep that was left off the path: back to ``breakpoint_m`` first, then
@@ -221,7 +262,7 @@ class SweepSearch(StrategyBase):
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
         """Sweep samples up to (not including) the next encounter that is searched."""
         if (self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m)
-                or self._transit_jump_users is not None):
+                or self._transit_jump_users is not None or self._deferred is not None):
             return 0
         heading = math.atan2(velocity_m_s[1], velocity_m_s[0])
         consumed = 0
@@ -335,6 +376,12 @@ class SweepSearch(StrategyBase):
         return math.atan2(ty - obs.position_m[1], tx - obs.position_m[0])
 
     def _sweep(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        if self._deferred is not None:
+            searched = self._settle_deferred(obs)
+            if searched is not None:
+                return searched
+            if self._deferred is not None and obs.path_index >= len(self.path_m):
+                return Hold(), ()  # the path is flown: wait for the search deferred to
         if obs.path_index >= len(self.path_m):
             self._state = "done"
             if self._sweep_best is not None:
@@ -354,11 +401,38 @@ class SweepSearch(StrategyBase):
                 if kind == "encounter":
                     self._transit_jump_users = users
             elif kind == "encounter" or self._transit_cluster_in_view(obs, users):
-                self.detoured = False
-                return self._encounter(obs, heading)
+                if self._deferred is not None:
+                    pass  # this drone already waits on a search near here
+                elif self._searched_by_other(obs, obs.position_m, heading):
+                    self._deferred = (obs.position_m, heading, users)
+                    self.deferred += 1
+                else:
+                    self.detoured = False
+                    return self._encounter(obs, heading)
         if rejoin is not None:
             return GoTo(position_m=rejoin, speed_m_s=self.speed_m_s), ()
         return FollowMission(from_index=obs.path_index), ()
+
+    def _searched_by_other(self, obs: Observation, encounter_m: Vec, heading_rad: float) -> bool:
+        return any(may_share_cluster(s, encounter_m, heading_rad, self.radius_m)
+                   for s in obs.searching if s.drone != self.drone)
+
+    def _settle_deferred(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]] | None:
+        """Once no search in flight may be of a deferred encounter's cluster: skip it if the
+        clusters known now explain it (as :meth:`_classify` would have), else search it."""
+        assert self._deferred is not None
+        where, heading, users = self._deferred
+        if self._searched_by_other(obs, where, heading):
+            return None
+        self._deferred = None
+        budget = self._budget(where, heading, obs.detected)
+        if budget is not None and users <= budget:
+            self.skipped += 1
+            self._skip_budget = budget if self._skip_budget is None else max(
+                budget, self._skip_budget)
+            return None
+        self.detoured = False
+        return self._encounter(obs, heading, at_m=where, users=users)
 
     def _may_search(self, position_m: Vec, path_index: int) -> bool:
         """Whether an encounter here is this drone's to search.
@@ -408,19 +482,29 @@ class SweepSearch(StrategyBase):
             self._rejoin = point  # keep one target while flying to it
         return self._rejoin
 
-    def _encounter(self, obs: Observation, heading: float) -> tuple[Command, tuple[Spot, ...]]:
+    def _encounter(self, obs: Observation, heading: float, *, at_m: Vec | None = None,
+                   users: int | None = None) -> tuple[Command, tuple[Spot, ...]]:
+        """Leave the sweep here for the search of an encounter met here, or (a deferred one)
+        at ``at_m`` with ``users`` there, flown to first."""
         self._skip_budget = None
         self._skip_peak = 0
         self._transit_jump_users = None
         self.encounters += 1
         self._breakpoint = (obs.position_m, obs.path_index)
-        self._arc = search_arc(obs.position_m, heading, self.radius_m, self.arc_step_m)
+        encounter_m = obs.position_m if at_m is None else at_m
+        self._arc = search_arc(encounter_m, heading, self.radius_m, self.arc_step_m)
         # The arc's samples (every arc_step_m of path) as plain tuples: the GUIDED targets.
         self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
         self._arc_progress_m = 0.0
-        self._best = (obs.users or 0, obs.position_m, obs.t_s)
+        if at_m is None:
+            self._best = (obs.users or 0, obs.position_m, obs.t_s)
+        else:
+            self._best = (users or 0, at_m, obs.t_s)
+        self._approach_m = at_m
         self._arc_samples = []
         self._state = "arc"
+        if self._approach_m is not None:
+            return GoTo(position_m=self._approach_m, speed_m_s=self.speed_m_s), ()
         return self._arc_target(), ()
 
     def _arc_target(self) -> GoTo:
@@ -432,6 +516,10 @@ class SweepSearch(StrategyBase):
 
     def _fly_arc(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         assert self._arc is not None and self._best is not None
+        if self._approach_m is not None:
+            if math.dist(obs.position_m, self._approach_m) > LOOKAHEAD_M:
+                return GoTo(position_m=self._approach_m, speed_m_s=self.speed_m_s), ()
+            self._approach_m = None
         # Progress: the nearest path sample within a short window ahead of the last progress
         # (cutting a corner or lagging behind the target both keep it on the path).
         pts = self._arc_points

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 import pytest
 
@@ -10,6 +11,7 @@ from gcs.agent import DroneTrack, FleetBus
 from gcs.link import MavLink, memory_pair
 from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, BusBridge, RemoteBus
 from mission.deployment import Spot
+from mission.strategies.observation import SearchInFlight
 
 
 async def _pair(drop_first: int = 0):
@@ -90,6 +92,29 @@ async def test_tracks_go_both_ways_for_collision_avoidance():
         near = remote.neighbours(1, (10.0, 20.0), 50.0)
         assert len(near) == 1 and near[0].position_m == pytest.approx((30.0, 20.0), abs=0.5)
         assert remote.neighbours(1, (10.0, 20.0), 5.0) == ()
+    finally:
+        await _close(ground, air, bridge, remote)
+
+
+async def test_a_search_in_flight_reaches_the_other_agents_and_its_end_too():
+    ground, air, fleet, bridge, remote = await _pair()
+    try:
+        search = SearchInFlight(drone=0, encounter_m=(100.0, 200.0), heading_rad=1.25)
+        track = DroneTrack(position_m=(110.0, 230.0), velocity_m_s=(1.0, 9.0), t_s=7.0)
+        fleet.tracks[0] = track
+        fleet.tracks[0] = dataclasses.replace(track, searching=search)  # set after the step
+        assert await _until(lambda: remote.searching(1) != ())
+        got = remote.searching(1)[0]
+        assert got.drone == 0 and got.encounter_m == pytest.approx((100.0, 200.0))
+        assert got.heading_rad == pytest.approx(1.25)
+        fleet.tracks[0] = DroneTrack(position_m=(130.0, 240.0), velocity_m_s=(1.0, 9.0), t_s=7.5)
+        assert await _until(lambda: remote.searching(1) == ())
+        # the remote agent's own search reaches the control center's bus
+        mine = SearchInFlight(drone=1, encounter_m=(-50.0, 5.0), heading_rad=-0.5)
+        remote.tracks[1] = DroneTrack(position_m=(-40.0, 9.0), velocity_m_s=(0.0, 0.0),
+                                      t_s=8.0, searching=mine)
+        assert await _until(lambda: fleet.searching(0) != ())
+        assert fleet.searching(0)[0].encounter_m == pytest.approx((-50.0, 5.0))
     finally:
         await _close(ground, air, bridge, remote)
 

@@ -22,7 +22,13 @@ from mission.strategies import (
     RandomSearch,
     SweepSearch,
 )
-from mission.strategies.sweep_search import CLUSTER_TOLERANCE_M, ClusterSpot, explained_by
+from mission.strategies.observation import SearchInFlight
+from mission.strategies.sweep_search import (
+    CLUSTER_TOLERANCE_M,
+    ClusterSpot,
+    explained_by,
+    may_share_cluster,
+)
 
 R_D = 500.0
 EPS = 10.0
@@ -40,9 +46,9 @@ def sweeper(**kw) -> SweepSearch:
     return SweepSearch(**args)
 
 
-def obs(t, pos, users, *, vel=(0.0, V), index=1, detected=(), neighbours=()):
+def obs(t, pos, users, *, vel=(0.0, V), index=1, detected=(), neighbours=(), searching=()):
     return Observation(t_s=t, position_m=pos, velocity_m_s=vel, users=users, path_index=index,
-                       detected=detected, neighbours=neighbours)
+                       detected=detected, neighbours=neighbours, searching=searching)
 
 
 def sweep_to_encounter(s: SweepSearch, jump: int = 11):
@@ -248,6 +254,81 @@ def test_cluster_seen_from_the_adjacent_strip_is_not_searched_twice():
     d = right.step(obs(10.5, (2500.0, y), 30, detected=(found_by_left,), index=0))
     assert d.command == FollowMission(from_index=0)
     assert right.phase == "sweep"
+
+
+# --- one search per cluster at a time -----------------------------------------------------------
+
+NORTH = math.pi / 2
+# The left neighbour met a cluster on the shared border (x = 1000) from its lane at x = 500.
+LEFT_SEARCH = SearchInFlight(drone=1, encounter_m=(500.0, 300.0), heading_rad=NORTH)
+
+
+@pytest.mark.parametrize(
+    ("encounter", "heading", "shared"),
+    [
+        ((1500.0, 300.0), NORTH, True),  # side by side, lanes 2 R_d apart
+        ((1500.0, 900.0), NORTH, True),  # the same border, a little further on
+        ((1500.0, 1600.0), NORTH, False),  # half circles 1.1 km apart: another cluster
+        ((2500.0, 300.0), NORTH, False),  # two lanes over
+        ((1500.0, 1000.0), -NORTH, True),  # coming south towards it
+        ((1500.0, 1600.0), -NORTH, False),  # coming south, 560 m short of R_d
+    ],
+)
+def test_may_share_cluster_when_the_front_half_circles_come_within_r_d(encounter, heading,
+                                                                       shared):
+    assert may_share_cluster(LEFT_SEARCH, encounter, heading, R_D) is shared
+
+
+def right_of_border(**kw) -> SweepSearch:
+    return sweeper(path_m=((1500.0, 0.0), (1500.0, 5000.0)), drone=0, **kw)
+
+
+def test_an_encounter_another_drone_is_searching_is_deferred_not_searched_beside_it():
+    s = right_of_border()
+    s.step(obs(10.0, (1500.0, 295.0), 3, searching=(LEFT_SEARCH,)))
+    d = s.step(obs(10.5, (1500.0, 300.0), 40, searching=(LEFT_SEARCH,)))
+    assert d.command == FollowMission(from_index=1)
+    assert s.phase == "sweep" and s.deferred == 1 and s.encounters == 0
+    # sweeping on under the search, with more users coming into view: still deferred
+    d = s.step(obs(11.0, (1500.0, 305.0), 200, searching=(LEFT_SEARCH,)))
+    assert d.command == FollowMission(from_index=1) and s.phase == "sweep"
+
+
+def test_a_deferred_encounter_the_report_explains_is_skipped():
+    s = right_of_border()
+    s.step(obs(10.0, (1500.0, 295.0), 3, searching=(LEFT_SEARCH,)))
+    s.step(obs(10.5, (1500.0, 300.0), 40, searching=(LEFT_SEARCH,)))
+    found = ClusterSpot(position_m=(900.0, 850.0), users=3900, drone=1, t_s=60.0,
+                        cluster_m=(1000.0, 900.0))
+    d = s.step(obs(60.0, (1500.0, 800.0), 1500, detected=(found,)))
+    assert d.command == FollowMission(from_index=1)
+    assert s.phase == "sweep" and s.skipped == 1 and s.encounters == 0
+
+
+def test_a_deferred_encounter_of_another_cluster_is_searched_from_where_it_was_met():
+    s = right_of_border()
+    s.step(obs(10.0, (1500.0, 295.0), 3, searching=(LEFT_SEARCH,)))
+    s.step(obs(10.5, (1500.0, 300.0), 40, searching=(LEFT_SEARCH,)))
+    far_west = ClusterSpot(position_m=(-200.0, 900.0), users=300, drone=1, t_s=60.0,
+                           cluster_m=(-300.0, 900.0))
+    d = s.step(obs(60.0, (1500.0, 800.0), 40, detected=(far_west,)))
+    assert s.phase == "arc" and s.encounters == 1
+    assert s.breakpoint == ((1500.0, 800.0), 1)  # the sweep resumes where it was left
+    assert d.command == GoTo(position_m=(1500.0, 300.0), speed_m_s=V)  # back to the encounter
+    assert s.arc.encounter_m == (1500.0, 300.0)
+    # there: the arc of that encounter, heading north, starts to its right (east)
+    d = s.step(obs(110.0, (1500.0, 310.0), 40, vel=(0.0, -V)))
+    assert isinstance(d.command, GoTo) and d.command.position_m[0] > 1500.0
+    assert s.search_in_flight == SearchInFlight(drone=0, encounter_m=(1500.0, 300.0),
+                                                heading_rad=NORTH)
+
+
+def test_the_end_of_the_path_waits_for_a_search_deferred_to():
+    s = right_of_border()
+    s.step(obs(10.0, (1500.0, 295.0), 3, searching=(LEFT_SEARCH,)))
+    s.step(obs(10.5, (1500.0, 300.0), 40, searching=(LEFT_SEARCH,)))
+    d = s.step(obs(500.0, (1500.0, 5000.0), 3, index=2, searching=(LEFT_SEARCH,)))
+    assert d.command == Hold() and s.phase == "sweep"
 
 
 def test_reported_spots_carry_a_cluster_estimate_near_the_true_centre():
