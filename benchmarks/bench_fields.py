@@ -1,14 +1,17 @@
 """How close sweep-and-search gets to the full-knowledge placement on many user fields.
 
     .venv/bin/python benchmarks/bench_fields.py [--config configs/demo.toml] [--seeds 300]
-        [--scattered]
+        [--scattered] [--drones 2-8] [--no-defer]
 
 Each seed draws the config's user field (``generate_user_field``: cluster disks inside the area
 and disjoint; with ``--scattered``, ``scattered_user_field``: centres anywhere in the area, even
 on its edge, >= 2.5 R_d apart) and simulates the fleet from its launch point. Prints served /
 best-placement at the end of the run over all seeds, and over the seeds whose clusters all lie
 >= 2.5 R_d apart (the method's premise: seed eq. 7 bounds a cluster's own size only), with the
-worst seeds.
+worst seeds. With ``--drones A-B`` seed k flies A + k mod (B - A + 1) drones on unequal
+proportions (drawn from the seed). Also prints the sweep time, the deferred encounters and the
+closest two drones came (horizontally, once away from the launch line); ``--no-defer`` runs
+without deferring an encounter to another drone's search of its cluster, for the cost of it.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import argparse
 import itertools
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +28,7 @@ import numpy as np
 from gcs.config_io import load_scenario
 from mission.area import area_from_config
 from mission.deployment import best_placement, served_users
+from mission.strategies import SweepSearch
 from sitl_mock.simulator import fleet_plan, simulate
 from sitl_mock.user_field import generate_user_field, scattered_user_field
 
@@ -38,24 +43,55 @@ def summary(label: str, ratios: dict[int, float]) -> str:
             f"worst seeds {', '.join(f'{s} ({v:.3f})' for s, v in worst)}")
 
 
+def _closest_away_from_launch(result, config) -> float:
+    """Closest two drones came (at the samples), leaving out samples where either drone is
+    within d_safe of where it started (the simulator lines the fleet up 50 m apart)."""
+    tracks = result.tracks_m
+    away = np.linalg.norm(tracks - tracks[0], axis=2) > config.avoidance.d_safe_m
+    best = math.inf
+    for i, j in itertools.combinations(range(tracks.shape[1]), 2):
+        both = away[:, i] & away[:, j]
+        if both.any():
+            best = min(best, float(np.linalg.norm(tracks[both, i] - tracks[both, j],
+                                                  axis=1).min()))
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(ROOT / "configs" / "demo.toml"))
     parser.add_argument("--seeds", type=int, default=300)
     parser.add_argument("--scattered", action="store_true",
                         help="cluster centres anywhere in the area, >= 2.5 R_d apart")
+    parser.add_argument("--drones", default=None, help="A-B: a fleet size per seed")
+    parser.add_argument("--no-defer", action="store_true",
+                        help="search every encounter, also one another drone is searching")
     args = parser.parse_args()
-    config = load_scenario(Path(args.config))
-    area = area_from_config(config.area)
-    plan = fleet_plan(config, area)
-    radius = plan.coverage_radius_m
-    n = len(plan.drones)
+    if args.no_defer:
+        SweepSearch._searched_by_other = lambda *_: False  # type: ignore[method-assign]
+    base = load_scenario(Path(args.config))
+    area = area_from_config(base.area)
     every, separated = {}, {}
+    sweep_s, deferred, closest = [], 0, []
     start = time.monotonic()
     for seed in range(1, args.seeds + 1):
+        config = base
+        if args.drones:
+            lo, hi = (int(x) for x in args.drones.split("-"))
+            drones = lo + seed % (hi - lo + 1)
+            shares = np.random.default_rng(seed).uniform(1.0, 3.0, drones)
+            config = replace(base, fleet=replace(base.fleet, drones=drones, proportions=tuple(
+                float(x) for x in shares / shares.sum())))
+        plan = fleet_plan(config, area)
+        radius = plan.coverage_radius_m
+        n = len(plan.drones)
         field = (scattered_user_field(area, config.users, seed, min_separation_m=2.5 * radius)
                  if args.scattered else generate_user_field(area, config.users, seed))
         result = simulate(config, area, field, seed=seed, plan=plan)
+        deferred += result.deferred_encounters
+        if result.sweep_done_s is not None:
+            sweep_s.append(result.sweep_done_s)
+        closest.append((_closest_away_from_launch(result, config), seed, n))
         users = field.users_m
         best = served_users(users, best_placement(users, n, radius), radius)
         every[seed] = result.timeline[-1].served / max(best, 1)
@@ -64,8 +100,13 @@ def main() -> None:
             separated[seed] = every[seed]
     took_s = time.monotonic() - start
     kind = "scattered" if args.scattered else "generated"
-    print(f"{config.name}: {n} drones, R_d {radius:g} m, {args.seeds} {kind} fields in "
-          f"{took_s:.1f} s")
+    fleet = args.drones or str(base.fleet.drones)
+    print(f"{base.name}: {fleet} drones, {args.seeds} {kind} fields in {took_s:.1f} s")
+    print(f"sweeps ended: {len(sweep_s)}, mean {np.mean(sweep_s):.1f} s; deferred encounters: "
+          f"{deferred}")
+    closest.sort()
+    print("closest two drones (m, seed, drones): " + ", ".join(
+        f"{d:.1f} ({s}, {k})" for d, s, k in closest[:5]))
     print(summary("every field", every))
     if separated:
         print(summary("clusters >= 2.5 R_d apart", separated))

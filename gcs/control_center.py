@@ -49,6 +49,7 @@ from gcs.run_state import (
     TakeoverRecord,
     write_atomic,
 )
+from gcs.separation_monitor import SeparationMonitor
 from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
 from mission.coverage import UnionDeployment, measured_or_union, union_deployment
@@ -160,6 +161,9 @@ class ControlCenter:
                                    d_safe_m=av.d_safe_m,
                                    vertical_separation_m=av.vertical_separation_m)
         self._climbed = [asyncio.Event() for _ in plan.drones]
+        self.separation = SeparationMonitor(
+            d_safe_m=av.d_safe_m, vertical_separation_m=av.vertical_separation_m,
+            home_zone_m=2.0 * config.fleet.acceptance_radius_m, notify=self.notify)
         resumed = state is not None
         if state is None:
             state = RunState(scenario=config.name, drones=tuple(
@@ -506,6 +510,12 @@ class ControlCenter:
                     self._lose(k, f"battery at {bat.remaining_pct:.0f} %: returning to launch")
                     self._tasks.append(asyncio.create_task(self._rtl(v)))
 
+    def _watch_separation(self, t_s: float) -> None:
+        homes = {k: getattr(a, "launch_m", None) or self.plan.drones[k].launch_m
+                 for k, a in self.agents.items()}
+        self.separation.update(t_s, self.bus.tracks, homes,
+                               {k: a.phase for k, a in self.agents.items()})
+
     def _check_remote_agents(self) -> None:
         """A remote agent silent while its drone flies: the control center runs it instead.
 
@@ -804,6 +814,7 @@ class ControlCenter:
             "restarts": self.state.restarts,
             "agent_failovers": self.agent_failovers,
             "rejected_frames": self.rejected_frames(),
+            "separation": self.separation.summary(),
             "agents": {str(k + 1): {"steps": a.steps, "users_samples": a.samples,
                                     "steps_without_users": a.missing,
                                     "command_failures": a.executor.failures,
@@ -852,6 +863,7 @@ class ControlCenter:
             while True:
                 await asyncio.sleep(SUPERVISE_PERIOD_S)
                 t = self.mission_time_s()
+                self._watch_separation(t)
                 self._check_lost()
                 self._check_remote_agents()
                 if self._pending:

@@ -149,6 +149,15 @@ def report_markdown(result: dict[str, Any]) -> str:
         lines.append(f"- frames rejected: {rejected.get('bad_frame', 0)} broken, "
                      f"{rejected.get('other_source', 0)} from a second source of a system id, "
                      f"{rejected.get('users_component', 0)} USERS from another component")
+    sep = result.get("separation")
+    if sep:
+        closest = sep.get("closest")
+        where = "no pair below the vertical separation away from home" if closest is None else (
+            f"closest drones {closest['drones'][0]} and {closest['drones'][1]}, "
+            f"{closest['horizontal_m']:.0f} m apart at t = {closest['t']:.0f} s "
+            f"({', '.join(closest['phases'])})")
+        lines.append(f"- separation (d_safe {sep['d_safe_m']:g} m): {sep['losses']} lost, "
+                     f"{sep['warnings']} predicted; {where}")
     lines += ["", "| # | lat | lon | users | drone | t (s) |", "|---|---|---|---|---|---|"]
     for i, s in enumerate(result["detected"], 1):
         lines.append(f"| {i} | {s['lat']:.6f} | {s['lon']:.6f} | {s['users']} | {s['drone']} | "

@@ -107,6 +107,7 @@ class SimulationResult:
     encounters: int
     skipped_encounters: int
     plan: FleetPlan
+    deferred_encounters: int = 0  # left to another drone's search of the same cluster
     sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
     estimated_served: float | None = None  # the final deployment's users, on the estimate
     deployment_method: str = "ranked"  # how the final deployment was chosen: union | ranked
@@ -530,6 +531,7 @@ def simulate(
         min_separation_m=_min_separation(tracks),
         encounters=sum(getattr(s, "encounters", 0) for s in strategies),
         skipped_encounters=sum(getattr(s, "skipped", 0) for s in strategies),
+        deferred_encounters=sum(getattr(s, "deferred", 0) for s in strategies),
         plan=plan,
         sample_users=np.column_stack([np.asarray(cs[i][: k + 1], dtype=np.int64)
                                       for i in range(n)]),

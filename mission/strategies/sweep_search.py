@@ -209,8 +209,8 @@ class SweepSearch(StrategyBase):
         self._skip_peak = 0
         self._transit_jump_users: int | None = None  # a jump seen on the way to the path
         self._rejoin: Vec | None = None  # where to rejoin the leg after a detour
-        # An encounter left to another drone's search: (where, heading, users there).
-        self._deferred: tuple[Vec, float, int] | None = None
+        # Encounters left to other drones' searches: (where, heading, users there).
+        self._deferred: list[tuple[Vec, float, int]] = []
         self._approach_m: Vec | None = None  # a deferred search's encounter, to fly to first
         self.encounters = 0
         self.skipped = 0
@@ -262,7 +262,7 @@ class SweepSearch(StrategyBase):
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
         """Sweep samples up to (not including) the next encounter that is searched."""
         if (self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m)
-                or self._transit_jump_users is not None or self._deferred is not None):
+                or self._transit_jump_users is not None or self._deferred):
             return 0
         heading = math.atan2(velocity_m_s[1], velocity_m_s[0])
         consumed = 0
@@ -376,12 +376,12 @@ class SweepSearch(StrategyBase):
         return math.atan2(ty - obs.position_m[1], tx - obs.position_m[0])
 
     def _sweep(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
-        if self._deferred is not None:
+        if self._deferred:
             searched = self._settle_deferred(obs)
             if searched is not None:
                 return searched
-            if self._deferred is not None and obs.path_index >= len(self.path_m):
-                return Hold(), ()  # the path is flown: wait for the search deferred to
+            if self._deferred and obs.path_index >= len(self.path_m):
+                return Hold(), ()  # the path is flown: wait for the searches deferred to
         if obs.path_index >= len(self.path_m):
             self._state = "done"
             if self._sweep_best is not None:
@@ -401,11 +401,11 @@ class SweepSearch(StrategyBase):
                 if kind == "encounter":
                     self._transit_jump_users = users
             elif kind == "encounter" or self._transit_cluster_in_view(obs, users):
-                if self._deferred is not None:
-                    pass  # this drone already waits on a search near here
-                elif self._searched_by_other(obs, obs.position_m, heading):
-                    self._deferred = (obs.position_m, heading, users)
-                    self.deferred += 1
+                if self._searched_by_other(obs, obs.position_m, heading):
+                    if not any(math.dist(obs.position_m, d[0]) <= self.radius_m
+                               for d in self._deferred):  # else: the same one, met again
+                        self._deferred.append((obs.position_m, heading, users))
+                        self.deferred += 1
                 else:
                     self.detoured = False
                     return self._encounter(obs, heading)
@@ -420,19 +420,17 @@ class SweepSearch(StrategyBase):
     def _settle_deferred(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]] | None:
         """Once no search in flight may be of a deferred encounter's cluster: skip it if the
         clusters known now explain it (as :meth:`_classify` would have), else search it."""
-        assert self._deferred is not None
-        where, heading, users = self._deferred
-        if self._searched_by_other(obs, where, heading):
-            return None
-        self._deferred = None
-        budget = self._budget(where, heading, obs.detected)
-        if budget is not None and users <= budget:
-            self.skipped += 1
-            self._skip_budget = budget if self._skip_budget is None else max(
-                budget, self._skip_budget)
-            return None
-        self.detoured = False
-        return self._encounter(obs, heading, at_m=where, users=users)
+        for k, (where, heading, users) in enumerate(self._deferred):
+            if self._searched_by_other(obs, where, heading):
+                continue
+            del self._deferred[k]
+            budget = self._budget(where, heading, obs.detected)
+            if budget is not None and users <= budget:
+                self.skipped += 1
+                return None
+            self.detoured = False
+            return self._encounter(obs, heading, at_m=where, users=users)
+        return None
 
     def _may_search(self, position_m: Vec, path_index: int) -> bool:
         """Whether an encounter here is this drone's to search.

@@ -42,6 +42,10 @@ async def test_closed_loop_finds_every_cluster_once_and_deploys(tmp_path, autopi
     av = run.config.avoidance
     assert min_separation_m(run, launch_zone_m=1.5 * (av.d_safe_m + av.margin_m)) \
         >= av.d_safe_m
+    # the control center's own monitor saw the same: no pair lost separation
+    assert r["separation"]["losses"] == 0, r["separation"]
+    assert r["separation"]["closest"] is None or (
+        r["separation"]["closest"]["horizontal_m"] >= av.d_safe_m)
 
     # result.json on disk is what the run returned; the timeline has a point every <= 10 s.
     on_disk = json.loads((run.out / "result.json").read_text())

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from pymavlink import mavutil
 
 from gcs.commands.run import fly
@@ -210,16 +209,9 @@ def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: f
     return t
 
 
-BORDER_SEARCH_SHORT = {3: None, 4: "issue 13: drones 3 and 4 both search the cluster on their "
-                             "border and PCA lets them within d_safe (measured 22-28 m)"}
-"""Per fleet size of the generated fields, the known separation shortfall (see check_deployed)."""
-
-
-def check_deployed(run: LoopRun, *, drones_deployed: int,
-                   separation_known_short: str | None = None) -> None:
+def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     """Deployed, every cluster once, 100 % coverage, >= 99 % of the best placement, every
-    drone at its spot, and (last) d_safe kept; ``separation_known_short`` names the open
-    issue when a separation shortfall on this field is known (an xfail, with the distance)."""
+    drone at its spot, and d_safe kept (issue 13's rule, :func:`closest_approach_m`)."""
     r = run.result
     budget = time_budget(run)
     (run.out / "time_budget.json").write_text(json.dumps(budget, indent=1))
@@ -240,8 +232,8 @@ def check_deployed(run: LoopRun, *, drones_deployed: int,
     assert hovering == drones_deployed, f"{hovering} of {drones_deployed} at their spots"
     d_safe = run.config.avoidance.d_safe_m
     closest = closest_approach_m(run)
-    if closest < d_safe and separation_known_short:
-        pytest.xfail(f"{separation_known_short}: two drones {closest:.1f} m apart")
+    print(f"closest two drones at the same altitude: {closest:.1f} m; the control center's "
+          f"monitor: {json.dumps(r['separation'])}")
     assert closest >= d_safe, f"two drones {closest:.1f} m apart at the same altitude"
 
 

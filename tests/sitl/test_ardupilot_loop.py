@@ -12,7 +12,6 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
-    BORDER_SEARCH_SHORT,
     check_agrees_with_simulator,
     check_deployed,
     check_resumed,
@@ -46,7 +45,7 @@ def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_f
     finally:
         loop.close()
     check_agrees_with_simulator(run)
-    check_deployed(run, drones_deployed=drones, separation_known_short=BORDER_SEARCH_SHORT[drones])
+    check_deployed(run, drones_deployed=drones)
 
 
 def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path,

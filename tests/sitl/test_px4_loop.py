@@ -14,7 +14,7 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
-    BORDER_SEARCH_SHORT,
+    check_agrees_with_simulator,
     check_deployed,
     check_resumed,
     crash_and_restart,
@@ -51,7 +51,8 @@ def test_real_px4_finds_every_cluster_and_deploys(px4_launcher, real_fleet, tmp_
         run = loop.fly()
     finally:
         loop.close()
-    check_deployed(run, drones_deployed=drones, separation_known_short=BORDER_SEARCH_SHORT[drones])
+    check_agrees_with_simulator(run)
+    check_deployed(run, drones_deployed=drones)
 
 
 def test_killed_instance_is_taken_over_on_lossy_links(px4_launcher, real_fleet, tmp_path,

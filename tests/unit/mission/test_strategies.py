@@ -323,6 +323,16 @@ def test_a_deferred_encounter_of_another_cluster_is_searched_from_where_it_was_m
                                                 heading_rad=NORTH)
 
 
+def test_another_cluster_met_while_deferring_is_searched_at_once_and_the_deferral_kept():
+    s = right_of_border()
+    s.step(obs(10.0, (1500.0, 295.0), 3, searching=(LEFT_SEARCH,)))
+    s.step(obs(10.5, (1500.0, 300.0), 40, searching=(LEFT_SEARCH,)))
+    s.step(obs(200.0, (1500.0, 3000.0), 40, searching=(LEFT_SEARCH,)))
+    d = s.step(obs(200.5, (1500.0, 3005.0), 400, searching=(LEFT_SEARCH,)))  # far from it
+    assert s.phase == "arc" and isinstance(d.command, GoTo) and s.encounters == 1
+    assert s.arc.encounter_m == (1500.0, 3005.0) and s.deferred == 1
+
+
 def test_the_end_of_the_path_waits_for_a_search_deferred_to():
     s = right_of_border()
     s.step(obs(10.0, (1500.0, 295.0), 3, searching=(LEFT_SEARCH,)))
