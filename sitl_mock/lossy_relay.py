@@ -289,8 +289,9 @@ class LossyRelay:
                 vehicle_t.sendto(data, vehicle_addr[0])
 
         vehicle_local = (self.host, self.port) if self.kind == "udpin" else ("0.0.0.0", 0)
-        vehicle_t, _ = await loop.create_datagram_endpoint(lambda: _Side(from_vehicle),
-                                                           local_addr=vehicle_local)
+        # the client side first: the vehicle's first datagram may come at once
         client_t, _ = await loop.create_datagram_endpoint(lambda: _Side(from_client),
                                                           local_addr=("127.0.0.1", 0))
+        vehicle_t, _ = await loop.create_datagram_endpoint(lambda: _Side(from_vehicle),
+                                                           local_addr=vehicle_local)
         return [vehicle_t.close, client_t.close]
