@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_fields.py [--config configs/demo.toml] [--seeds 300]
         [--scattered] [--drones 2-8] [--no-defer]
+        [--pca-trigger-share 0.5]
 
 Each seed draws the config's user field (``generate_user_field``: cluster disks inside the area
 and disjoint; with ``--scattered``, ``scattered_user_field``: centres anywhere in the area, even
@@ -10,8 +11,10 @@ best-placement at the end of the run over all seeds, and over the seeds whose cl
 >= 2.5 R_d apart (the method's premise: seed eq. 7 bounds a cluster's own size only), with the
 worst seeds. With ``--drones A-B`` seed k flies A + k mod (B - A + 1) drones on unequal
 proportions (drawn from the seed). Also prints the sweep time, the deferred encounters and the
-closest two drones came (horizontally, once away from the launch line); ``--no-defer`` runs
-without deferring an encounter to another drone's search of its cluster, for the cost of it.
+closest two drones came (horizontally, at less than the vertical separation, away from
+home); ``--no-defer`` runs without deferring an encounter to another drone's search of its
+cluster and ``--pca-trigger-share 0`` acts on conflicts only below d_safe (the paper's eq. 17),
+for the cost of each.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from gcs.config_io import load_scenario
 from mission.area import area_from_config
 from mission.deployment import best_placement, served_users
 from mission.strategies import SweepSearch
+from mission.strategies import base as strategy_base
 from sitl_mock.simulator import fleet_plan, simulate
 from sitl_mock.user_field import generate_user_field, scattered_user_field
 
@@ -44,13 +48,15 @@ def summary(label: str, ratios: dict[int, float]) -> str:
 
 
 def _closest_away_from_launch(result, config) -> float:
-    """Closest two drones came (at the samples), leaving out samples where either drone is
-    within d_safe of where it started (the simulator lines the fleet up 50 m apart)."""
-    tracks = result.tracks_m
-    away = np.linalg.norm(tracks - tracks[0], axis=2) > config.avoidance.d_safe_m
+    """Closest two drones came horizontally at the samples while less than the vertical
+    separation apart in altitude, once both were two acceptance radii from where they started
+    (issue 13's rule)."""
+    tracks, alts = result.tracks_m, result.tracks_alt_m
+    away = np.linalg.norm(tracks - tracks[0], axis=2) > 2 * config.fleet.acceptance_radius_m
     best = math.inf
     for i, j in itertools.combinations(range(tracks.shape[1]), 2):
-        both = away[:, i] & away[:, j]
+        both = away[:, i] & away[:, j] & (
+            np.abs(alts[:, i] - alts[:, j]) < config.avoidance.vertical_separation_m)
         if both.any():
             best = min(best, float(np.linalg.norm(tracks[both, i] - tracks[both, j],
                                                   axis=1).min()))
@@ -66,7 +72,11 @@ def main() -> None:
     parser.add_argument("--drones", default=None, help="A-B: a fleet size per seed")
     parser.add_argument("--no-defer", action="store_true",
                         help="search every encounter, also one another drone is searching")
+    parser.add_argument("--pca-trigger-share", type=float, default=None,
+                        help="act on predicted passes below d_safe + this share of the margin")
     args = parser.parse_args()
+    if args.pca_trigger_share is not None:
+        strategy_base.TRIGGER_MARGIN_SHARE = args.pca_trigger_share
     if args.no_defer:
         SweepSearch._searched_by_other = lambda *_: False  # type: ignore[method-assign]
     base = load_scenario(Path(args.config))

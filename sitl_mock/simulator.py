@@ -43,6 +43,7 @@ from mission.config import ScenarioConfig
 from mission.coverage import measured_or_union, union_deployment
 from mission.deployment import Spot, assign_drones, choose_deployment, served_users
 from mission.errors import InvalidConfig
+from mission.launch import launch_slots
 from mission.plan import FleetPlan, plan_fleet
 from mission.strategies import (
     ALGORITHMS,
@@ -103,11 +104,12 @@ class SimulationResult:
     tracks_m: FloatArray  # (M, N, 2) positions at each sample
     speeds_m_s: FloatArray  # (M, N) ground speeds at each sample
     max_speed_m_s: float
-    min_separation_m: float  # closest two drones came (linear between samples)
+    min_separation_m: float  # closest two drones came horizontally at < the vertical separation
     encounters: int
     skipped_encounters: int
     plan: FleetPlan
     deferred_encounters: int = 0  # left to another drone's search of the same cluster
+    tracks_alt_m: FloatArray | None = None  # (M, N) altitude at each sample
     sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
     estimated_served: float | None = None  # the final deployment's users, on the estimate
     deployment_method: str = "ranked"  # how the final deployment was chosen: union | ranked
@@ -237,21 +239,26 @@ def deployment_from(reports: Sequence[Spot], candidates: Sequence[Spot], n: int,
     return choose_deployment([*reports, *candidates], n, min_separation_m=radius_m)
 
 
-def _min_separation(tracks: FloatArray) -> float:
-    """Smallest distance between any two drones, positions linear between samples."""
+def _min_separation(tracks: FloatArray, alts: FloatArray, vertical_separation_m: float) -> float:
+    """Smallest horizontal distance between two drones less than ``vertical_separation_m``
+    apart in altitude (issue 13's rule), positions linear between samples (a stretch between
+    two samples counts if they were that close in altitude at either end)."""
     m, n, _ = tracks.shape
     if n < 2 or m == 0:
         return math.inf
     i, j = np.triu_indices(n, 1)
     d = tracks[:, i, :] - tracks[:, j, :]  # (M, P, 2)
-    best = float(np.sqrt((d * d).sum(axis=2)).min())
+    level = np.abs(alts[:, i] - alts[:, j]) < vertical_separation_m  # (M, P)
+    dist = np.sqrt((d * d).sum(axis=2))
+    best = float(np.where(level, dist, np.inf).min())
     if m > 1:
         d0, d1 = d[:-1], d[1:]
         e = d1 - d0
         ee = (e * e).sum(axis=2)
         s = np.clip(-(d0 * e).sum(axis=2) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
         closest = d0 + e * s[..., None]
-        best = min(best, float(np.sqrt((closest * closest).sum(axis=2)).min()))
+        between = np.sqrt((closest * closest).sum(axis=2))
+        best = min(best, float(np.where(level[:-1] | level[1:], between, np.inf).min()))
     return best
 
 
@@ -337,15 +344,20 @@ def simulate(
     limits = KinematicLimits(speed_m_s=f.speed_m_s, accel_m_s2=f.max_accel_m_s2)
     alt = plan.altitude_m
     acceptance = f.acceptance_radius_m
-    vehicles = [
-        _Vehicle(KinematicState(x_m=x, y_m=y, alt_m=alt), d.path_m, f.speed_m_s)
-        for (x, y), d in zip(_launch_points(plan) if start_m is None else start_m, plan.drones,
-                             strict=True)
-    ]
     av = config.avoidance
+    starts = list(_launch_points(plan) if start_m is None else start_m)
+    # The control center's launch procedure (mission.launch): drones starting within d_safe
+    # of each other transit to their first lanes in climb-out layers (the climb is not flown).
+    layers = [slot.climb_out_alt_m for slot in launch_slots(
+        starts, alt_m=alt, d_safe_m=av.d_safe_m, vertical_separation_m=av.vertical_separation_m)]
+    vehicles = [
+        _Vehicle(KinematicState(x_m=x, y_m=y, alt_m=layer), d.path_m, f.speed_m_s)
+        for (x, y), d, layer in zip(starts, plan.drones, layers, strict=True)
+    ]
     avoid_range = av.d_safe_m + av.margin_m + 2.0 * f.speed_m_s * av.horizon_s
     ranges = [max(avoid_range, getattr(s, "neighbour_range_m", 0.0)) for s in strategies]
     max_range = max(ranges)
+    vsep = av.vertical_separation_m
     closing_per_sample_m = 2.0 * limits.speed_m_s * period
     sweep = algorithm == "sweep-search" or algorithm in SWEEP_VARIANTS
     tree = users.tree
@@ -367,6 +379,7 @@ def simulate(
     # Per drone: x, y, speed at every sample so far; a quiet stretch fills them ahead.
     xs: list[list[float]] = [[] for _ in range(n)]
     ys: list[list[float]] = [[] for _ in range(n)]
+    zs: list[list[float]] = [[] for _ in range(n)]  # altitude
     vs: list[list[float]] = [[] for _ in range(n)]
     cs: list[list[int]] = [[] for _ in range(n)]  # user count at each sample
     resume = [0] * n  # drone i is in a quiet stretch while k < resume[i]
@@ -385,6 +398,7 @@ def simulate(
             st = vehicles[i].state
             xs[i].append(st.x_m)
             ys[i].append(st.y_m)
+            zs[i].append(st.alt_m)
             vs[i].append(math.hypot(st.vx_m_s, st.vy_m_s))
             vel[i] = (st.vx_m_s, st.vy_m_s)
         if active:
@@ -393,6 +407,7 @@ def simulate(
                     vel[i] = stretch_v[i]
             px_all = [xs[i][k] for i in range(n)]
             py_all = [ys[i][k] for i in range(n)]
+            pz_all = [zs[i][k] for i in range(n)]
             counts = tree.query_ball_point([(px_all[i], py_all[i]) for i in active], radius,
                                            return_length=True).tolist()
             for i, c in zip(active, counts, strict=True):
@@ -406,8 +421,10 @@ def simulate(
             r2 = ranges[i] * ranges[i]
             d2 = [(px_all[j] - px) ** 2 + (py_all[j] - py) ** 2 for j in others[i]]
             near = [j for j, dd in zip(others[i], d2, strict=True) if dd < r2]
+            # as the agents see them (gcs.agent.FleetBus.neighbours): not those a vertical
+            # separation above or below
             neighbours = tuple(Track(position_m=(px_all[j], py_all[j]), velocity_m_s=vel[j])
-                               for j in near) if near else ()
+                               for j in near if abs(pz_all[j] - pz_all[i]) < vsep)
             searching = tuple(sf for j in others[i] if (sf := getattr(
                 strategies[j], "search_in_flight", None)) is not None)
             obs = Observation(t_s=t, position_m=(px, py), velocity_m_s=vel[i], users=users_now,
@@ -450,6 +467,7 @@ def simulate(
             resume[i] = k + used + 1
             xs[i].extend(p[0] for p in ahead[:used])
             ys[i].extend(p[1] for p in ahead[:used])
+            zs[i].extend([st.alt_m] * used)
             vs[i].extend([math.hypot(st.vx_m_s, st.vy_m_s)] * used)
             cs[i].extend(n_ahead[:used])
             x, y = ahead[used]
@@ -506,7 +524,9 @@ def simulate(
             break
         for i in active:
             if resume[i] <= k:
-                vehicles[i].advance(period, dt_s, limits, alt, acceptance)
+                # the climb-out layer until the first waypoint, then the sweep altitude
+                target_alt = layers[i] if vehicles[i].index == 0 else alt
+                vehicles[i].advance(period, dt_s, limits, target_alt, acceptance)
         # Every drone in a quiet stretch: nothing happens until one ends or a timeline point.
         k_next = min(min(resume), steps, math.ceil(next_timeline / period - 1e-9))
         k = max(k + 1, k_next)
@@ -520,6 +540,7 @@ def simulate(
 
     tracks = np.stack([np.column_stack([xs[i][: k + 1], ys[i][: k + 1]]) for i in range(n)],
                       axis=1)
+    alts = np.column_stack([zs[i][: k + 1] for i in range(n)])
     speeds = np.column_stack([vs[i][: k + 1] for i in range(n)])
     found = _clusters_found(users, deployment, radius)
     return SimulationResult(
@@ -528,7 +549,7 @@ def simulate(
         spots=(*detected, *candidates), clusters_found=found, sweep_done_s=sweep_done_s,
         ended_s=ended, final_deployment_m=deployment, tracks_t_s=period * np.arange(k + 1),
         tracks_m=tracks, speeds_m_s=speeds, max_speed_m_s=float(speeds.max()),
-        min_separation_m=_min_separation(tracks),
+        tracks_alt_m=alts, min_separation_m=_min_separation(tracks, alts, vsep),
         encounters=sum(getattr(s, "encounters", 0) for s in strategies),
         skipped_encounters=sum(getattr(s, "skipped", 0) for s in strategies),
         deferred_encounters=sum(getattr(s, "deferred", 0) for s in strategies),

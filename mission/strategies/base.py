@@ -19,6 +19,8 @@ from mission.config import AvoidanceConfig
 from mission.deployment import Spot
 from mission.strategies.observation import Command, Decision, GoTo, Observation, Vec
 
+TRIGGER_MARGIN_SHARE = 0.5
+"""A conflict is a predicted pass closer than d_safe plus this share of the margin."""
 DETOUR_LEAD_S = 5.0
 """The detour target lies this many seconds of flight ahead along the avoidance velocity."""
 
@@ -111,7 +113,13 @@ class StrategyBase:
             # The horizon ignores far-future conflicts; a neighbour already within
             # d_safe + margin (e.g. converging slowly side by side) is acted on whenever.
             close = math.dist(obs.position_m, other.position_m) < near_m
-            av = avoidance_offsets(me, other, d_safe_m=cfg.d_safe_m, margin_m=cfg.margin_m,
+            # Acted on from d_safe + margin / 2, aiming at d_safe + margin still: acted on only
+            # below d_safe (eq. 17), a pass predicted at 30.5 m was left alone and a step's lag
+            # took drones converging in transit to 29.5-29.9 m (simulator, 300 fields, 2-8
+            # drones); from 35 m the closest was 34.9 m.
+            av = avoidance_offsets(me, other, d_safe_m=cfg.d_safe_m + TRIGGER_MARGIN_SHARE
+                                   * cfg.margin_m, margin_m=(1.0 - TRIGGER_MARGIN_SHARE)
+                                   * cfg.margin_m,
                                    horizon_s=math.inf if close else cfg.horizon_s)
             if av is not None and (worst is None or av.tau_s < worst.tau_s):
                 worst = av

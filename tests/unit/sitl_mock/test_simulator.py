@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 from functools import cache
 from pathlib import Path
 
@@ -139,11 +141,18 @@ def test_quiet_stretches_give_exactly_the_stepped_result(algorithm):
     _, fast = run("table2-5clusters", algorithm, 2, 1800.0, True)
     _, slow = run("table2-5clusters", algorithm, 2, 1800.0, False)
     # Closed-form cruise and stepping agree to rounding, so every count, decision and report is
-    # the same (a deployment tie at exactly min_separation may go either way: not compared).
+    # the same; a deployment may differ only where two spots lie exactly min_separation (R_d)
+    # apart, a tie that rounding breaks either way.
     assert [(s.users, s.drone, s.t_s) for s in fast.spots] == [
         (s.users, s.drone, s.t_s) for s in slow.spots]
-    assert [p.served for p in fast.timeline] == [p.served for p in slow.timeline]
     assert np.allclose(fast.tracks_m, slow.tracks_m, atol=1e-3)
+    radius = fast.coverage_radius_m
+    tie = any(abs(math.dist(a.position_m, b.position_m) - radius) < 1e-6
+              for a, b in itertools.combinations(fast.spots, 2))
+    for p, q in zip(fast.timeline, slow.timeline, strict=True):
+        same = len(p.deployment_m) == len(q.deployment_m) and np.allclose(
+            sorted(p.deployment_m), sorted(q.deployment_m), atol=1e-3)
+        assert p.served == q.served if same else tie, (p.t_s, p.served, q.served)
 
 
 def test_bad_time_limit_and_unknown_algorithm_are_refused():
