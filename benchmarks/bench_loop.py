@@ -6,7 +6,8 @@ to the end. Reported per speedup: wall time, the mission outcome, clusters found
 the full-knowledge placement, the share of USERS samples the agents stepped on (of one per
 T_s of mission time), how far a sample's vehicle time lagged the newest position when the agent
 used it (mean / max, vehicle seconds), command failures, and the CPU of this process (control
-center + agents) and of the mock-fleet process, in % of one core.
+center + agents) and of the mock-fleet process, in % of one core; and the control center's
+separation monitor (pairs that lost separation, pairs predicted to, the closest pair).
 
 The loop "keeps up" at a speedup when the mission is deployed, at least 90 % of the samples
 were used and the mean lag stays under one sample period. (The outcome itself varies a little
@@ -82,7 +83,7 @@ async def one(speedup: float, autopilot: str, drones: int, folder: Path) -> dict
             "used": used, "lag_mean_s": lag_mean, "lag_max_s": lag_max,
             "cmd_fail": sum(a["command_failures"] for a in agents),
             "cpu_cc_pct": 100.0 * cpu / wall, "cpu_fleet_pct": 100.0 * fleet_cpu / wall,
-            "keeps_up": keeps_up}
+            "keeps_up": keeps_up, "separation": result["separation"]}
 
 
 def main() -> None:
@@ -102,6 +103,11 @@ def main() -> None:
               f"mean {row['lag_mean_s']:.2f} s max {row['lag_max_s']:.2f} s, cmd failures "
               f"{row['cmd_fail']}, CPU control center+agents {row['cpu_cc_pct']:5.1f} %, mock "
               f"fleet {row['cpu_fleet_pct']:5.1f} %", flush=True)
+        sep, closest = row["separation"], row["separation"]["closest"]
+        print(f"        separation: {sep['losses']} lost, {sep['warnings']} predicted; closest "
+              + ("none at the same level" if closest is None else
+                 f"{closest['horizontal_m']} m, drones {closest['drones']} "
+                 f"({', '.join(closest['phases'])}) at {closest['t']} s"), flush=True)
 
     ok = [r["speedup"] for r in rows if r["keeps_up"]]
     print("keeps up at: " + ", ".join(f"x{r['speedup']:g} {'yes' if r['keeps_up'] else 'no'}"

@@ -74,6 +74,7 @@ FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL"})
 """Modes the control center never commands while a drone sweeps, searches or hovers at its
 spot: a drone found in one was sent there by its autopilot (a failsafe) and is given up."""
 LOST_WALL_GRACE_S = 1.0
+DISARMED_GRACE_S = 2.0  # wall seconds of disarmed heartbeats before a flying drone is lost
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
 SUPERVISOR_STALL_S = 0.5
@@ -84,7 +85,9 @@ AGENT_SILENT_HEARTBEATS = 3
 """Heartbeat periods (wall) a remote agent may be silent before the ground runs it."""
 TAKEOFF_CHECK_S = 30.0
 """Vehicle seconds for a drone to climb TAKEOFF_CLIMB_M after the take-off command."""
-TAKEOFF_CLIMB_M = 1.0
+TAKEOFF_CLIMB_M = 3.0
+"""Not 1 m: loaded, PX4 SIH's estimator showed 1.13 m armed on the ground, 3 s before its
+preflight checks disarmed it."""
 TAKEOFF_ATTEMPTS = 3
 RESULT_FILE = "result.json"
 LAUNCH_ZONE_FACTOR = 1.5
@@ -185,6 +188,7 @@ class ControlCenter:
         self._takeover_busy: set[int] = set()
         self._last_hb_wall: dict[int, tuple[float | None, float]] = {}
         self._last_check_wall: float | None = None
+        self._disarmed_wall: dict[int, float] = {}  # drone -> when it was first seen disarmed
         # remote drone -> (bridge's last-heard stamp, vehicle time, wall time it changed)
         self._agent_heard: dict[int, tuple[float | None, float, float]] = {}
         self.agent_failovers: list[dict[str, Any]] = []  # remote agents run from the ground
@@ -492,6 +496,12 @@ class ControlCenter:
             elif v.is_lost and silent_wall > LOST_WALL_GRACE_S:
                 self._lose(k, f"stopped answering (no heartbeat for "
                               f"{v.config.link_lost_after_s:g} s)")
+            elif self._disarmed_for_s(k, v, wall) > DISARMED_GRACE_S:
+                # on the ground after all: PX4's preflight disarm, or ArduPilot's after a
+                # take-off that never climbed (its strip goes to a neighbour)
+                said = v.telemetry.status_text
+                self._lose(k, "disarmed by the autopilot while its sweep was under way"
+                              + (f" (it said {said!r})" if said else ""))
             elif v.telemetry.mode in FAILSAFE_MODES:
                 # the autopilot's own failsafe (battery, geofence, RC/GCS loss): never fought
                 said = v.telemetry.status_text
@@ -509,6 +519,13 @@ class ControlCenter:
                         bat.remaining_pct < LOW_BATTERY_PCT) and not self.deploying:
                     self._lose(k, f"battery at {bat.remaining_pct:.0f} %: returning to launch")
                     self._tasks.append(asyncio.create_task(self._rtl(v)))
+
+    def _disarmed_for_s(self, k: int, v: Vehicle, wall_s: float) -> float:
+        """How long (wall seconds) the heartbeats have said disarmed, 0 while armed."""
+        if v.telemetry.armed:
+            self._disarmed_wall.pop(k, None)
+            return 0.0
+        return wall_s - self._disarmed_wall.setdefault(k, wall_s)
 
     def _watch_separation(self, t_s: float) -> None:
         homes = {k: getattr(a, "launch_m", None) or self.plan.drones[k].launch_m

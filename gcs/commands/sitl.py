@@ -64,6 +64,9 @@ def add_parser(subparsers: Any) -> None:
     faults.add_argument("--outage", metavar="START,END", help="no traffic in this window (s)")
     faults.add_argument("--kill", action="append", default=[], metavar="DRONE@T",
                         help="drone number DRONE (1-based) dies at T s of vehicle time")
+    faults.add_argument("--disarm", action="append", default=[], metavar="DRONE@T",
+                        help="drone DRONE's autopilot disarms it at T s of vehicle time (its "
+                             "failsafe: it falls, its heartbeats go on)")
     faults.add_argument("--gps-noise-m", default="0", metavar="M", help="GPS noise, 1 sigma")
     p.add_argument("--seed", type=int, default=None, help="fault and user-field seed")
     p.set_defaults(run=run)
@@ -87,18 +90,18 @@ def parse_outage(text: str) -> tuple[float, float]:
     return (a, b)
 
 
-def parse_kill(text: str, drones: int) -> tuple[int, float]:
+def parse_kill(text: str, drones: int, flag: str = "--kill") -> tuple[int, float]:
     drone, sep, t = text.partition("@")
     if not sep:
-        raise InvalidInput("--kill", f"{text!r} is not DRONE@T", "write e.g. --kill 2@120")
+        raise InvalidInput(flag, f"{text!r} is not DRONE@T", f"write e.g. {flag} 2@120")
     try:
         n = int(drone)
     except ValueError:
-        raise InvalidInput("--kill", f"{drone!r} is not a drone number",
-                           "write e.g. --kill 2@120") from None
+        raise InvalidInput(flag, f"{drone!r} is not a drone number",
+                           f"write e.g. {flag} 2@120") from None
     if not 1 <= n <= drones:
-        raise InvalidInput("--kill", f"drone {n} does not exist", f"give 1..{drones}")
-    return n, parse_float(t, "--kill", unit="seconds", positive=False)
+        raise InvalidInput(flag, f"drone {n} does not exist", f"give 1..{drones}")
+    return n, parse_float(t, flag, unit="seconds", positive=False)
 
 
 MAX_PORT = 65535
@@ -125,7 +128,8 @@ def faults_from_args(args: argparse.Namespace, drones: int) -> FleetFaults:
                                             positive=False) / 1e3,
                       outage_s=parse_outage(args.outage) if args.outage else None)
     kills = dict(parse_kill(k, drones) for k in args.kill)
-    return FleetFaults(link=link, kill_s=kills,
+    disarms = dict(parse_kill(k, drones, "--disarm") for k in args.disarm)
+    return FleetFaults(link=link, kill_s=kills, disarm_s=disarms,
                        gps_noise_m=parse_float(args.gps_noise_m, "--gps-noise-m", unit="metres",
                                                positive=False))
 

@@ -42,6 +42,7 @@ class FleetFaults:
 
     link: LinkFaults = NO_FAULTS
     kill_s: dict[int, float] = field(default_factory=dict)  # sysid -> vehicle time of death
+    disarm_s: dict[int, float] = field(default_factory=dict)  # sysid -> its failsafe disarms it
     gps_noise_m: float = 0.0
 
 
@@ -65,6 +66,7 @@ class MockFleet:
         self.clock: Clock = clock or ScaledClock(1.0)
         self.speedup = getattr(self.clock, "speedup", 1.0)
         self.configs = [replace(c, die_at_s=self.faults.kill_s.get(c.sysid, c.die_at_s),
+                                disarm_at_s=self.faults.disarm_s.get(c.sysid, c.disarm_at_s),
                                 gps_noise_m=self.faults.gps_noise_m or c.gps_noise_m)
                         for c in configs]
         self.vehicles: list[MockVehicle] = []

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mav
@@ -37,6 +38,7 @@ class FlightModel:
         self.v = vehicle
         self.flight_s = 0.0  # battery use: seconds of flight (ground idle at 5 %)
         self.rtl_stage = ""  # "climb", "return", "land" while returning
+        self.falling = False  # disarmed by a fault in the air
 
     def battery_remaining(self) -> float:
         return max(0.0, 1.0 - self.flight_s / self.v.cfg.battery_capacity_s)
@@ -47,7 +49,22 @@ class FlightModel:
         if die is not None and not v.dead and t - v.boot_s >= die:
             v.dead = True
             log.info("sysid %d: died at %.1f s (fault injection)", v.sysid, t - v.boot_s)
+        off = v.cfg.disarm_at_s
+        if off is not None and v.armed and t - v.boot_s >= off:
+            v.cfg = replace(v.cfg, disarm_at_s=None)  # once
+            v.statustext("Failsafe activated")
+            v.disarm(t)
+            self.falling = True
+            log.info("sysid %d: disarmed at %.1f s (fault injection)", v.sysid, t - v.boot_s)
         s = v.state
+        if self.falling and not v.armed and s.alt_m > 0:  # motors off in the air: it falls
+            vz = s.vz_m_s - GRAVITY_M_S2 * h
+            alt = max(0.0, s.alt_m + vz * h)
+            v.state = KinematicState(x_m=s.x_m + s.vx_m_s * h, y_m=s.y_m + s.vy_m_s * h,
+                                     alt_m=alt, vx_m_s=s.vx_m_s if alt > 0 else 0.0,
+                                     vy_m_s=s.vy_m_s if alt > 0 else 0.0,
+                                     vz_m_s=vz if alt > 0 else 0.0)
+            s = v.state
         if v.dead:
             if s.alt_m > 0:
                 vz = s.vz_m_s - GRAVITY_M_S2 * h

@@ -66,6 +66,7 @@ class VehicleConfig:
     rtl_alt_m: float = 30.0
     timing: MissionTiming = field(default_factory=MissionTiming)
     die_at_s: float | None = None  # motors stop at this vehicle time: no heartbeat, it falls
+    disarm_at_s: float | None = None  # its failsafe disarms it then: it falls, heartbeats go on
     gps_noise_m: float = 0.0
     seed: int = 0
     physics_dt_s: float = 0.05

@@ -67,6 +67,20 @@ async def test_killed_drone_is_taken_over_and_coverage_stays_complete(tmp_path):
     assert clusters_found_once(run) == [1, 1, 1]
 
 
+async def test_a_drone_its_autopilot_disarms_is_given_up_and_taken_over(tmp_path):
+    # Real PX4 SIH, loaded, disarmed one drone by its preflight checks right after take-off
+    # while its heartbeats went on; the control center waited for it until the time limit.
+    run = await run_loop(tmp_path, autopilot="px4", sitl_args=["--disarm", "2@150"],
+                         time_limit_s=1500.0)
+    r = run.result
+    assert [f["drone"] for f in r["failed"]] == [2]
+    assert "disarmed by the autopilot" in r["failed"][0]["error"]
+    assert [(t["failed"], t["successor"] in (1, 3)) for t in r["takeovers"]] == [(2, True)]
+    assert r["outcome"] == "deployed"
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+
+
 def _detected(out: Path) -> int:
     try:
         return len(json.loads((out / "run_state.json").read_text())["detected"])
