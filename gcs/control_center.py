@@ -74,9 +74,10 @@ FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL"})
 """Modes the control center never commands while a drone sweeps, searches or hovers at its
 spot: a drone found in one was sent there by its autopilot (a failsafe) and is given up."""
 LOST_WALL_GRACE_S = 1.0
-DISARMED_GRACE_S = 2.0  # wall seconds of disarmed heartbeats before a flying drone is lost
 """A heartbeat must also be missing this many wall seconds (an event-loop stall at a high
 simulator speedup is not a lost drone)."""
+DISARMED_GRACE_S = 2.0
+"""Wall seconds of disarmed heartbeats before a drone under way is given up."""
 SUPERVISOR_STALL_S = 0.5
 """Wall seconds between two supervisor passes beyond which this process itself stalled (a
 starved CPU, a long computation): the heartbeats queued meanwhile get LOST_WALL_GRACE_S
