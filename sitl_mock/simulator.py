@@ -56,6 +56,7 @@ from mission.strategies import (
     SweepSearch,
 )
 from mission.strategies.base import StrategyBase
+from mission.strategies.observation import SearchInFlight
 from mission.strategies.variants import SWEEP_VARIANTS
 from sitl_mock.kinematics import (
     KinematicLimits,
@@ -388,6 +389,7 @@ def simulate(
     retry_at = [0] * n
     vel: list[Vec] = [(0.0, 0.0)] * n
     others = [[j for j in range(n) if j != i] for i in range(n)]
+    in_flight: dict[int, SearchInFlight] = {}  # drone -> the search it flies
     cruise = f.speed_m_s
     t = 0.0
     k = 0
@@ -425,12 +427,17 @@ def simulate(
             # separation above or below
             neighbours = tuple(Track(position_m=(px_all[j], py_all[j]), velocity_m_s=vel[j])
                                for j in near if abs(pz_all[j] - pz_all[i]) < vsep)
-            searching = tuple(sf for j in others[i] if (sf := getattr(
-                strategies[j], "search_in_flight", None)) is not None)
+            searching = tuple(sf for j, sf in in_flight.items() if j != i)
             obs = Observation(t_s=t, position_m=(px, py), velocity_m_s=vel[i], users=users_now,
                               path_index=veh.index, detected=detected, neighbours=neighbours,
                               searching=searching)
             decision = strategy.step(obs)
+            # at once: a drone stepped next in this sample defers to a search begun now
+            sf = getattr(strategy, "search_in_flight", None)
+            if sf is None:
+                in_flight.pop(i, None)
+            else:
+                in_flight[i] = sf
             if decision.reports:
                 detected = detected + decision.reports
                 spots_version += 1

@@ -40,6 +40,17 @@ class FlightModel:
         self.rtl_stage = ""  # "climb", "return", "land" while returning
         self.falling = False  # disarmed by a fault in the air
 
+    def _fall(self, h: float) -> None:
+        """One step of a free fall, stopped on the ground."""
+        s = self.v.state
+        vz = s.vz_m_s - GRAVITY_M_S2 * h
+        alt = max(0.0, s.alt_m + vz * h)
+        down = alt > 0
+        self.v.state = KinematicState(x_m=s.x_m + s.vx_m_s * h, y_m=s.y_m + s.vy_m_s * h,
+                                      alt_m=alt, vx_m_s=s.vx_m_s if down else 0.0,
+                                      vy_m_s=s.vy_m_s if down else 0.0,
+                                      vz_m_s=vz if down else 0.0)
+
     def battery_remaining(self) -> float:
         return max(0.0, 1.0 - self.flight_s / self.v.cfg.battery_capacity_s)
 
@@ -56,22 +67,11 @@ class FlightModel:
             v.disarm(t)
             self.falling = True
             log.info("sysid %d: disarmed at %.1f s (fault injection)", v.sysid, t - v.boot_s)
-        s = v.state
-        if self.falling and not v.armed and s.alt_m > 0:  # motors off in the air: it falls
-            vz = s.vz_m_s - GRAVITY_M_S2 * h
-            alt = max(0.0, s.alt_m + vz * h)
-            v.state = KinematicState(x_m=s.x_m + s.vx_m_s * h, y_m=s.y_m + s.vy_m_s * h,
-                                     alt_m=alt, vx_m_s=s.vx_m_s if alt > 0 else 0.0,
-                                     vy_m_s=s.vy_m_s if alt > 0 else 0.0,
-                                     vz_m_s=vz if alt > 0 else 0.0)
-            s = v.state
+        if self.falling and not v.armed and v.state.alt_m > 0:  # motors off in the air
+            self._fall(h)
         if v.dead:
-            if s.alt_m > 0:
-                vz = s.vz_m_s - GRAVITY_M_S2 * h
-                alt = max(0.0, s.alt_m + vz * h)
-                v.state = KinematicState(x_m=s.x_m + s.vx_m_s * h, y_m=s.y_m + s.vy_m_s * h,
-                                         alt_m=alt, vx_m_s=s.vx_m_s, vy_m_s=s.vy_m_s,
-                                         vz_m_s=vz if alt > 0 else 0.0)
+            if v.state.alt_m > 0:
+                self._fall(h)
             else:
                 v.silent = True
             v.armed = False
@@ -80,6 +80,7 @@ class FlightModel:
             self.flight_s += h if v.in_air else 0.05 * h
         if not v.armed:
             return
+        s = v.state
         b = v.behaviour
         if b == "RTL":
             self._rtl(h, t)

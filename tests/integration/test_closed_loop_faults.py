@@ -53,32 +53,25 @@ async def test_twenty_percent_loss_on_every_link_still_flies_and_finishes(tmp_pa
     assert all(a["users_samples"] < 0.9 * expected for a in r["agents"].values())
 
 
-async def test_killed_drone_is_taken_over_and_coverage_stays_complete(tmp_path):
+@pytest.mark.parametrize(("fault", "error"), [
     # Drone 2 (the middle strip) dies 150 s into its vehicle clock, part-way along its lane.
-    run = await run_loop(tmp_path, autopilot="px4", sitl_args=["--kill", "2@150"],
-                         time_limit_s=1500.0)
-    r = run.result
-    assert [f["drone"] for f in r["failed"]] == [2]
-    assert "stopped answering" in r["failed"][0]["error"]
-    assert [(t["failed"], t["successor"] in (1, 3)) for t in r["takeovers"]] == [(2, True)]
-    assert r["outcome"] == "deployed"
-    covered, miss = coverage_fraction(run)
-    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
-    assert clusters_found_once(run) == [1, 1, 1]
-
-
-async def test_a_drone_its_autopilot_disarms_is_given_up_and_taken_over(tmp_path):
+    ("--kill", "stopped answering"),
     # Real PX4 SIH, loaded, disarmed one drone by its preflight checks right after take-off
     # while its heartbeats went on; the control center waited for it until the time limit.
-    run = await run_loop(tmp_path, autopilot="px4", sitl_args=["--disarm", "2@150"],
+    ("--disarm", "disarmed by the autopilot"),
+], ids=["killed", "disarmed"])
+async def test_a_lost_drone_is_taken_over_and_coverage_stays_complete(tmp_path, fault, error):
+    run = await run_loop(tmp_path, autopilot="px4", sitl_args=[fault, "2@150"],
                          time_limit_s=1500.0)
     r = run.result
     assert [f["drone"] for f in r["failed"]] == [2]
-    assert "disarmed by the autopilot" in r["failed"][0]["error"]
+    assert error in r["failed"][0]["error"]
     assert [(t["failed"], t["successor"] in (1, 3)) for t in r["takeovers"]] == [(2, True)]
     assert r["outcome"] == "deployed"
     covered, miss = coverage_fraction(run)
     assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+    if fault == "--kill":
+        assert clusters_found_once(run) == [1, 1, 1]
 
 
 def _detected(out: Path) -> int:
