@@ -82,7 +82,7 @@ def main() -> None:
     base = load_scenario(Path(args.config))
     area = area_from_config(base.area)
     every, separated = {}, {}
-    sweep_s, deferred, closest = [], 0, []
+    sweep_s, deferred, holds, closest = [], 0, 0, []
     start = time.monotonic()
     for seed in range(1, args.seeds + 1):
         config = base
@@ -99,6 +99,7 @@ def main() -> None:
                  if args.scattered else generate_user_field(area, config.users, seed))
         result = simulate(config, area, field, seed=seed, plan=plan)
         deferred += result.deferred_encounters
+        holds += result.separation_holds
         if result.sweep_done_s is not None:
             sweep_s.append(result.sweep_done_s)
         closest.append((_closest_away_from_launch(result, config), seed, n))
@@ -113,7 +114,7 @@ def main() -> None:
     fleet = args.drones or str(base.fleet.drones)
     print(f"{base.name}: {fleet} drones, {args.seeds} {kind} fields in {took_s:.1f} s")
     print(f"sweeps ended: {len(sweep_s)}, mean {np.mean(sweep_s):.1f} s; deferred encounters: "
-          f"{deferred}")
+          f"{deferred}; separation holds: {holds}")
     closest.sort()
     print("closest two drones (m, seed, drones): " + ", ".join(
         f"{d:.1f} ({s}, {k})" for d, s, k in closest[:5]))

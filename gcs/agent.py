@@ -226,6 +226,7 @@ class CommandExecutor:
         self.speed_m_s: float | None = (cruise_speed_m_s if ap is None
                                         or ap.mission_speed_item_applies else None)
         self.goto_target: Vec | None = None
+        self.goto_alt_m: float | None = None
         self._auto_since_s = -math.inf
         self._goto_sent_s = -math.inf
         self.current_index: Callable[[], int] | None = None  # the vehicle's path index now
@@ -311,7 +312,7 @@ class CommandExecutor:
             target = self.frame.point_to_local(pos.lat_deg, pos.lon_deg)
             await self._goto((float(target[0]), float(target[1])), self.cruise_speed_m_s)
             return
-        await self._goto(cmd.position_m, cmd.speed_m_s)
+        await self._goto(cmd.position_m, cmd.speed_m_s, cmd.alt_m)
 
     async def _set_mode(self, mode: str) -> None:
         await self.vehicle.set_mode(mode)
@@ -325,12 +326,14 @@ class CommandExecutor:
         await self.vehicle.command(command(DO_CHANGE_SPEED, 1, speed_m_s, -1))
         self.speed_m_s = speed_m_s
 
-    async def _goto(self, target_m: Vec, speed_m_s: float) -> None:
+    async def _goto(self, target_m: Vec, speed_m_s: float, alt_m: float | None = None) -> None:
         v = self.vehicle
         lat, lon = self.frame.point_to_geodetic(target_m[0], target_m[1])
         ap = v.autopilot
         assert ap is not None
-        moved = self.goto_target is None or math.dist(target_m, self.goto_target) > GOTO_MOVE_M
+        alt = self.alt_m if alt_m is None else alt_m
+        moved = self.goto_target is None or math.dist(target_m, self.goto_target) > GOTO_MOVE_M \
+            or alt != self.goto_alt_m
         if v.flavour is Flavour.PX4:
             # Acknowledged, but an ACK names only the command, so a late ACK of an earlier
             # reposition can pass for this one: the same target is sent again now and then.
@@ -338,7 +341,7 @@ class CommandExecutor:
             if not moved and fresh and self.mode == "GUIDED" and self.speed_m_s is not None \
                     and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:
                 return
-            spec = ap.reposition_command(lat, lon, self.alt_m, speed_m_s=speed_m_s,
+            spec = ap.reposition_command(lat, lon, alt, speed_m_s=speed_m_s,
                                          home_amsl_m=v.home_amsl_m)
             held = v.telemetry.custom_mode is not None and ap.is_mode(v.telemetry.custom_mode,
                                                                        "GUIDED")
@@ -355,12 +358,13 @@ class CommandExecutor:
             if self.mode != "GUIDED":
                 await self._set_mode("GUIDED")
             await self._speed(speed_m_s)
-            v.send(ap.position_target(lat, lon, self.alt_m,
+            v.send(ap.position_target(lat, lon, alt,
                                       time_boot_ms=v.telemetry.time_boot_ms or 0,
                                       target_system=v.sysid, target_component=v.compid))
         self.mode = "GUIDED"
         self.auto_index = None
         self.goto_target = target_m
+        self.goto_alt_m = alt
 
 
 class Agent:

@@ -16,8 +16,9 @@ mission is re-uploaded as its remaining waypoints followed by the remainder's zi
 the deployment is chosen by union coverage (:func:`mission.coverage.union_deployment`: the user
 density fitted to every USERS sample the in-process agents took and to every reported spot,
 then the n spots that serve the most estimated users together; a remote agent's samples stay
-aboard, so only its reported spots inform the fit), assigned with minimum total travel
-(:func:`mission.deployment.assign_drones`) and the drones flown there.
+aboard, so only its reported spots inform the fit), assigned with minimum total travel and
+the drones flown there, each in the altitude layer that keeps the transits apart
+(:func:`mission.deployment_flight.plan_deployment_flight`).
 
 Everything is recorded as it happens: the state for a resume (:mod:`gcs.run_state`) on every
 change, ``result.json`` (the timeline of DESIGN.md, every 10 s of mission time) and, through
@@ -53,11 +54,13 @@ from gcs.separation_monitor import SeparationMonitor
 from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
 from mission.coverage import UnionDeployment, measured_or_union, union_deployment
-from mission.deployment import assign_drones, best_placement, choose_deployment, served_users
+from mission.deployment import best_placement, choose_deployment, served_users
+from mission.deployment_flight import plan_deployment_flight
 from mission.errors import CommandRejected, LinkError, SweepSearchError
 from mission.launch import launch_slots, with_climb_out
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
+from mission.separation import SeparationOrder
 from mission.strategies import SweepSearch
 from mission.takeover import choose_successor, takeover_path, unswept_remainder
 
@@ -163,11 +166,14 @@ class ControlCenter:
         self.launch_zone_m = LAUNCH_ZONE_FACTOR * (av.d_safe_m + av.margin_m)
         self.launch = launch_slots([d.launch_m for d in plan.drones], alt_m=self.alt_m,
                                    d_safe_m=av.d_safe_m,
-                                   vertical_separation_m=av.vertical_separation_m)
+                                   vertical_separation_m=av.vertical_separation_m,
+                                   paths_m=[d.path_m for d in plan.drones],
+                                   clearance_m=av.d_safe_m + av.margin_m)
         self._climbed = [asyncio.Event() for _ in plan.drones]
         self.separation = SeparationMonitor(
             d_safe_m=av.d_safe_m, vertical_separation_m=av.vertical_separation_m,
-            home_zone_m=2.0 * config.fleet.acceptance_radius_m, notify=self.notify)
+            home_zone_m=2.0 * config.fleet.acceptance_radius_m, notify=self.notify,
+            clearance_m=av.d_safe_m + av.margin_m, alt_m=self.alt_m, act=self._hold)
         resumed = state is not None
         if state is None:
             state = RunState(scenario=config.name, drones=tuple(
@@ -376,14 +382,14 @@ class ControlCenter:
                 strategy.resume_via((float(px), float(py)), rec.path_index)
         if rec.deploy_deg is not None:
             dx, dy = self.frame.point_to_local(*rec.deploy_deg)
-            strategy.deploy((float(dx), float(dy)))
+            strategy.deploy((float(dx), float(dy)), rec.deploy_alt_m)
             self._deploy_targets[k] = (float(dx), float(dy))
         if remote:
             from gcs.remote_agent import RemoteAgentProxy
 
             agent: Any = RemoteAgentProxy(drone=k, items=items, path_m=path_m)
             if rec.deploy_deg is not None:
-                agent.strategy.deploy(self._deploy_targets[k])
+                agent.strategy.deploy(self._deploy_targets[k], rec.deploy_alt_m)
             self.bridge.add_proxy(agent)
         else:
             agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=self.frame, items=items,
@@ -533,6 +539,16 @@ class ControlCenter:
                  for k, a in self.agents.items()}
         self.separation.update(t_s, self.bus.tracks, homes,
                                {k: a.phase for k, a in self.agents.items()})
+
+    def _hold(self, k: int, order: SeparationOrder | None) -> None:
+        """The separation monitor's hold (or its end) for drone ``k``'s agent."""
+        agent = self.agents.get(k)
+        if agent is None:
+            return
+        if order is None:
+            agent.strategy.release()
+        else:
+            agent.strategy.hold(order.position_m, order.alt_m)
 
     def _check_remote_agents(self) -> None:
         """A remote agent silent while its drone flies: the control center runs it instead.
@@ -734,18 +750,28 @@ class ControlCenter:
         done_s = self.mission_time_s()
         self._union = await asyncio.to_thread(self._union_deployment, len(self._alive()))
         alive = self._alive()  # a drone may have been lost during the fit
-        targets = list(self._union.positions_m)
         positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
-        for k, ti in zip(alive, assign_drones(positions, targets), strict=True):
-            if ti >= 0:
-                self.agents[k].strategy.deploy(targets[ti])
-                self._deploy_targets[k] = targets[ti]
-                lat, lon = self.frame.point_to_geodetic(*targets[ti])
-                self._drone(k, deploy_deg=(float(lat), float(lon)))
+        av = self.config.avoidance
+        flight = plan_deployment_flight(positions, self._union.positions_m, alt_m=self.alt_m,
+                                        clearance_m=av.d_safe_m + av.margin_m,
+                                        vertical_separation_m=av.vertical_separation_m)
+        self._union = replace(self._union, positions_m=flight.spots_m)
+        for k, order in zip(alive, flight.orders, strict=True):
+            if order is not None:
+                self.agents[k].strategy.deploy(order.spot_m, order.transit_alt_m)
+                self._deploy_targets[k] = order.spot_m
+                lat, lon = self.frame.point_to_geodetic(*order.spot_m)
+                self._drone(k, deploy_deg=(float(lat), float(lon)),
+                            deploy_alt_m=round(order.transit_alt_m, 2))
+        layers = sorted({o.layer for o in flight.orders if o is not None})
+        if layers != [0]:
+            self.notify("deployment transits in altitude layers " + ", ".join(
+                f"drone {k + 1} +{o.layer * av.vertical_separation_m:.0f} m"
+                for k, o in zip(alive, flight.orders, strict=True) if o is not None and o.layer))
         self.deploying = True
         self.sweep_done_s = done_s
         self._save(deploying=True, sweep_done_s=round(self.sweep_done_s, 3))
-        self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying {len(targets)} "
+        self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying {len(flight.spots_m)} "
                     f"drone(s) to the best spots (~{self._union.estimated_served:.0f} users "
                     "estimated)")
         self._deployment_version = -1  # the timeline shows this deployment from now on

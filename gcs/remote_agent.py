@@ -36,7 +36,11 @@ Control center -> every agent (sent on change and every :data:`BROADCAST_PERIOD_
   x_m, y_m, z = users, time_usec = the find's vehicle time; then ``DETN``: x = the registry's
   size, y = its version. An agent takes the registry once it holds every index below the size.
 - ``DEPLOY{d}``: drone ``d`` goes to its deployment spot x_m, y_m (seed section 3.2, the end
-  of the sweep); sent every :data:`BROADCAST_PERIOD_S` once decided.
+  of the sweep), flying there at z m above home (its layer, :mod:`mission.deployment_flight`;
+  NaN: the mission's altitude); sent every :data:`BROADCAST_PERIOD_S` once decided.
+- ``HOLD{d}``: drone ``d`` holds at x_m, y_m and climbs to z m above home, keeping clear of
+  another drone (:func:`mission.separation.separation_orders`); z NaN: the hold is over. Sent on
+  change and every :data:`BROADCAST_PERIOD_S` for every remote drone.
 - ``GROUND{d}``: drone ``d``'s agent was silent for the link-lost time, and the control
   center runs that drone's agent itself now; should the remote agent still be alive, it
   stops commanding the drone. Sent every :data:`BROADCAST_PERIOD_S` from then on.
@@ -163,7 +167,10 @@ class RemoteBus(FleetBus):
         self._tasks: list[asyncio.Task[None]] = []
         self.sent_reports = 0
         self.deploy_to: Vec | None = None
-        self.on_deploy: Callable[[Vec], None] | None = None
+        self.deploy_alt_m: float | None = None
+        self.on_deploy: Callable[[Vec, float | None], None] | None = None
+        self.hold_at: tuple[Vec, float] | None = None  # the control center's separation hold
+        self.on_hold: Callable[[tuple[Vec, float] | None], None] | None = None
         self.grounded = False  # the control center runs this drone's agent now
 
     def start(self) -> RemoteBus:
@@ -265,13 +272,20 @@ class RemoteBus(FleetBus):
                 log.warning("drone %d: the control center runs this drone's agent now",
                             self.drone + 1)
             self.grounded = True
+        elif name == f"HOLD{self.drone + 1}":
+            hold = ((float(msg.x), float(msg.y)), float(msg.z)) if math.isfinite(msg.z) else None
+            if hold != self.hold_at:
+                self.hold_at = hold
+                if self.on_hold is not None:
+                    self.on_hold(hold)
         elif name == f"DEPLOY{self.drone + 1}":
             target = (float(msg.x), float(msg.y))
-            if self.deploy_to != target:
-                self.deploy_to = target
+            alt = float(msg.z) if math.isfinite(msg.z) else None
+            if (self.deploy_to, self.deploy_alt_m) != (target, alt):
+                self.deploy_to, self.deploy_alt_m = target, alt
                 log.info("deploying to (%.0f, %.0f) m", target[0], target[1])
                 if self.on_deploy is not None:
-                    self.on_deploy(target)
+                    self.on_deploy(target, alt)
 
 
 def _apply_track(tracks: dict[int, DroneTrack], d: int, kind: str, msg: Message) -> None:
@@ -299,10 +313,24 @@ class _ProxyStrategy:
         self.phase = "sweep"
         self.breakpoint: tuple[Vec, int] | None = None
         self.deploy_to: Vec | None = None
+        self.deploy_alt_m: float | None = None
         self.on_deploy: Callable[[], None] | None = None
+        self.hold_at: tuple[Vec, float] | None = None
+        self.on_hold: Callable[[], None] | None = None
 
-    def deploy(self, position_m: Vec) -> None:
+    def hold(self, position_m: Vec, alt_m: float) -> None:
+        self.hold_at = ((float(position_m[0]), float(position_m[1])), float(alt_m))
+        if self.on_hold is not None:
+            self.on_hold()
+
+    def release(self) -> None:
+        self.hold_at = None
+        if self.on_hold is not None:
+            self.on_hold()
+
+    def deploy(self, position_m: Vec, transit_alt_m: float | None = None) -> None:
         self.deploy_to = (float(position_m[0]), float(position_m[1]))
+        self.deploy_alt_m = transit_alt_m
         if self.on_deploy is not None:
             self.on_deploy()
 
@@ -443,6 +471,7 @@ class BusBridge:
         """Mirror ``proxy``'s remote agent; its deployment is sent at once when decided."""
         self.proxies[proxy.drone] = proxy
         proxy.strategy.on_deploy = self._send_deployments
+        proxy.strategy.on_hold = self._send_holds
 
     def ground(self, k: int) -> None:
         """Drone ``k``'s agent is run by the control center now: its remote one stands down."""
@@ -456,9 +485,16 @@ class BusBridge:
 
     def _send_deployments(self) -> None:
         for k, proxy in self.proxies.items():
-            target = proxy.strategy.deploy_to
+            target, alt = proxy.strategy.deploy_to, proxy.strategy.deploy_alt_m
             if target is not None:
-                self.link.send(debug_vect(f"DEPLOY{k + 1}", 0.0, target[0], target[1], 0.0))
+                self.link.send(debug_vect(f"DEPLOY{k + 1}", 0.0, target[0], target[1],
+                                          math.nan if alt is None else alt))
+
+    def _send_holds(self) -> None:
+        for k, proxy in self.proxies.items():
+            hold = proxy.strategy.hold_at
+            (x, y), z = hold if hold is not None else ((0.0, 0.0), math.nan)
+            self.link.send(debug_vect(f"HOLD{k + 1}", 0.0, x, y, z))
 
     def _forward_tracks(self) -> None:
         for k, tr in list(self.bus.tracks.items()):
@@ -478,6 +514,7 @@ class BusBridge:
                 if self.bus.version != self._sent_version or now >= next_registry:
                     self.send_registry()
                     self._send_deployments()
+                    self._send_holds()
                     self._send_grounded()
                     next_registry = now + BROADCAST_PERIOD_S
             await asyncio.sleep(TRACK_FORWARD_PERIOD_S)

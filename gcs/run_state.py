@@ -71,6 +71,7 @@ class DroneRecord:
     error: str | None = None
     inherited: tuple[int, ...] = ()  # drones whose remainder this one took over
     deploy_deg: tuple[float, float] | None = None
+    deploy_alt_m: float | None = None  # the transit's layer altitude above home
 
 
 @dataclass(frozen=True, kw_only=True)

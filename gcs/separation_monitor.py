@@ -4,7 +4,9 @@ Fed every drone's latest track (:class:`gcs.agent.DroneTrack`, refreshed at each
 it counts the pairs that lose separation and those predicted to
 (:func:`mission.separation.pair_separations`), each once per episode, says so in one line
 (the live view's event list, the log), and keeps the closest pair with the phases the two
-drones were in, for ``result.json``. It watches; the agents' PCA detours act.
+drones were in, for ``result.json``. The agents' PCA detours act first; a loss predicted within
+:data:`mission.separation.ACT_WITHIN_S` anyway gets a hold with a climb
+(:func:`mission.separation.separation_orders`), handed to ``act`` and counted.
 """
 
 from __future__ import annotations
@@ -13,20 +15,33 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from mission.separation import DroneState, pair_separations
+from mission.separation import (
+    ACT_WITHIN_S,
+    DroneState,
+    SeparationOrder,
+    pair_separations,
+    separation_orders,
+)
 
-PREDICTION_HORIZON_S = 10.0
-"""Losses predicted further ahead are not warned of: constant-velocity predictions over a lane
-end's turn are mostly wrong, and PCA acts on conflicts within its own horizon anyway."""
+PREDICTION_HORIZON_S = ACT_WITHIN_S
+"""Losses predicted further ahead are not warned of (see :data:`ACT_WITHIN_S`)."""
 
 
 class SeparationMonitor:
     def __init__(self, *, d_safe_m: float, vertical_separation_m: float, home_zone_m: float,
-                 notify: Callable[[str], None]) -> None:
+                 notify: Callable[[str], None], clearance_m: float | None = None,
+                 alt_m: float = 0.0,
+                 act: Callable[[int, SeparationOrder | None], None] | None = None) -> None:
+        """``act(drone, order)``: hold ``drone`` as ``order`` says, or release it (None)."""
         self.d_safe_m = d_safe_m
         self.vertical_separation_m = vertical_separation_m
         self.home_zone_m = home_zone_m
         self.notify = notify
+        self.clearance_m = d_safe_m if clearance_m is None else clearance_m
+        self.alt_m = alt_m
+        self.act = act
+        self.holds: dict[int, SeparationOrder] = {}
+        self.holds_given = 0
         self.losses = 0
         self.warnings = 0
         self.closest: dict[str, Any] | None = None
@@ -73,7 +88,26 @@ class SeparationMonitor:
                                 f"{p.pass_m:.0f} m apart in {p.tau_s:.0f} s "
                                 f"({p.phases[0]}, {p.phases[1]})")
         self._lost, self._predicted = lost, predicted
+        if self.act is not None:
+            self._keep_apart(states)
+
+    def _keep_apart(self, states: list[DroneState]) -> None:
+        assert self.act is not None
+        new = separation_orders(states, self.holds, d_safe_m=self.d_safe_m,
+                                clearance_m=self.clearance_m,
+                                vertical_separation_m=self.vertical_separation_m,
+                                act_within_s=ACT_WITHIN_S, alt_m=self.alt_m)
+        for k in sorted(self.holds.keys() - new.keys()):
+            self.act(k, None)
+        for k, order in sorted(new.items()):
+            if self.holds.get(k) != order:
+                self.holds_given += 1
+                self.notify(f"separation: drone {k + 1} holds and climbs to "
+                            f"{order.alt_m:.0f} m, clear of drone {order.other + 1}")
+                self.act(k, order)
+        self.holds = new
 
     def summary(self) -> dict[str, Any]:
         return {"d_safe_m": self.d_safe_m, "vertical_separation_m": self.vertical_separation_m,
-                "losses": self.losses, "warnings": self.warnings, "closest": self.closest}
+                "losses": self.losses, "warnings": self.warnings, "holds": self.holds_given,
+                "closest": self.closest}

@@ -13,7 +13,7 @@ Frame: local metres, x east and y north; altitudes in metres above home.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from mission.avoidance import Track, closest_approach
@@ -69,4 +69,72 @@ def pair_separations(states: Sequence[DroneState], *, d_safe_m: float,
                 vertical_m=vertical, tau_s=app.tau_s if ahead else math.inf,
                 pass_m=app.pass_distance_m if ahead else horizontal, lost=lost,
                 predicted=not lost and ahead and app.pass_distance_m < d_safe_m))
+    return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class SeparationOrder:
+    """A hold with a climb: ``drone`` stops at ``position_m`` and climbs to ``alt_m`` above home
+    (a vertical separation above ``other``) until the two are clear of each other."""
+
+    drone: int
+    other: int
+    position_m: Vec
+    alt_m: float
+
+
+ACT_WITHIN_S = 10.0
+"""A loss predicted this soon gets a hold: time to climb a vertical separation (15 m at the
+autopilots' 2.5-3 m/s) with a step's lag to spare. Predicted further ahead, constant-velocity
+predictions over a lane end's turn are mostly wrong, and PCA acts within its own horizon."""
+
+STATIONARY_PHASES = frozenset({"deployed", "done"})
+"""Phases in which a drone hovers on its spot or at its path's end: the other one moves."""
+
+
+def separation_orders(states: Sequence[DroneState], orders: Mapping[int, SeparationOrder], *,
+                      d_safe_m: float, clearance_m: float, vertical_separation_m: float,
+                      act_within_s: float, alt_m: float) -> dict[int, SeparationOrder]:
+    """The holds in force after this look at the fleet (issue 13's monitor acting).
+
+    A pair that has lost separation, or is predicted to within ``act_within_s`` (time enough
+    to climb a vertical separation), and where neither drone is already holding clear of the
+    other, gets one: the drone that moves (not one hovering on its spot), the higher-numbered
+    of two that do, stops where it is and climbs a vertical separation above the other (its
+    height unknown: above ``alt_m``, the mission's). PCA acts first and mostly alone (it acts
+    from d_safe plus half the margin, a predicted loss is below d_safe); this is for what
+    it cannot predict, such as a turn at a lane's end onto a drone beside it. A hold ends once
+    the two are ``clearance_m`` apart and not closing.
+    """
+    by_drone = {s.drone: s for s in states}
+    out: dict[int, SeparationOrder] = {}
+    for k, order in orders.items():
+        me, other = by_drone.get(k), by_drone.get(order.other)
+        if me is None or other is None:
+            continue  # landed, lost or no longer judged: nothing to keep clear of
+        app = closest_approach(Track(position_m=me.position_m, velocity_m_s=me.velocity_m_s),
+                               Track(position_m=other.position_m,
+                                     velocity_m_s=other.velocity_m_s))
+        apart = math.dist(me.position_m, other.position_m) >= clearance_m
+        if apart and (app.tau_s <= 0.0 or app.pass_distance_m >= clearance_m):
+            continue
+        out[k] = order
+    for p in pair_separations(states, d_safe_m=d_safe_m,
+                              vertical_separation_m=vertical_separation_m,
+                              horizon_s=act_within_s):
+        if not (p.lost or p.predicted):
+            continue
+        a, b = p.drones
+        if out.get(a) is not None and out[a].other == b or (
+                out.get(b) is not None and out[b].other == a):
+            continue
+        movers = [d for d in (b, a) if by_drone[d].phase not in STATIONARY_PHASES
+                  and d not in out] or [d for d in (b, a) if d not in out]
+        if not movers:
+            continue
+        k = movers[0]
+        other = by_drone[a if k == b else b]
+        base = alt_m if other.alt_m is None else other.alt_m
+        out[k] = SeparationOrder(drone=k, other=other.drone, position_m=by_drone[k].position_m,
+                                 alt_m=max(base, alt_m) + vertical_separation_m)
     return out

@@ -16,9 +16,10 @@ The control center keeps the 'detected' registry (broadcast to every drone at on
 sweep and search, once every drone has finished its sweep, chooses the deployment by union
 coverage (:func:`mission.coverage.union_deployment`: the user density fitted to every sample
 every drone took, then the N spots that serve the most estimated users together), assigns
-drones to them (:func:`mission.deployment.assign_drones`) and sends them there
-(``deployment="ranked"``: the spots ranked by their own counts instead,
-:func:`mission.deployment.choose_deployment`, as the paper does). The timeline records, every
+drones to them and sends them there, each transit in its altitude layer
+(:func:`mission.deployment_flight.plan_deployment_flight`; ``deployment="ranked"``: the spots
+ranked by their own counts instead, :func:`mission.deployment.choose_deployment`, as the paper
+does). The timeline records, every
 ``timeline_period_s`` (10 s), the deployment found so far and the users it serves in the true
 user field (:func:`mission.deployment.served_users`): before the sweep ends the best <= N spots
 reported then (ranked), from the sweep's end the deployment chosen there.
@@ -39,12 +40,14 @@ import numpy.typing as npt
 from mission.area import OperatingArea
 from mission.avoidance import Track
 from mission.channel import radius_and_altitude
-from mission.config import ScenarioConfig
+from mission.config import AvoidanceConfig, ScenarioConfig
 from mission.coverage import measured_or_union, union_deployment
-from mission.deployment import Spot, assign_drones, choose_deployment, served_users
+from mission.deployment import Spot, choose_deployment, served_users
+from mission.deployment_flight import plan_deployment_flight
 from mission.errors import InvalidConfig
 from mission.launch import launch_slots
 from mission.plan import FleetPlan, plan_fleet
+from mission.separation import ACT_WITHIN_S, DroneState, SeparationOrder, separation_orders
 from mission.strategies import (
     ALGORITHMS,
     AttractiveSearch,
@@ -73,8 +76,10 @@ Vec = tuple[float, float]
 
 DT_S = 0.1
 TIMELINE_PERIOD_S = 10.0
-LAUNCH_SPACING_M = 50.0
-"""Drones start this far apart on a line from the launch point toward the area's centre."""
+LAUNCH_SPACING_M = 5.0
+"""Drones start this far apart on a line from the launch point toward the area's centre: one
+launch site, as the mock fleet's homes (:data:`sitl_mock.mock.fleet.HOME_SPACING_M`) and a
+real fleet's, so the launch procedure's climb-out layers apply."""
 DEPLOYMENTS = ("union", "ranked")
 """How the final deployment is chosen: union coverage on the estimated density, or the spots
 ranked by their own counts (the paper)."""
@@ -110,6 +115,7 @@ class SimulationResult:
     skipped_encounters: int
     plan: FleetPlan
     deferred_encounters: int = 0  # left to another drone's search of the same cluster
+    separation_holds: int = 0  # holds the control center gave (mission.separation)
     tracks_alt_m: FloatArray | None = None  # (M, N) altitude at each sample
     sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
     estimated_served: float | None = None  # the final deployment's users, on the estimate
@@ -128,7 +134,8 @@ class SimulationResult:
 class _Vehicle:
     """The autopilot side of one drone: mode, mission progress and the point-mass state."""
 
-    __slots__ = ("state", "path", "mode", "index", "target", "speed", "last_cmd", "origin")
+    __slots__ = ("state", "path", "mode", "index", "target", "target_alt", "speed", "last_cmd",
+                 "origin")
 
     def __init__(self, state: KinematicState, path: tuple[Vec, ...], speed: float) -> None:
         self.state = state
@@ -136,6 +143,7 @@ class _Vehicle:
         self.mode = "hold"
         self.index = 0
         self.target: Vec = state.position_m
+        self.target_alt: float | None = None  # a GoTo's own altitude (a deployment layer)
         self.speed = speed
         self.last_cmd: object = None
         self.origin: Vec = state.position_m  # start of the AUTO leg being flown
@@ -153,6 +161,7 @@ class _Vehicle:
         elif isinstance(cmd, GoTo):
             self.mode = "guided"
             self.target = cmd.position_m
+            self.target_alt = cmd.alt_m
             self.speed = cmd.speed_m_s
         elif isinstance(cmd, Hold):
             if self.mode != "hold":
@@ -178,6 +187,8 @@ class _Vehicle:
                     if self.index != index:
                         self.origin = self.path[self.index - 1]
                 return
+        if self.mode == "guided" and self.target_alt is not None:
+            alt_m = self.target_alt
         fast = cruise_step(self.state, self.target, alt_m, duration_s, dt_s, limits, self.speed)
         if fast is not None:
             self.state = fast
@@ -350,7 +361,8 @@ def simulate(
     # The control center's launch procedure (mission.launch): drones starting within d_safe
     # of each other transit to their first lanes in climb-out layers (the climb is not flown).
     layers = [slot.climb_out_alt_m for slot in launch_slots(
-        starts, alt_m=alt, d_safe_m=av.d_safe_m, vertical_separation_m=av.vertical_separation_m)]
+        starts, alt_m=alt, d_safe_m=av.d_safe_m, vertical_separation_m=av.vertical_separation_m,
+        paths_m=[d.path_m for d in plan.drones], clearance_m=av.d_safe_m + av.margin_m)]
     vehicles = [
         _Vehicle(KinematicState(x_m=x, y_m=y, alt_m=layer), d.path_m, f.speed_m_s)
         for (x, y), d, layer in zip(starts, plan.drones, layers, strict=True)
@@ -390,6 +402,9 @@ def simulate(
     vel: list[Vec] = [(0.0, 0.0)] * n
     others = [[j for j in range(n) if j != i] for i in range(n)]
     in_flight: dict[int, SearchInFlight] = {}  # drone -> the search it flies
+    holds: dict[int, SeparationOrder] = {}  # the control center's separation holds
+    held = [0]  # holds given
+    home_zone = 2.0 * acceptance  # not judged this near home (gcs.separation_monitor)
     cruise = f.speed_m_s
     t = 0.0
     k = 0
@@ -416,6 +431,11 @@ def simulate(
                 cs[i].append(c)
         else:
             counts = []
+        if active and n > 1:
+            _keep_apart(strategies, holds, [DroneState(
+                drone=i, position_m=(px_all[i], py_all[i]), velocity_m_s=vel[i],
+                alt_m=pz_all[i], near_home=math.dist((px_all[i], py_all[i]), starts[i])
+                <= home_zone, phase=strategies[i].phase) for i in range(n)], av, alt, held)
         # Decisions of the drones not in a quiet stretch.
         for i, users_now in zip(active, counts, strict=True):
             strategy, veh = strategies[i], vehicles[i]
@@ -500,10 +520,13 @@ def simulate(
             else:
                 targets = [c.position_m for c in deployment_from(detected, candidates, n, radius)]
                 estimated = None
-            final = tuple(targets)
-            for i, target_index in enumerate(assign_drones(pos, targets)):
-                if target_index >= 0:
-                    strategies[i].deploy(targets[target_index])
+            flight = plan_deployment_flight(pos, targets, alt_m=alt,
+                                            clearance_m=av.d_safe_m + av.margin_m,
+                                            vertical_separation_m=vsep)
+            final = flight.spots_m
+            for i, order in enumerate(flight.orders):
+                if order is not None:
+                    strategies[i].deploy(order.spot_m, order.transit_alt_m)
             log.debug("sweep done at %.1f s: deploying to %d spots", t, len(targets))
 
         # Timeline.
@@ -560,12 +583,32 @@ def simulate(
         encounters=sum(getattr(s, "encounters", 0) for s in strategies),
         skipped_encounters=sum(getattr(s, "skipped", 0) for s in strategies),
         deferred_encounters=sum(getattr(s, "deferred", 0) for s in strategies),
+        separation_holds=held[0],
         plan=plan,
         sample_users=np.column_stack([np.asarray(cs[i][: k + 1], dtype=np.int64)
                                       for i in range(n)]),
         estimated_served=estimated,
         deployment_method=deployment_method if sweep else "ranked",
     )
+
+
+def _keep_apart(strategies: Sequence[StrategyBase], holds: dict[int, SeparationOrder],
+                states: list[DroneState], av: AvoidanceConfig, alt_m: float,
+                held: list[int]) -> None:
+    """The control center's separation monitor acting (:func:`mission.separation
+    .separation_orders`): holds given and released as the onboard agents take them."""
+    new = separation_orders(states, holds, d_safe_m=av.d_safe_m,
+                            clearance_m=av.d_safe_m + av.margin_m,
+                            vertical_separation_m=av.vertical_separation_m,
+                            act_within_s=ACT_WITHIN_S, alt_m=alt_m)
+    for k in holds.keys() - new.keys():
+        strategies[k].release()
+    for k, order in new.items():
+        if holds.get(k) != order:
+            strategies[k].hold(order.position_m, order.alt_m)
+            held[0] += 1
+    holds.clear()
+    holds.update(new)
 
 
 def _clusters_found(users: UserField, deployment: tuple[Vec, ...], radius_m: float) -> int:

@@ -129,7 +129,9 @@ async def run_agent(args: argparse.Namespace) -> int:
         if launch is not None:
             agent.launch_m = (float(launch[0]), float(launch[1]))
         agent.on_step = lambda a, _d: bus.send_state(a)
-        bus.on_deploy = lambda target: agent.strategy.deploy(target)
+        bus.on_deploy = agent.strategy.deploy
+        bus.on_hold = lambda hold: (agent.strategy.release() if hold is None
+                                    else agent.strategy.hold(*hold))
         task = asyncio.create_task(agent.run(), name=f"agent drone {k + 1}")
         log.info("drone %d: agent running on %d waypoints", k + 1, len(path_m))
         deployed_at: float | None = None

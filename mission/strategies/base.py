@@ -35,7 +35,9 @@ class StrategyBase:
         self.avoidance = avoidance
         self.acceptance_m = acceptance_m
         self._deploy_to: Vec | None = None
+        self._deploy_alt_m: float | None = None
         self._deployed = False
+        self._hold: tuple[Vec, float] | None = None  # the control center's separation hold
         self._detour_v: Vec | None = None
         self._detour_until_s = -math.inf
         self.detoured = False  # set by every detour; a strategy clears it once back on course
@@ -68,7 +70,8 @@ class StrategyBase:
         return math.inf
 
     def _can_be_quiet(self) -> bool:
-        return self._deploy_to is None and self._detour_v is None and not self.detoured
+        return (self._deploy_to is None and self._detour_v is None and not self.detoured
+                and self._hold is None)
 
     def take_candidates(self) -> tuple[Spot, ...]:
         """Deployment candidates gathered since the last step (none by default)."""
@@ -86,17 +89,38 @@ class StrategyBase:
     def avoiding(self) -> bool:
         return self._detour_v is not None
 
-    def deploy(self, position_m: Vec) -> None:
+    def deploy(self, position_m: Vec, transit_alt_m: float | None = None) -> None:
+        """Fly to the deployment spot, at ``transit_alt_m`` above home when given (its layer,
+        :mod:`mission.deployment_flight`), and hover there at the mission's altitude."""
         self._deploy_to = (float(position_m[0]), float(position_m[1]))
+        self._deploy_alt_m = transit_alt_m
         self._deployed = False
 
+    @property
+    def holding(self) -> bool:
+        return self._hold is not None
+
+    def hold(self, position_m: Vec, alt_m: float) -> None:
+        """Stop at ``position_m`` and climb to ``alt_m`` above home until :meth:`release`
+        (the control center keeping two drones apart, :func:`mission.separation.separation_orders`).
+        The strategy's own work waits meanwhile and goes on from where it stopped."""
+        self._hold = ((float(position_m[0]), float(position_m[1])), float(alt_m))
+
+    def release(self) -> None:
+        self._hold = None
+
     def step(self, obs: Observation) -> Decision:
-        if self._deploy_to is not None:
+        if self._hold is not None:
+            (hx, hy), alt = self._hold
+            command: Command = GoTo(position_m=(hx, hy), speed_m_s=self.speed_m_s, alt_m=alt)
+            reports: tuple[Spot, ...] = ()
+        elif self._deploy_to is not None:
             target = self._deploy_to
             if math.dist(obs.position_m, target) <= self.acceptance_m:
                 self._deployed = True
-            command: Command = GoTo(position_m=target, speed_m_s=self.speed_m_s)
-            reports: tuple[Spot, ...] = ()
+            command = GoTo(position_m=target, speed_m_s=self.speed_m_s,
+                           alt_m=None if self._deployed else self._deploy_alt_m)
+            reports = ()
         else:
             command, reports = self.decide(obs)
         if obs.neighbours or self._detour_v is not None:
@@ -154,8 +178,10 @@ class StrategyBase:
         self.detoured = True
         vx, vy = self._detour_v
         speed = math.hypot(vx, vy)
+        alt = command.alt_m if isinstance(command, GoTo) else None  # a detour keeps the layer
         if speed < 1e-6:
-            return GoTo(position_m=obs.position_m, speed_m_s=self.speed_m_s)
+            return GoTo(position_m=obs.position_m, speed_m_s=self.speed_m_s, alt_m=alt)
         lead = DETOUR_LEAD_S * speed
         return GoTo(position_m=(obs.position_m[0] + vx / speed * lead,
-                                obs.position_m[1] + vy / speed * lead), speed_m_s=speed)
+                                obs.position_m[1] + vy / speed * lead), speed_m_s=speed,
+                    alt_m=alt)

@@ -64,10 +64,12 @@ class FollowMission:
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class GoTo:
-    """GUIDED position target in the local frame, flown at ``speed_m_s``."""
+    """GUIDED position target in the local frame, flown at ``speed_m_s``; at ``alt_m`` above
+    home when given (a deployment transit's layer), else at the mission's altitude."""
 
     position_m: Vec
     speed_m_s: float
+    alt_m: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

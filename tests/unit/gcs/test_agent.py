@@ -151,6 +151,27 @@ async def test_goto_on_px4_is_a_reposition_sent_again_only_when_the_target_moves
         await link.close()
 
 
+@pytest.mark.parametrize("autopilot", [ARDUPILOT, PX4])
+async def test_goto_with_its_own_altitude_flies_that_layer_and_a_new_layer_is_sent(autopilot):
+    """A deployment transit's layer: the target's altitude is the layer's (relative on
+    ArduPilot, AMSL on PX4), and the same point at the mission altitude is a new target."""
+    ap, link, v, ex = await executor_rig(autopilot)
+    try:
+        await v.request_streams(timeout_s=1.0)
+        await ex.apply(GoTo(position_m=(100.0, 50.0), speed_m_s=10.0, alt_m=80.0))
+        await ex.apply(GoTo(position_m=(100.0, 50.0), speed_m_s=10.0))  # settle on the spot
+        await asyncio.sleep(0.05)
+        if autopilot == ARDUPILOT:
+            alts = [t.alt for t in ap.position_targets]
+        else:
+            assert v.home_amsl_m is not None
+            alts = [round(m.z - v.home_amsl_m, 3) for m in ap.commands_seen if m.command == 192]
+        assert alts == [80.0, 50.0]
+    finally:
+        await ap.stop()
+        await link.close()
+
+
 async def test_hold_targets_where_the_drone_is():
     ap, link, v, ex = await executor_rig(PX4)
     try:

@@ -149,10 +149,10 @@ async def test_the_control_center_mirrors_a_remote_agent_and_deploys_it():
         assert proxy.strategy.breakpoint == ((40.0, -10.0), 3)
         assert (proxy.samples, proxy.missing) == (290, 10) and steps == [300]
         targets = []
-        remote.on_deploy = targets.append
-        proxy.strategy.deploy((700.0, 120.0))
-        assert await _until(lambda: targets == [(700.0, 120.0)])
+        remote.on_deploy = lambda target, alt: targets.append((target, alt))
+        proxy.strategy.deploy((700.0, 120.0), 145.0)  # flown there in a layer 45 m up
+        assert await _until(lambda: targets == [((700.0, 120.0), 145.0)])
         await asyncio.sleep(0.7)  # re-sent periodically, acted on once
-        assert targets == [(700.0, 120.0)]
+        assert targets == [((700.0, 120.0), 145.0)]
     finally:
         await _close(ground, air, bridge, remote)

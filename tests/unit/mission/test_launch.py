@@ -49,3 +49,20 @@ def test_only_the_take_off_and_the_first_waypoint_fly_the_layer():
     assert alts == [(NAV_TAKEOFF, 130.0), (NAV_WAYPOINT, 130.0), (NAV_WAYPOINT, 100.0),
                     (NAV_WAYPOINT, 100.0)]
     assert with_climb_out(items, 100.0) == items
+
+
+def test_a_drone_passing_over_anothers_first_leg_leaves_first_and_flies_above_it():
+    """Drone 0 settles at the start of a near strip; drone 1's transit to a farther strip
+    passes over that first leg, so drone 1 leaves first, in the higher layer."""
+    homes = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0)]
+    paths = [[(0.0, 500.0), (400.0, 500.0)],  # near strip, first leg eastward at y = 500
+             [(200.0, 1500.0), (600.0, 1500.0)],  # its transit crosses drone 0's first leg
+             [(-2000.0, 0.0), (-2000.0, 500.0)]]  # westward, clear of both
+    slots = launch_slots(homes, alt_m=100.0, d_safe_m=30.0, vertical_separation_m=15.0,
+                         paths_m=paths, clearance_m=35.0)
+    assert slots[1].climb_out_alt_m > slots[0].climb_out_alt_m
+    assert slots[1].after is None  # first to leave
+    assert sorted(s.climb_out_alt_m for s in slots) == [100.0, 115.0, 130.0]
+    # without the paths: drone order, drone 0 highest
+    plain = launch_slots(homes, alt_m=100.0, d_safe_m=30.0, vertical_separation_m=15.0)
+    assert plain[0].climb_out_alt_m > plain[1].climb_out_alt_m
