@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_fields.py [--config configs/demo.toml] [--seeds 300]
         [--scattered] [--drones 2-8] [--no-defer]
-        [--pca-trigger-share 0.5]
+        [--pca-trigger-share 0.5] [--return-after S]
 
 Each seed draws the config's user field (``generate_user_field``: cluster disks inside the area
 and disjoint; with ``--scattered``, ``scattered_user_field``: centres anywhere in the area, even
@@ -14,7 +14,8 @@ proportions (drawn from the seed). Also prints the sweep time, the deferred enco
 closest two drones came (horizontally, at less than the vertical separation, away from
 home); ``--no-defer`` runs without deferring an encounter to another drone's search of its
 cluster and ``--pca-trigger-share 0`` acts on conflicts only below d_safe (the paper's eq. 17),
-for the cost of each.
+for the cost of each; ``--return-after S`` flies the recovery too (home in layers, landing in
+turn) and the closest pair counts it.
 """
 
 from __future__ import annotations
@@ -47,22 +48,6 @@ def summary(label: str, ratios: dict[int, float]) -> str:
             f"worst seeds {', '.join(f'{s} ({v:.3f})' for s, v in worst)}")
 
 
-def _closest_away_from_launch(result, config) -> float:
-    """Closest two drones came horizontally at the samples while less than the vertical
-    separation apart in altitude, once both were two acceptance radii from where they started
-    (issue 13's rule)."""
-    tracks, alts = result.tracks_m, result.tracks_alt_m
-    away = np.linalg.norm(tracks - tracks[0], axis=2) > 2 * config.fleet.acceptance_radius_m
-    best = math.inf
-    for i, j in itertools.combinations(range(tracks.shape[1]), 2):
-        both = away[:, i] & away[:, j] & (
-            np.abs(alts[:, i] - alts[:, j]) < config.avoidance.vertical_separation_m)
-        if both.any():
-            best = min(best, float(np.linalg.norm(tracks[both, i] - tracks[both, j],
-                                                  axis=1).min()))
-    return best
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(ROOT / "configs" / "demo.toml"))
@@ -72,6 +57,8 @@ def main() -> None:
     parser.add_argument("--drones", default=None, help="A-B: a fleet size per seed")
     parser.add_argument("--no-defer", action="store_true",
                         help="search every encounter, also one another drone is searching")
+    parser.add_argument("--return-after", type=float, default=None, metavar="S",
+                        help="after the deployment, hover S s, then fly home and land")
     parser.add_argument("--pca-trigger-share", type=float, default=None,
                         help="act on predicted passes below d_safe + this share of the margin")
     args = parser.parse_args()
@@ -80,9 +67,12 @@ def main() -> None:
     if args.no_defer:
         SweepSearch._searched_by_other = lambda *_: False  # type: ignore[method-assign]
     base = load_scenario(Path(args.config))
+    if args.return_after is not None:  # time for the way home and the landings too
+        base = replace(base, fleet=replace(base.fleet, return_after_s=args.return_after),
+                       time_limit_s=3.0 * base.time_limit_s)
     area = area_from_config(base.area)
     every, separated = {}, {}
-    sweep_s, deferred, holds, closest = [], 0, 0, []
+    sweep_s, deferred, holds, landed, closest = [], 0, 0, 0, []
     start = time.monotonic()
     for seed in range(1, args.seeds + 1):
         config = base
@@ -100,9 +90,16 @@ def main() -> None:
         result = simulate(config, area, field, seed=seed, plan=plan)
         deferred += result.deferred_encounters
         holds += result.separation_holds
+        if result.tracks_alt_m is not None and (result.tracks_alt_m[-1] < 0.1).all():
+            landed += 1
         if result.sweep_done_s is not None:
             sweep_s.append(result.sweep_done_s)
-        closest.append((_closest_away_from_launch(result, config), seed, n))
+        pair = result.closest_pair(2 * config.fleet.acceptance_radius_m,
+                                   config.avoidance.vertical_separation_m)
+        if pair is not None:
+            d, (a, b), t = pair
+            closest.append((d, seed, n, f"{a + 1}-{b + 1} {result.phase_at(a, t)}/"
+                            f"{result.phase_at(b, t)} at {t:.0f} s"))
         users = field.users_m
         best = served_users(users, best_placement(users, n, radius), radius)
         every[seed] = result.timeline[-1].served / max(best, 1)
@@ -114,10 +111,11 @@ def main() -> None:
     fleet = args.drones or str(base.fleet.drones)
     print(f"{base.name}: {fleet} drones, {args.seeds} {kind} fields in {took_s:.1f} s")
     print(f"sweeps ended: {len(sweep_s)}, mean {np.mean(sweep_s):.1f} s; deferred encounters: "
-          f"{deferred}; separation holds: {holds}")
+          f"{deferred}; separation holds: {holds}"
+          + (f"; fleets landed: {landed}" if args.return_after is not None else ""))
     closest.sort()
-    print("closest two drones (m, seed, drones): " + ", ".join(
-        f"{d:.1f} ({s}, {k})" for d, s, k in closest[:5]))
+    print("closest two drones (m, seed, drones, pair phases): " + "; ".join(
+        f"{d:.1f} ({s}, {k}, {what})" for d, s, k, what in closest[:5]))
     print(summary("every field", every))
     if separated:
         print(summary("clusters >= 2.5 R_d apart", separated))

@@ -40,7 +40,7 @@ from mission.deployment import Spot
 from mission.errors import SweepSearchError
 from mission.frame import LocalFrame
 from mission.mission_items import DO_CHANGE_SPEED, NAV_WAYPOINT, MissionItem, nav_index_of_waypoint
-from mission.strategies import Command, Decision, FollowMission, Hold, Observation
+from mission.strategies import Command, Decision, FollowMission, Hold, Land, Observation
 from mission.strategies.base import StrategyBase
 from mission.strategies.observation import SearchInFlight
 from mission.strategies.sweep_search import explained_by
@@ -302,6 +302,12 @@ class CommandExecutor:
             self._auto_since_s = v.now_s()
             self.auto_index = cmd.from_index
             self.goto_target = None
+            return
+        if isinstance(cmd, Land):
+            if self.mode != "LAND":
+                await self._set_mode("LAND")
+                self.mode = "LAND"
+                self.goto_target = None
             return
         if isinstance(cmd, Hold):
             pos = v.telemetry.position

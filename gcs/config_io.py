@@ -40,6 +40,7 @@ FLAG_OF_KEY = {
     "fleet.drones": "--drones",
     "fleet.proportions": "--proportions",
     "fleet.launch_deg": "--launch",
+    "fleet.return_after_s": "--return-after",
 }
 
 
@@ -112,6 +113,9 @@ def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> 
         parser.add_argument("--launch", metavar="LAT,LON",
                             help="launch point in degrees, e.g. --launch=-33.91,151.23 "
                              "(default: the config's, else the area's south-west corner)")
+        parser.add_argument("--return-after", metavar="S", dest="return_after",
+                            help="stay deployed S seconds, then fly home in altitude layers "
+                                 "and land one drone at a time (default: stay deployed)")
 
 
 def add_area_flag(parser: argparse.ArgumentParser, *, default: str) -> None:
@@ -243,6 +247,9 @@ def scenario_from_args(args: argparse.Namespace) -> ScenarioConfig:
         fleet["proportions"] = None
     if _flag(args, "launch") is not None:
         fleet["launch_deg"] = parse_latlon(args.launch, "--launch")
+    if _flag(args, "return_after") is not None:
+        fleet["return_after_s"] = parse_float(args.return_after, "--return-after",
+                                              unit="seconds", positive=False)
     try:
         return config.with_overrides(fleet=fleet, radio=radio, search=search)
     except InvalidConfig as exc:

@@ -60,6 +60,7 @@ from mission.errors import CommandRejected, LinkError, SweepSearchError
 from mission.launch import launch_slots, with_climb_out
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
+from mission.recovery import ReturnSlot, landing_turns, recovery_slots
 from mission.separation import SeparationOrder
 from mission.strategies import SweepSearch
 from mission.takeover import choose_successor, takeover_path, unswept_remainder
@@ -209,6 +210,10 @@ class ControlCenter:
         self._deploy_targets: dict[int, Vec] = {}
         self._union: UnionDeployment | None = None  # the deployment chosen at the sweep's end
         self.deploying = state.deploying
+        self.return_after_s = config.fleet.return_after_s
+        self._deployed_at_s: float | None = None
+        self.recovery: dict[int, ReturnSlot] = {}  # drone -> its way home, once returning
+        self._landed: set[int] = {r.drone for r in state.drones if r.phase == "landed"}
         self.sweep_done_s = state.sweep_done_s
         self.ended_s = 0.0
         self.outcome = "running"
@@ -322,8 +327,8 @@ class ControlCenter:
     async def _prepare(self, k: int) -> None:
         """Upload (confirmed), take off, AUTO, start the agent; a failure loses the drone."""
         v = self.vehicles[k]
-        if v is None or k in self._lost:
-            return
+        if v is None or k in self._lost or k in self._landed:
+            return  # a drone the recovery set down before a restart stays down
         rec = self.state.drone(k)
         self._drone(k, sysid=v.sysid, phase="preparing")
         items = self._items_for(rec)
@@ -347,7 +352,9 @@ class ControlCenter:
                 await self._wait_turn(k, v)
                 await self._take_off(k, v)
                 self._tasks.append(asyncio.create_task(self._mark_climbed(k, v)))
-                where = (pos.lat_deg, pos.lon_deg) if pos else None
+                # lat = lon = 0: no fix yet (ArduPilot reports its position so before one)
+                where = (pos.lat_deg, pos.lon_deg) if pos and (pos.lat_deg or pos.lon_deg) \
+                    else None
                 self._drone(k, launched=True, position_deg=where, launch_deg=where)
         except SweepSearchError as exc:
             self._fail(k, f"{exc}; the others go on")
@@ -451,6 +458,13 @@ class ControlCenter:
                 if climbing(v.telemetry):
                     return
                 raise
+            except LinkError as exc:
+                # e.g. MISSION_CURRENT never showing item 0 on a lossy link, the vehicle
+                # having passed it already (the drone was given up at 20 % loss, mock PX4):
+                # whether it climbs decides, and the agent's first step sets AUTO if needed
+                if attempt == TAKEOFF_ATTEMPTS:
+                    raise
+                log.info("drone %d: take-off: %s; waiting for the climb", k + 1, exc)
             try:
                 await v.wait_until(climbing, timeout_s=TAKEOFF_CHECK_S,
                                    what="the climb after take-off")
@@ -503,6 +517,11 @@ class ControlCenter:
             elif v.is_lost and silent_wall > LOST_WALL_GRACE_S:
                 self._lose(k, f"stopped answering (no heartbeat for "
                               f"{v.config.link_lost_after_s:g} s)")
+            elif k in self.recovery and self.agents[k].phase == "landing":
+                if not v.telemetry.armed and k not in self._landed:  # down: disarmed itself
+                    self._landed.add(k)
+                    self._drone(k, phase="landed")
+                    self.notify(f"drone {k + 1} landed")
             elif self._disarmed_for_s(k, v, wall) > DISARMED_GRACE_S:
                 # on the ground after all: PX4's preflight disarm, or ArduPilot's after a
                 # take-off that never climbed (its strip goes to a neighbour)
@@ -776,6 +795,56 @@ class ControlCenter:
                     "estimated)")
         self._deployment_version = -1  # the timeline shows this deployment from now on
 
+    def _recover(self) -> None:
+        """Fly every drone home in its layer to land in turn (:mod:`mission.recovery`)."""
+        for k in [k for k in self._alive() if k in self.remote_agents and self.bridge]:
+            self._ground_agent(k, "returning home: its agent runs in the control center",
+                               reason="recovery")
+        alive = self._alive()
+        homes = [self._home_m(k) for k in alive]
+        # the shared tracks: a remote agent's drone just grounded has no position here yet
+        positions = [getattr(self.bus.tracks.get(k), "position_m", None)
+                     or self.agents[k].position_m or home
+                     for k, home in zip(alive, homes, strict=True)]
+        av = self.config.avoidance
+        slots = recovery_slots(positions, homes, alt_m=self.alt_m, d_safe_m=av.d_safe_m,
+                               clearance_m=av.d_safe_m + av.margin_m,
+                               vertical_separation_m=av.vertical_separation_m)
+        for k, home, slot in zip(alive, homes, slots, strict=True):
+            after = None if slot.land_after is None else alive[slot.land_after]
+            self.recovery[k] = replace(slot, land_after=after)
+            self.agents[k].strategy.return_home(home, slot.return_alt_m)
+            self._drone(k, return_alt_m=round(slot.return_alt_m, 2))
+        self._save(recovering=True)
+        self.notify("returning home to land, in layers: " + ", ".join(
+            f"drone {k + 1} at {s.return_alt_m:.0f} m" for k, s in sorted(self.recovery.items())))
+
+    def _home_m(self, k: int) -> Vec:
+        """Where drone ``k`` lands: its autopilot's home (HOME_POSITION, where its own RTL
+        goes), else where it took off, else its planned launch point."""
+        v = self.vehicles[k]
+        if v is not None and v.home_deg is not None and any(v.home_deg[:2]):
+            x, y = self.frame.point_to_local(v.home_deg[0], v.home_deg[1])
+            return (float(x), float(y))
+        home = getattr(self.agents.get(k), "launch_m", None) or self.plan.drones[k].launch_m
+        return (float(home[0]), float(home[1])) if home is not None else (0.0, 0.0)
+
+    def _land_in_turn(self) -> None:
+        keys = sorted(self.recovery)
+        index = {k: i for i, k in enumerate(keys)}
+        slots = [replace(self.recovery[k], land_after=None if self.recovery[k].land_after
+                         not in index else index[self.recovery[k].land_after]) for k in keys]
+        phases = [self.agents[k].phase if k in self.agents else "gone" for k in keys]
+        alts = [getattr(self.bus.tracks.get(k), "alt_m", None) for k in keys]
+        # one lost on the way home counts as down: the next does not wait for it
+        landed = [k in self._landed or k in self._lost for k in keys]
+        for i in landing_turns(phases, alts, slots, landed, vertical_separation_m=(
+                self.config.avoidance.vertical_separation_m)):
+            k = keys[i]
+            self.agents[k].strategy.land()
+            self._drone(k, phase="landing")
+            self.notify(f"drone {k + 1} over its home: landing")
+
     def _all_deployed(self) -> bool:
         return all(self.agents[k].phase == "deployed" for k in self._deploy_targets
                    if k in self.agents)
@@ -925,9 +994,20 @@ class ControlCenter:
                     # moment late at a high simulator speedup), so points are 10 s apart.
                     self._timeline_point(self._next_timeline_s)
                     self._next_timeline_s += TIMELINE_PERIOD_S
-                if self.deploying and self._all_deployed():
-                    self.outcome = "deployed"
-                    break
+                if self.deploying and not self.recovery and self._all_deployed():
+                    if self.return_after_s is None:
+                        self.outcome = "deployed"
+                        break
+                    if self._deployed_at_s is None:
+                        self._deployed_at_s = t
+                        self.notify(f"deployed: returning home in {self.return_after_s:g} s")
+                    if t - self._deployed_at_s >= self.return_after_s or self.state.recovering:
+                        self._recover()
+                if self.recovery:
+                    self._land_in_turn()
+                    if all(k in self._landed or k in self._lost for k in self.recovery):
+                        self.outcome = "landed"
+                        break
                 if t >= self.time_limit_s:
                     self.outcome = "time limit"
                     self.notify(f"time limit {self.time_limit_s:g} s reached")

@@ -157,7 +157,8 @@ def report_markdown(result: dict[str, Any]) -> str:
             f"{closest['horizontal_m']:.0f} m apart at t = {closest['t']:.0f} s "
             f"({', '.join(closest['phases'])})")
         lines.append(f"- separation (d_safe {sep['d_safe_m']:g} m): {sep['losses']} lost, "
-                     f"{sep['warnings']} predicted; {where}")
+                     f"{sep['warnings']} predicted, {sep.get('holds', 0)} hold(s) given; "
+                     f"{where}")
     lines += ["", "| # | lat | lon | users | drone | t (s) |", "|---|---|---|---|---|---|"]
     for i, s in enumerate(result["detected"], 1):
         lines.append(f"| {i} | {s['lat']:.6f} | {s['lon']:.6f} | {s['users']} | {s['drone']} | "

@@ -72,6 +72,7 @@ class DroneRecord:
     inherited: tuple[int, ...] = ()  # drones whose remainder this one took over
     deploy_deg: tuple[float, float] | None = None
     deploy_alt_m: float | None = None  # the transit's layer altitude above home
+    return_alt_m: float | None = None  # recovery: the layer it flies home and waits in
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -95,6 +96,7 @@ class RunState:
     timeline: tuple[dict[str, Any], ...] = ()
     sweep_done_s: float | None = None
     deploying: bool = False
+    recovering: bool = False  # the fleet is flying home to land (mission.recovery)
     finished: bool = False
     restarts: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
@@ -138,6 +140,7 @@ def state_from_dict(data: dict[str, Any]) -> RunState:
                 for t in data["takeovers"]),
             timeline=tuple(data["timeline"]), sweep_done_s=data.get("sweep_done_s"),
             deploying=bool(data.get("deploying", False)),
+            recovering=bool(data.get("recovering", False)),
             finished=bool(data.get("finished", False)), restarts=int(data.get("restarts", 0)),
             extra=dict(data.get("extra", {})))
     except (KeyError, TypeError, ValueError) as exc:

@@ -54,6 +54,9 @@ class FleetConfig:
     altitude_m: float | None = None  # flight altitude; h* from the radio model when None
     acceptance_radius_m: float = 5.0
     battery_capacity_s: float = 4 * 3600.0  # endurance at cruise
+    # hover this long on the deployment spots, then fly home and land (mission.recovery);
+    # None: stay deployed
+    return_after_s: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -255,6 +258,11 @@ def validate(c: ScenarioConfig) -> None:
                             f"{f.altitude_m:g}", f"give an altitude in (0, {MAX_ALTITUDE_M:g}] m")
     _positive("fleet.acceptance_radius_m", f.acceptance_radius_m)
     _positive("fleet.battery_capacity_s", f.battery_capacity_s)
+    if f.return_after_s is not None and not (
+            math.isfinite(f.return_after_s) and f.return_after_s >= 0):
+        raise InvalidConfig("fleet.return_after_s", f"must be >= 0 seconds, got "
+                            f"{f.return_after_s!r}", "give the seconds to stay deployed "
+                            "before the fleet returns and lands, or leave it out to stay")
     r = c.radio
     _positive("radio.coverage_radius_m", r.coverage_radius_m, allow_none=True)
     if r.environment not in ENVIRONMENTS:

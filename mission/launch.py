@@ -35,13 +35,8 @@ class LaunchSlot:
     climb_out_alt_m: float  # altitude of the take-off and of the transit to the first lane
 
 
-def launch_slots(homes_m: Sequence[Vec], *, alt_m: float, d_safe_m: float,
-                 vertical_separation_m: float, paths_m: Sequence[Sequence[Vec]] | None = None,
-                 clearance_m: float | None = None) -> list[LaunchSlot]:
-    """A slot per drone (homes in the local metric frame, in drone order); ``paths_m``: each
-    drone's sweep path (its first two waypoints are used), which orders the leaving (see the
-    module's text); ``clearance_m`` (default d_safe) the distance a transit keeps from a first
-    leg to count as clear of it."""
+def launch_sites(homes_m: Sequence[Vec], *, d_safe_m: float) -> list[list[int]]:
+    """The drones grouped by launch site: homes linked by chains closer than d_safe."""
     n = len(homes_m)
     site = list(range(n))  # union-find over "homes closer than d_safe"
 
@@ -58,8 +53,19 @@ def launch_slots(homes_m: Sequence[Vec], *, alt_m: float, d_safe_m: float,
     members: dict[int, list[int]] = {}
     for i in range(n):
         members.setdefault(root(i), []).append(i)
+    return list(members.values())
+
+
+def launch_slots(homes_m: Sequence[Vec], *, alt_m: float, d_safe_m: float,
+                 vertical_separation_m: float, paths_m: Sequence[Sequence[Vec]] | None = None,
+                 clearance_m: float | None = None) -> list[LaunchSlot]:
+    """A slot per drone (homes in the local metric frame, in drone order); ``paths_m``: each
+    drone's sweep path (its first two waypoints are used), which orders the leaving (see the
+    module's text); ``clearance_m`` (default d_safe) the distance a transit keeps from a first
+    leg to count as clear of it."""
+    n = len(homes_m)
     slots: list[LaunchSlot | None] = [None] * n
-    for members_of_site in members.values():
+    for members_of_site in launch_sites(homes_m, d_safe_m=d_safe_m):
         group = _leaving_order(members_of_site, homes_m, paths_m,
                                d_safe_m if clearance_m is None else clearance_m)
         for rank, i in enumerate(group):

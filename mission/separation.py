@@ -74,8 +74,9 @@ def pair_separations(states: Sequence[DroneState], *, d_safe_m: float,
 
 @dataclass(frozen=True, kw_only=True)
 class SeparationOrder:
-    """A hold with a climb: ``drone`` stops at ``position_m`` and climbs to ``alt_m`` above home
-    (a vertical separation above ``other``) until the two are clear of each other."""
+    """A hold with a climb: ``drone`` climbs to ``alt_m`` above home (a vertical separation
+    above ``other``) until the two are clear of each other; ``position_m`` is where it was
+    told, where it stops if it cannot fly on at that altitude."""
 
     drone: int
     other: int
@@ -100,8 +101,9 @@ def separation_orders(states: Sequence[DroneState], orders: Mapping[int, Separat
     A pair that has lost separation, or is predicted to within ``act_within_s`` (time enough
     to climb a vertical separation), and where neither drone is already holding clear of the
     other, gets one: the drone that moves (not one hovering on its spot), the higher-numbered
-    of two that do, stops where it is and climbs a vertical separation above the other (its
-    height unknown: above ``alt_m``, the mission's). PCA acts first and mostly alone (it acts
+    of two that do, climbs a vertical separation above the other (its height unknown: above
+    ``alt_m``, the mission's), flying on, or stopped where it is if it flies a mission in AUTO
+    (:meth:`mission.strategies.base.StrategyBase.hold`). PCA acts first and mostly alone (it acts
     from d_safe plus half the margin, a predicted loss is below d_safe); this is for what
     it cannot predict, such as a turn at a lane's end onto a drone beside it. A hold ends once
     the two are ``clearance_m`` apart and not closing.

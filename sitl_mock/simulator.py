@@ -29,6 +29,7 @@ Deterministic given the user field and the seed.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections.abc import Sequence
@@ -47,6 +48,7 @@ from mission.deployment_flight import plan_deployment_flight
 from mission.errors import InvalidConfig
 from mission.launch import launch_slots
 from mission.plan import FleetPlan, plan_fleet
+from mission.recovery import ReturnSlot, landing_turns, recovery_slots
 from mission.separation import ACT_WITHIN_S, DroneState, SeparationOrder, separation_orders
 from mission.strategies import (
     ALGORITHMS,
@@ -54,6 +56,7 @@ from mission.strategies import (
     FollowMission,
     GoTo,
     Hold,
+    Land,
     Observation,
     RandomSearch,
     SweepSearch,
@@ -80,6 +83,8 @@ LAUNCH_SPACING_M = 5.0
 """Drones start this far apart on a line from the launch point toward the area's centre: one
 launch site, as the mock fleet's homes (:data:`sitl_mock.mock.fleet.HOME_SPACING_M`) and a
 real fleet's, so the launch procedure's climb-out layers apply."""
+LANDED_ALT_M = 0.05
+"""A landing drone this low is down."""
 DEPLOYMENTS = ("union", "ranked")
 """How the final deployment is chosen: union coverage on the estimated density, or the spots
 ranked by their own counts (the paper)."""
@@ -120,6 +125,37 @@ class SimulationResult:
     sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
     estimated_served: float | None = None  # the final deployment's users, on the estimate
     deployment_method: str = "ranked"  # how the final deployment was chosen: union | ranked
+    phase_changes: tuple[tuple[tuple[float, str], ...], ...] = ()  # per drone: (t_s, new phase)
+
+    def phase_at(self, drone: int, t_s: float) -> str:
+        """The phase drone ``drone`` (0-based) was in at time ``t_s``."""
+        phase = ""
+        for t, p in self.phase_changes[drone] if drone < len(self.phase_changes) else ():
+            if t > t_s + 1e-9:
+                break
+            phase = p
+        return phase
+
+    def closest_pair(self, away_m: float, vertical_separation_m: float
+                     ) -> tuple[float, tuple[int, int], float] | None:
+        """The closest two drones came at a sample, horizontally while less than
+        ``vertical_separation_m`` apart in altitude, once both were ``away_m`` from where they
+        started (issue 13's rule): (distance, drones 0-based, time); None if never."""
+        tracks, alts = self.tracks_m, self.tracks_alt_m
+        if alts is None or tracks.shape[1] < 2:
+            return None
+        away = np.linalg.norm(tracks - tracks[0], axis=2) > away_m
+        best: tuple[float, tuple[int, int], float] | None = None
+        for i, j in itertools.combinations(range(tracks.shape[1]), 2):
+            both = away[:, i] & away[:, j] & (np.abs(alts[:, i] - alts[:, j])
+                                              < vertical_separation_m)
+            if not both.any():
+                continue
+            d = np.where(both, np.linalg.norm(tracks[:, i] - tracks[:, j], axis=1), np.inf)
+            k = int(np.argmin(d))
+            if best is None or d[k] < best[0]:
+                best = (float(d[k]), (i, j), float(self.tracks_t_s[k]))
+        return best
 
     def served_at(self, t_s: float) -> int:
         """Users served by the deployment known at time ``t_s`` (last timeline point <= t)."""
@@ -163,6 +199,10 @@ class _Vehicle:
             self.target = cmd.position_m
             self.target_alt = cmd.alt_m
             self.speed = cmd.speed_m_s
+        elif isinstance(cmd, Land):
+            if self.mode != "land":
+                self.mode = "land"
+                self.target = self.state.position_m
         elif isinstance(cmd, Hold):
             if self.mode != "hold":
                 self.mode = "hold"
@@ -189,6 +229,8 @@ class _Vehicle:
                 return
         if self.mode == "guided" and self.target_alt is not None:
             alt_m = self.target_alt
+        elif self.mode == "land":
+            alt_m = 0.0
         fast = cruise_step(self.state, self.target, alt_m, duration_s, dt_s, limits, self.speed)
         if fast is not None:
             self.state = fast
@@ -324,6 +366,7 @@ def simulate(
     quiet_stretches: bool = True,
     start_m: Sequence[Vec] | None = None,
     deployment_method: str = "union",
+    return_after_s: float | None = None,
 ) -> SimulationResult:
     """Run one scenario to ``time_limit_s`` (default ``config.time_limit_s``).
 
@@ -339,7 +382,13 @@ def simulate(
     point, drones :data:`LAUNCH_SPACING_M` apart toward the area's centre.
 
     ``deployment_method``: ``union`` (default) or ``ranked``, see :data:`DEPLOYMENTS`.
+
+    ``return_after_s`` (default the config's ``fleet.return_after_s``): once deployed, hover
+    that long, then fly home in layers and land in turn (:mod:`mission.recovery`); the run
+    ends when every drone is down. None: it ends once deployed.
     """
+    if return_after_s is None:
+        return_after_s = config.fleet.return_after_s
     if deployment_method not in DEPLOYMENTS:
         raise InvalidConfig("deployment", f"unknown method {deployment_method!r}",
                             f"use one of {', '.join(DEPLOYMENTS)}")
@@ -404,6 +453,9 @@ def simulate(
     in_flight: dict[int, SearchInFlight] = {}  # drone -> the search it flies
     holds: dict[int, SeparationOrder] = {}  # the control center's separation holds
     held = [0]  # holds given
+    deployed_at: float | None = None
+    recovery: list[ReturnSlot] = []
+    phases: list[list[tuple[float, str]]] = [[] for _ in range(n)]
     home_zone = 2.0 * acceptance  # not judged this near home (gcs.separation_monitor)
     cruise = f.speed_m_s
     t = 0.0
@@ -465,6 +517,8 @@ def simulate(
                 candidates.extend(decision.candidates)
                 spots_version += 1
             veh.apply(decision.command, cruise)
+            if not phases[i] or phases[i][-1][1] != strategy.phase:
+                phases[i].append((t, strategy.phase))
             if not quiet_stretches or near or k >= steps or k < retry_at[i]:
                 continue
             # Look ahead: samples k+1..k+m flown uniformly, nobody able to come near.
@@ -545,11 +599,28 @@ def simulate(
             if t >= next_timeline - 1e-9:
                 next_timeline += timeline_period_s
 
-        if sweep_done_s is not None and active and all(
+        if recovery:
+            landed = [strategies[i].phase == "landing" and zs[i][-1] <= LANDED_ALT_M
+                      for i in range(n)]
+            if all(landed):
+                break
+            for i in landing_turns([s.phase for s in strategies], pz_all, recovery, landed,
+                                   vertical_separation_m=vsep):
+                strategies[i].land()
+        elif sweep_done_s is not None and active and all(
             s.phase in ("deployed", "done") for s in strategies
         ):
-            deployed_all = True
-            break
+            if return_after_s is None:
+                deployed_all = True
+                break
+            deployed_at = t if deployed_at is None else deployed_at
+            if t >= deployed_at + return_after_s:  # recovery (mission.recovery)
+                recovery = recovery_slots(
+                    [(xs[i][k], ys[i][k]) for i in range(n)], starts, alt_m=alt,
+                    d_safe_m=av.d_safe_m, clearance_m=av.d_safe_m + av.margin_m,
+                    vertical_separation_m=vsep)
+                for i, slot in enumerate(recovery):
+                    strategies[i].return_home(starts[i], slot.return_alt_m)
         if k == steps:
             break
         for i in active:
@@ -589,6 +660,7 @@ def simulate(
                                       for i in range(n)]),
         estimated_served=estimated,
         deployment_method=deployment_method if sweep else "ranked",
+        phase_changes=tuple(tuple(p) for p in phases),
     )
 
 

@@ -69,7 +69,23 @@ def add_parser(subparsers: Any) -> None:
                         "$ARDUPILOT_SITL / $PX4_SITL)")
     p.add_argument("--speedup", default=str(DEFAULT_SPEEDUP), metavar="S",
                    help=f"vehicle clock / wall clock (default {DEFAULT_SPEEDUP:g})")
+    p.add_argument("--return-after", metavar="S", dest="return_after",
+                   help="stay deployed S seconds, then fly home in altitude layers and land "
+                        "one drone at a time (default: stay deployed)")
     p.set_defaults(run=run)
+
+
+def demo_scenario(args: argparse.Namespace) -> ScenarioConfig:
+    """The embedded scenario, with ``--return-after`` applied."""
+    from dataclasses import replace
+
+    from gcs.config_io import parse_float
+
+    config = default_scenario()
+    if getattr(args, "return_after", None) is None:
+        return config
+    after = parse_float(args.return_after, "--return-after", unit="seconds", positive=False)
+    return replace(config, fleet=replace(config.fleet, return_after_s=after))
 
 
 @dataclass
@@ -201,14 +217,14 @@ def _interrupt(signum: int, frame: Any) -> None:
 
 def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
     """The demo on real SITL autopilots (``--autopilot ardupilot-sitl|px4-sitl``)."""
-    from gcs.commands.run import fly, summary_line
+    from gcs.commands.run import fly, succeeded, summary_line
     from gcs.commands.sitl import _launch
     from sitl_mock.emulator import radius_of
     from sitl_mock.real_sitl import RealFleet
 
     real = REAL_AUTOPILOTS[args.autopilot]
     binary = sitl_binary(args.autopilot, args.sitl)
-    config = default_scenario()
+    config = demo_scenario(args)
     set_aside_old_state(out)
     area, users, _, _ = demo_inputs(out, config)
     fleet = RealFleet(real.fleet, binary, config.fleet.drones, speedup=speedup,
@@ -237,11 +253,11 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
         signal.signal(signal.SIGTERM, old_sigterm)
     view.console.print(summary_line(result, out))
     view.console.print(f"report: {out / 'report.md'}")
-    return 0 if result.get("outcome") == "deployed" else 1
+    return 0 if succeeded(result) else 1
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.commands.run import fly, summary_line
+    from gcs.commands.run import fly, succeeded, summary_line
 
     out = check_target(Path(args.out))
     speedup = parse_speedup(args.speedup)
@@ -250,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
     if args.sitl:
         raise InvalidInput("--sitl", f"a binary for the mock fleet ({args.autopilot})",
                            "use --autopilot ardupilot-sitl or px4-sitl with --sitl")
-    config = default_scenario()
+    config = demo_scenario(args)
     set_aside_old_state(out)
     area, users, config_path, users_csv = demo_inputs(out, config)
     # A field loaded back from the CSV (as the emulator sees it), with the drawn clusters.
@@ -272,4 +288,4 @@ def run(args: argparse.Namespace) -> int:
             fleet.stop()
     view.console.print(summary_line(result, out))
     view.console.print(f"report: {out / 'report.md'}")
-    return 0 if result.get("outcome") == "deployed" else 1
+    return 0 if succeeded(result) else 1

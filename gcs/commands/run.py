@@ -272,7 +272,12 @@ def run(args: argparse.Namespace) -> int:
     except LinkError:
         raise
     view.console.print(summary_line(result, out))
-    return 0 if result.get("outcome") == "deployed" else 1
+    return 0 if succeeded(result) else 1
+
+
+def succeeded(result: dict[str, Any]) -> bool:
+    """The run ended as asked: the fleet deployed (or, with a return time, home and landed)."""
+    return result.get("outcome") in ("deployed", "landed")
 
 
 def summary_line(result: dict[str, Any], out: Path) -> str:

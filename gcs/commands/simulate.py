@@ -108,7 +108,8 @@ def load_users(path: str | None, config: ScenarioConfig, area: OperatingArea, se
                           source=f"{field} {file.name}")
 
 
-def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: float) -> Table:
+def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: float,
+             config: ScenarioConfig) -> Table:
     from rich.table import Table
 
     table = Table(title=f"simulate {result.algorithm} (seed {result.seed}) -> {out}")
@@ -126,6 +127,13 @@ def _summary(result: SimulationResult, out: Path, oracle: int | None, wall_s: fl
     table.add_row("simulated", f"{result.ended_s:.0f} s in {wall_s:.2f} s wall")
     table.add_row("max speed", f"{result.max_speed_m_s:.2f} m/s")
     table.add_row("closest two drones", f"{result.min_separation_m:.1f} m")
+    av = config.avoidance
+    pair = result.closest_pair(2.0 * config.fleet.acceptance_radius_m, av.vertical_separation_m)
+    if pair is not None:  # issue 13's rule: away from home, less than the vertical separation
+        d, (a, b), t = pair
+        table.add_row("  away from home", f"{d:.1f} m, drones {a + 1} and {b + 1} "
+                      f"({result.phase_at(a, t)}, {result.phase_at(b, t)}) at {t:.0f} s; "
+                      f"{result.separation_holds} separation hold(s)")
     return table
 
 
@@ -158,5 +166,5 @@ def run(args: argparse.Namespace) -> int:
                           full_knowledge_served=oracle)
         write_tracks_csv(staging / "tracks.csv", result, area.frame)
         write_users_csv(staging / "users.csv", users)
-    Console().print(_summary(result, out, oracle, wall_s))
+    Console().print(_summary(result, out, oracle, wall_s, config))
     return 0

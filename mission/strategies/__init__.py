@@ -13,6 +13,7 @@ from mission.strategies.observation import (
     FollowMission,
     GoTo,
     Hold,
+    Land,
     Observation,
     Strategy,
 )
@@ -29,6 +30,7 @@ __all__ = [
     "FollowMission",
     "GoTo",
     "Hold",
+    "Land",
     "Observation",
     "RandomSearch",
     "Strategy",

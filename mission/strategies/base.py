@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 from mission.avoidance import Track, avoidance_offsets, avoidance_velocity
 from mission.config import AvoidanceConfig
 from mission.deployment import Spot
-from mission.strategies.observation import Command, Decision, GoTo, Observation, Vec
+from mission.strategies.observation import Command, Decision, GoTo, Land, Observation, Vec
 
 TRIGGER_MARGIN_SHARE = 0.5
 """A conflict is a predicted pass closer than d_safe plus this share of the margin."""
@@ -38,6 +39,9 @@ class StrategyBase:
         self._deploy_alt_m: float | None = None
         self._deployed = False
         self._hold: tuple[Vec, float] | None = None  # the control center's separation hold
+        self._home: tuple[Vec, float] | None = None  # recovery: home and the altitude to wait at
+        self._landing = False
+        self._over_home = False
         self._detour_v: Vec | None = None
         self._detour_until_s = -math.inf
         self.detoured = False  # set by every detour; a strategy clears it once back on course
@@ -71,7 +75,7 @@ class StrategyBase:
 
     def _can_be_quiet(self) -> bool:
         return (self._deploy_to is None and self._detour_v is None and not self.detoured
-                and self._hold is None)
+                and self._hold is None and self._home is None)
 
     def take_candidates(self) -> tuple[Spot, ...]:
         """Deployment candidates gathered since the last step (none by default)."""
@@ -81,6 +85,10 @@ class StrategyBase:
 
     @property
     def phase(self) -> str:
+        if self._landing:
+            return "landing"
+        if self._home is not None:
+            return "over home" if self._over_home else "homebound"
         if self._deploy_to is not None:
             return "deployed" if self._deployed else "deploying"
         return self.search_phase
@@ -101,17 +109,32 @@ class StrategyBase:
         return self._hold is not None
 
     def hold(self, position_m: Vec, alt_m: float) -> None:
-        """Stop at ``position_m`` and climb to ``alt_m`` above home until :meth:`release`
-        (the control center keeping two drones apart, :func:`mission.separation.separation_orders`).
-        The strategy's own work waits meanwhile and goes on from where it stopped."""
+        """Climb to ``alt_m`` above home until :meth:`release` (the control center keeping two
+        drones apart, :func:`mission.separation.separation_orders`): a GUIDED course (a
+        transit, an arc, the way to a spot) goes on at that altitude; a mission flown in AUTO,
+        whose items set the altitude, stops at ``position_m`` meanwhile and goes on from there."""
         self._hold = ((float(position_m[0]), float(position_m[1])), float(alt_m))
 
     def release(self) -> None:
         self._hold = None
 
+    def return_home(self, home_m: Vec, alt_m: float) -> None:
+        """Recovery (:mod:`mission.recovery`): fly home at ``alt_m`` above it and wait there
+        for :meth:`land`; whatever the strategy was doing ends."""
+        self._home = ((float(home_m[0]), float(home_m[1])), float(alt_m))
+        self._over_home = False
+
+    def land(self) -> None:
+        """Land where the drone is (its turn at its launch site has come)."""
+        self._landing = True
+
     def step(self, obs: Observation) -> Decision:
-        if self._hold is not None:
-            (hx, hy), alt = self._hold
+        if self._landing:
+            return Decision(command=Land())  # no detour: it goes straight down over its home
+        if self._home is not None:
+            (hx, hy), alt = self._home
+            if math.dist(obs.position_m, (hx, hy)) <= self.acceptance_m:
+                self._over_home = True
             command: Command = GoTo(position_m=(hx, hy), speed_m_s=self.speed_m_s, alt_m=alt)
             reports: tuple[Spot, ...] = ()
         elif self._deploy_to is not None:
@@ -123,6 +146,12 @@ class StrategyBase:
             reports = ()
         else:
             command, reports = self.decide(obs)
+        if self._hold is not None:
+            (hx, hy), alt = self._hold
+            if isinstance(command, GoTo):
+                command = replace(command, alt_m=max(alt, command.alt_m or alt))
+            else:
+                command = GoTo(position_m=(hx, hy), speed_m_s=self.speed_m_s, alt_m=alt)
         if obs.neighbours or self._detour_v is not None:
             command = self._avoid(obs, command)
         return Decision(command=command, reports=reports, candidates=self.take_candidates())

@@ -7,7 +7,8 @@ autopilot, so commands are what an autopilot executes:
   the path (the agent maps it to the mission item with
   :func:`mission.mission_items.nav_index_of_waypoint` and sets MISSION_CURRENT);
 - :class:`GoTo` -- a GUIDED position target at a ground speed;
-- :class:`Hold` -- stop and hover where the vehicle is.
+- :class:`Hold` -- stop and hover where the vehicle is;
+- :class:`Land` -- land where the vehicle is (the recovery's last step, :mod:`mission.recovery`).
 
 A :class:`Decision` carries the command and the spots to report to the control center.
 Frame: the area's local metres, x east and y north; times from the vehicle clock.
@@ -77,7 +78,12 @@ class Hold:
     """Stop and hover in place (GUIDED hold / LOITER)."""
 
 
-Command = FollowMission | GoTo | Hold
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Land:
+    """Land where the vehicle is (LAND mode; the autopilot disarms once down)."""
+
+
+Command = FollowMission | GoTo | Hold | Land
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -219,7 +219,9 @@ class Telemetry:
         s = v.state
         ms = v.time_boot_ms()
         if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon = self.geo()
+            # ArduPilot before its EKF origin (home) is set: lat = lon = 0 (measured on SITL:
+            # the first ~10 s of boot)
+            lat, lon = self.geo() if v.home_known else (0.0, 0.0)
             hdg = int(math.degrees(math.atan2(s.vx_m_s, s.vy_m_s)) % 360 * 100) \
                 if s.ground_speed_m_s > 0.2 else 65535
             return mav.MAVLink_global_position_int_message(

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pymavlink import mavutil
 
 from gcs.commands.demo import start_mock_fleet
 from gcs.commands.run import fly
@@ -219,3 +220,41 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str, *,
         if time.monotonic() > deadline:
             raise AssertionError(f"{what} not seen within {timeout_s:g} s")
         time.sleep(poll_s)
+
+
+def closest_approach_m(run: LoopRun) -> float:
+    """The closest two drones came horizontally while less than the vertical separation apart
+    in altitude, once each was more than two acceptance radii from its home (issue 13's rule).
+
+    Instances may boot at different times (real SITL), so their clocks differ: the tracks are
+    put on the tlog's receive time instead (interpolated every 50 ms of it).
+    """
+    m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
+    rows: dict[int, list[tuple[float, float, float, float]]] = {}
+    while (msg := m.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        if msg.get_srcComponent() == 1 and msg.relative_alt > 1000:
+            x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
+            rows.setdefault(msg.get_srcSystem(), []).append(
+                (msg._timestamp, float(x), float(y), msg.relative_alt / 1000.0))
+    away_m = 2 * run.config.fleet.acceptance_radius_m
+    vsep = run.config.avoidance.vertical_separation_m
+    tracks = {k: np.asarray(v) for k, v in rows.items() if len(v) > 1}
+    best = math.inf
+    ids = sorted(tracks)
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            ta, tb = tracks[a], tracks[b]
+            t0, t1 = max(ta[0, 0], tb[0, 0]), min(ta[-1, 0], tb[-1, 0])
+            if t1 <= t0:
+                continue
+            t = np.arange(t0, t1, 0.05)
+            pa = np.column_stack([np.interp(t, ta[:, 0], ta[:, c]) for c in (1, 2, 3)])
+            pb = np.column_stack([np.interp(t, tb[:, 0], tb[:, c]) for c in (1, 2, 3)])
+            out_a = np.hypot(pa[:, 0] - ta[0, 1], pa[:, 1] - ta[0, 2]) > away_m
+            out_b = np.hypot(pb[:, 0] - tb[0, 1], pb[:, 1] - tb[0, 2]) > away_m
+            level = np.abs(pa[:, 2] - pb[:, 2]) < vsep
+            both = out_a & out_b & level
+            if both.any():
+                d = np.hypot(pa[both, 0] - pb[both, 0], pa[both, 1] - pb[both, 1])
+                best = min(best, float(d.min()))
+    return best

@@ -57,9 +57,16 @@ async def fleet(flavour: str, drones: int):
         f.close()
 
 
+async def fixed_home(v: Vehicle) -> tuple[float, float]:
+    """Where the vehicle is once it has a position fix (ArduPilot reports 0, 0 before)."""
+    await v.wait_until(lambda t: t.position is not None and bool(
+        t.position.lat_deg or t.position.lon_deg), timeout_s=60.0, what="a position fix")
+    return (v.telemetry.position.lat_deg, v.telemetry.position.lon_deg)
+
+
 async def fly_one(v: Vehicle) -> None:
     await v.request_streams()
-    home = (v.telemetry.position.lat_deg, v.telemetry.position.lon_deg)
+    home = await fixed_home(v)
     items = sweep_mission(path_near(home), alt_m=ALT_M, speed_m_s=10.0, launch_deg=home)
     await v.upload_mission(items)
     assert same_mission(items, await v.download_mission())
@@ -123,7 +130,7 @@ async def test_one_shared_link_carries_every_system_id(flavour):
 
             async def upload(v):
                 await v.request_streams()
-                home = (v.telemetry.position.lat_deg, v.telemetry.position.lon_deg)
+                home = await fixed_home(v)
                 items = sweep_mission(path_near(home, n=10 + v.sysid), alt_m=ALT_M,
                                       speed_m_s=10.0, launch_deg=home)
                 await v.upload_mission(items)
@@ -148,7 +155,7 @@ async def test_20_percent_loss_duplicates_and_reordering_on_the_link(flavour):
                               clock=f.clock.now_s, clock_rate=SPEEDUP)
     try:
         await v.request_streams()
-        home = (v.telemetry.position.lat_deg, v.telemetry.position.lon_deg)
+        home = await fixed_home(v)
         items = sweep_mission(path_near(home, n=40, step_m=20.0), alt_m=ALT_M, speed_m_s=10.0,
                               launch_deg=home)
         await v.upload_mission(items)
@@ -184,7 +191,7 @@ async def test_a_dead_drone_is_a_link_error_for_it_alone():
         while f.clock.now_s() < 20.0 + CFG.link_lost_after_s + 1.0:
             await asyncio.sleep(0.05)
         assert dead.is_lost and not alive.is_lost
-        home = (alive.telemetry.position.lat_deg, alive.telemetry.position.lon_deg)
+        home = await fixed_home(alive)
         items = sweep_mission(path_near(home), alt_m=ALT_M, speed_m_s=10.0, launch_deg=home)
         results = await asyncio.gather(alive.upload_mission(items), dead.upload_mission(items),
                                        return_exceptions=True)

@@ -35,6 +35,7 @@ from sitl_mock.user_field import UserField
 from tests.integration.loop_harness import (
     LoopRun,
     best_served,
+    closest_approach_m,
     clusters_found_once,
     coverage_fraction,
     local_tracks,
@@ -211,12 +212,14 @@ def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: f
 
 def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     """Deployed, every cluster once, 100 % coverage, >= 99 % of the best placement, every
-    drone at its spot, and d_safe kept (issue 13's rule, :func:`closest_approach_m`)."""
+    drone at its spot, and d_safe kept (issue 13's rule, :func:`closest_approach_m`); with
+    ``fleet.return_after_s``, every spot reached and then every drone home, landed, disarmed."""
     r = run.result
     budget = time_budget(run)
     (run.out / "time_budget.json").write_text(json.dumps(budget, indent=1))
     print("time budget:", json.dumps(budget))  # shown with -rA / on failure
-    assert r["outcome"] == "deployed", (r["outcome"], r["failed"])
+    returned = run.config.fleet.return_after_s is not None
+    assert r["outcome"] == ("landed" if returned else "deployed"), (r["outcome"], r["failed"])
     assert clusters_found_once(run) == [1] * len(run.clusters_m), r["detected"]
     covered, miss = coverage_fraction(run)
     assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
@@ -225,16 +228,50 @@ def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     spots = np.column_stack(run.area.frame.to_local(
         *np.asarray(r["final_deployment"], dtype=float).T))
     tracks = local_tracks(run, min_alt_m=run.config.fleet.altitude_m / 2)
-    hovering = 0
-    for tr in tracks.values():
-        gap = float(np.min(np.hypot(spots[:, 0] - tr[-1, 1], spots[:, 1] - tr[-1, 2])))
-        hovering += gap < HOVER_TOLERANCE_M
-    assert hovering == drones_deployed, f"{hovering} of {drones_deployed} at their spots"
+    if returned:  # each spot reached by a drone, then all home
+        reached = sum(any(float(np.min(np.hypot(tr[:, 1] - x, tr[:, 2] - y)))
+                          < HOVER_TOLERANCE_M for tr in tracks.values()) for x, y in spots)
+        assert reached == drones_deployed, f"{reached} of {drones_deployed} spots reached"
+        check_landed_home(run)
+    else:
+        hovering = 0
+        for tr in tracks.values():
+            gap = float(np.min(np.hypot(spots[:, 0] - tr[-1, 1], spots[:, 1] - tr[-1, 2])))
+            hovering += gap < HOVER_TOLERANCE_M
+        assert hovering == drones_deployed, f"{hovering} of {drones_deployed} at their spots"
     d_safe = run.config.avoidance.d_safe_m
     closest = closest_approach_m(run)
     print(f"closest two drones at the same altitude: {closest:.1f} m; the control center's "
           f"monitor: {json.dumps(r['separation'])}")
     assert closest >= d_safe, f"two drones {closest:.1f} m apart at the same altitude"
+
+
+def check_landed_home(run: LoopRun) -> None:
+    """Every drone's last position within two acceptance radii of where it took off, on the
+    ground and disarmed (its last heartbeat), from the tlog."""
+    m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
+    first: dict[int, tuple[float, float]] = {}
+    last: dict[int, tuple[float, float, float]] = {}
+    armed: dict[int, bool] = {}
+    while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])) is not None:
+        k = msg.get_srcSystem()
+        if msg.get_srcComponent() != 1:
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            if msg.type != 6:  # not a GCS
+                armed[k] = bool(msg.base_mode & 128)
+            continue
+        if msg.lat == 0 and msg.lon == 0:
+            continue  # no fix yet (ArduPilot reports 0, 0 before one)
+        x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
+        first.setdefault(k, (float(x), float(y)))
+        last[k] = (float(x), float(y), msg.relative_alt / 1000.0)
+    print("landed:", {k: (round(math.dist(first[k], last[k][:2]), 1), round(last[k][2], 1),
+                          armed.get(k)) for k in sorted(last)})
+    for k in sorted(last):
+        assert math.dist(first[k], last[k][:2]) <= 2 * run.config.fleet.acceptance_radius_m, k
+        # on the ground: PX4 SIH's estimate has shown 1.1 m there
+        assert last[k][2] < 2.0 and armed.get(k) is False, (k, last[k], armed.get(k))
 
 
 def saved_state(out: Path) -> dict:
@@ -285,44 +322,6 @@ def time_budget(run: LoopRun) -> dict[str, Any]:
     return {"sweep_done_s": sweep, "lower_bound_s": round(bound, 1),
             "sweep_over_bound": None if sweep is None else round(sweep / bound, 2),
             "drones": drones}
-
-
-def closest_approach_m(run: LoopRun) -> float:
-    """The closest two drones came horizontally while less than the vertical separation apart
-    in altitude, once each was more than two acceptance radii from its home (issue 13's rule).
-
-    Real instances boot at different times, so their clocks differ: the tracks are put on the
-    tlog's receive time instead (interpolated every 50 ms of it).
-    """
-    m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
-    rows: dict[int, list[tuple[float, float, float, float]]] = {}
-    while (msg := m.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        if msg.get_srcComponent() == 1 and msg.relative_alt > 1000:
-            x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
-            rows.setdefault(msg.get_srcSystem(), []).append(
-                (msg._timestamp, float(x), float(y), msg.relative_alt / 1000.0))
-    away_m = 2 * run.config.fleet.acceptance_radius_m
-    vsep = run.config.avoidance.vertical_separation_m
-    tracks = {k: np.asarray(v) for k, v in rows.items() if len(v) > 1}
-    best = math.inf
-    ids = sorted(tracks)
-    for i, a in enumerate(ids):
-        for b in ids[i + 1:]:
-            ta, tb = tracks[a], tracks[b]
-            t0, t1 = max(ta[0, 0], tb[0, 0]), min(ta[-1, 0], tb[-1, 0])
-            if t1 <= t0:
-                continue
-            t = np.arange(t0, t1, 0.05)
-            pa = np.column_stack([np.interp(t, ta[:, 0], ta[:, c]) for c in (1, 2, 3)])
-            pb = np.column_stack([np.interp(t, tb[:, 0], tb[:, c]) for c in (1, 2, 3)])
-            out_a = np.hypot(pa[:, 0] - ta[0, 1], pa[:, 1] - ta[0, 2]) > away_m
-            out_b = np.hypot(pb[:, 0] - tb[0, 1], pb[:, 1] - tb[0, 2]) > away_m
-            level = np.abs(pa[:, 2] - pb[:, 2]) < vsep
-            both = out_a & out_b & level
-            if both.any():
-                d = np.hypot(pa[both, 0] - pb[both, 0], pa[both, 1] - pb[both, 1])
-                best = min(best, float(d.min()))
-    return best
 
 
 def check_agrees_with_simulator(run: LoopRun) -> None:

@@ -8,6 +8,8 @@ a cluster on every strip border and one near the far edge.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
@@ -34,10 +36,12 @@ center's own 15 % check) the autopilot's failsafe flies it home (BATT_FS_LOW_ACT
 @pytest.mark.parametrize("drones, proportions, shared", [
     (3, None, False),
     (4, (0.4, 0.3, 0.2, 0.1), True),
-], ids=["3-drones-tcp-each", "4-drones-unequal-shared-link"])
+], ids=["3-drones-tcp-each", "4-drones-unequal-shared-link-and-return"])
 def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_fleet, tmp_path,
                                                          drones, proportions, shared):
     config = real_config(drones=drones, proportions=proportions)
+    if drones == 4:  # the whole cycle: after the deployment, home in layers and land in turn
+        config = replace(config, fleet=replace(config.fleet, return_after_s=10.0))
     loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
                       speedup=SPEEDUP, seed=drones, shared_link=shared)
     try:

@@ -154,3 +154,40 @@ async def test_result_json_counts_every_rejected_frame(tmp_path):
 
     assert ("- frames rejected: 1 broken, 0 from a second source of a system id, 1 USERS from "
             "another component") in report_markdown(center.result_dict())
+
+
+async def test_a_take_off_whose_mission_current_never_shows_item_0_still_flies(tmp_path):
+    """20 % loss, mock PX4: MISSION_CURRENT never showed item 0 (the vehicle had passed it)
+    and the drone was given up although it climbed; now its climb decides."""
+    from types import SimpleNamespace
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from mission.area import area_from_config
+    from mission.errors import UploadTimeout
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    center = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                           out=tmp_path)
+    calls = []
+
+    class Climbing:
+        telemetry = SimpleNamespace(armed=True, position=None)
+
+        async def takeoff(self, alt_m, *, into_mission):
+            calls.append("takeoff")
+
+        async def set_current(self, seq):
+            calls.append("set_current")
+            raise UploadTimeout("mission set current", "never reported item 0", "the link")
+
+        async def start_mission(self):
+            calls.append("start")
+
+        async def wait_until(self, pred, *, timeout_s, what):
+            calls.append("climbed")  # the vehicle climbs
+
+    await center._take_off(0, Climbing())
+    assert calls == ["takeoff", "set_current", "climbed"]

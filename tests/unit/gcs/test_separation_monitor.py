@@ -62,5 +62,25 @@ def test_the_report_names_the_losses_and_the_closest_pair():
     result = {"outcome": "deployed", "ended_s": 1.0, "drones": 2, "coverage_radius_m": 250.0,
               "detected": [], "served": 0, "sweep_done_s": None, "served_from": "users file",
               "separation": m.summary()}
-    assert ("- separation (d_safe 30 m): 1 lost, 0 predicted; closest drones 1 and 2, 20 m "
-            "apart at t = 1 s (arc, sweep)") in report_markdown(result)
+    assert ("- separation (d_safe 30 m): 1 lost, 0 predicted, 0 hold(s) given; closest drones "
+            "1 and 2, 20 m apart at t = 1 s (arc, sweep)") in report_markdown(result)
+
+
+def test_a_predicted_loss_gets_a_hold_for_the_moving_drone_released_once_clear():
+    acts, events = [], []
+    m = SeparationMonitor(d_safe_m=30.0, vertical_separation_m=15.0, home_zone_m=10.0,
+                          notify=events.append, clearance_m=35.0, alt_m=40.0,
+                          act=lambda k, order: acts.append((k, order)))
+    phases = {0: "deployed", 1: "deploying"}
+    m.update(1.0, {0: track(500.0, 0.0), 1: track(580.0, 2.0, -10.0)}, HOMES, phases)
+    assert len(acts) == 1 and acts[0][0] == 1  # drone 2 moves: it climbs 15 m above drone 1
+    assert acts[0][1].position_m == (580.0, 2.0) and acts[0][1].alt_m == 55.0
+    assert "drone 2 holds and climbs to 55 m, clear of drone 1" in events[-1]
+    # flying on above drone 1: still closing, the hold stays
+    m.update(2.0, {0: track(500.0, 0.0, t=2.0), 1: track(540.0, 2.0, -10.0, alt=55.0, t=2.0)},
+             HOMES, phases)
+    assert len(acts) == 1
+    # past it and 80 m beyond, flying away: released
+    m.update(3.0, {0: track(500.0, 0.0, t=3.0), 1: track(420.0, 2.0, -10.0, alt=55.0, t=3.0)},
+             HOMES, phases)
+    assert acts[-1] == (1, None) and m.summary()["holds"] == 1

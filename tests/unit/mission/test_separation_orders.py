@@ -59,3 +59,18 @@ def test_a_held_strategy_stops_and_climbs_then_goes_on_with_its_sweep():
     assert s.step(obs).command == GoTo(position_m=(100.0, 0.0), speed_m_s=10.0, alt_m=115.0)
     s.release()
     assert not isinstance(s.step(obs).command, GoTo)  # back on its mission
+
+
+def test_a_held_drone_on_a_guided_course_flies_on_at_the_hold_altitude():
+    s = SweepSearch(drone=0, path_m=((0.0, 0.0), (1000.0, 0.0)), coverage_radius_m=500.0,
+                    threshold_users=50, sample_period_s=1.0, speed_m_s=10.0,
+                    avoidance=AvoidanceConfig())
+    s.deploy((2000.0, 0.0), 130.0)  # its transit layer is 130 m
+    obs = Observation(t_s=1.0, position_m=(100.0, 0.0), velocity_m_s=(10.0, 0.0), users=0,
+                      path_index=2)
+    s.hold((100.0, 0.0), 115.0)  # below its layer: the layer stays
+    assert s.step(obs).command == GoTo(position_m=(2000.0, 0.0), speed_m_s=10.0, alt_m=130.0)
+    s.hold((100.0, 0.0), 145.0)
+    assert s.step(obs).command == GoTo(position_m=(2000.0, 0.0), speed_m_s=10.0, alt_m=145.0)
+    s.release()
+    assert s.step(obs).command == GoTo(position_m=(2000.0, 0.0), speed_m_s=10.0, alt_m=130.0)
