@@ -22,6 +22,8 @@ from mission.strategies.observation import Command, Decision, GoTo, Land, Observ
 
 TRIGGER_MARGIN_SHARE = 0.5
 """A conflict is a predicted pass closer than d_safe plus this share of the margin."""
+OVER_HOME_SPEED_M_S = 0.5
+"""A returning drone slower than this within the acceptance radius of home waits over it."""
 DETOUR_LEAD_S = 5.0
 """The detour target lies this many seconds of flight ahead along the avoidance velocity."""
 
@@ -133,7 +135,9 @@ class StrategyBase:
             return Decision(command=Land())  # no detour: it goes straight down over its home
         if self._home is not None:
             (hx, hy), alt = self._home
-            if math.dist(obs.position_m, (hx, hy)) <= self.acceptance_m:
+            # there and stopped: it lands where it is, so not still coasting at 5 m off
+            if math.dist(obs.position_m, (hx, hy)) <= self.acceptance_m and math.hypot(
+                    *obs.velocity_m_s) <= OVER_HOME_SPEED_M_S:
                 self._over_home = True
             command: Command = GoTo(position_m=(hx, hy), speed_m_s=self.speed_m_s, alt_m=alt)
             reports: tuple[Spot, ...] = ()

@@ -1,4 +1,4 @@
-"""The fleet launched from one point (drones 50 m apart): the sweep ends, safely and complete.
+"""The fleet launched from one point (drones 5 m apart): the sweep ends, safely and complete.
 
 Regression for the mutual avoidance lock: on these seeds, at dfadb1d, drones 4 and 5 flew in
 each other's PCA detours from ~300 s to ~2700 s, up to ~2.7 km (2 clusters, seed 33) and
