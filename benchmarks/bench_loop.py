@@ -16,6 +16,7 @@ spot or by two depending on which drone meets them first.)
 
     .venv/bin/python benchmarks/bench_loop.py                  # speedups 10 20 40 80
     .venv/bin/python benchmarks/bench_loop.py --speedups 30 60 --autopilot ardupilot
+    .venv/bin/python benchmarks/bench_loop.py --speedups 10 --drones 8 --return-after 30
 """
 
 from __future__ import annotations
@@ -49,10 +50,12 @@ def _self_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-async def one(speedup: float, autopilot: str, drones: int, folder: Path) -> dict:
+async def one(speedup: float, autopilot: str, drones: int, folder: Path,
+              return_after_s: float | None = None) -> dict:
     config = default_scenario()
-    config = replace(config, fleet=replace(config.fleet, drones=drones, proportions=None),
-                     time_limit_s=2000.0)
+    config = replace(config, fleet=replace(config.fleet, drones=drones, proportions=None,
+                                           return_after_s=return_after_s),
+                     time_limit_s=2000.0 if return_after_s is None else 3000.0)
     area, users, config_path, users_csv = demo_inputs(folder, config)
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv, drones=drones,
                              autopilot=autopilot, speedup=speedup,
@@ -75,7 +78,7 @@ async def one(speedup: float, autopilot: str, drones: int, folder: Path) -> dict
     lag_mean = max(a["sample_lag_mean_s"] for a in agents)
     lag_max = max(a["sample_lag_max_s"] for a in agents)
     found = len(result["detected"])
-    keeps_up = (result["outcome"] == "deployed" and used >= 0.9
+    keeps_up = (result["outcome"] in ("deployed", "landed") and used >= 0.9
                 and lag_mean < result["sample_period_s"])
     return {"speedup": speedup, "wall_s": wall, "outcome": result["outcome"],
             "mission_s": result["ended_s"], "found": found, "clusters": len(users.clusters_m),
@@ -91,11 +94,14 @@ def main() -> None:
     p.add_argument("--speedups", type=float, nargs="+", default=[10.0, 20.0, 40.0, 80.0])
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--drones", type=int, default=5)
+    p.add_argument("--return-after", type=float, default=None, metavar="S",
+                   help="after the deployment, hover S s, then fly home and land in turn")
     args = p.parse_args()
     rows = []
     for s in args.speedups:
         with tempfile.TemporaryDirectory(prefix="bench_loop_") as tmp:
-            row = asyncio.run(one(s, args.autopilot, args.drones, Path(tmp)))
+            row = asyncio.run(one(s, args.autopilot, args.drones, Path(tmp),
+                                  args.return_after))
         rows.append(row)
         print(f"x{row['speedup']:>5g}: {row['wall_s']:6.1f} s wall, {row['outcome']:10s} at "
               f"{row['mission_s']:5.0f} s, clusters {row['found']}/{row['clusters']}, served "
@@ -104,7 +110,8 @@ def main() -> None:
               f"{row['cmd_fail']}, CPU control center+agents {row['cpu_cc_pct']:5.1f} %, mock "
               f"fleet {row['cpu_fleet_pct']:5.1f} %", flush=True)
         sep, closest = row["separation"], row["separation"]["closest"]
-        print(f"        separation: {sep['losses']} lost, {sep['warnings']} predicted; closest "
+        print(f"        separation: {sep['losses']} lost, {sep['warnings']} predicted, "
+              f"{sep.get('holds', 0)} holds; closest "
               + ("none at the same level" if closest is None else
                  f"{closest['horizontal_m']} m, drones {closest['drones']} "
                  f"({', '.join(closest['phases'])}) at {closest['t']} s"), flush=True)

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.agent import Agent, FleetBus, cancel_and_wait
+from gcs.agent import Agent, DroneTrack, FleetBus, cancel_and_wait
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
 from gcs.run_state import (
@@ -214,6 +214,7 @@ class ControlCenter:
         self._deployed_at_s: float | None = None
         self.recovery: dict[int, ReturnSlot] = {}  # drone -> its way home, once returning
         self._landed: set[int] = {r.drone for r in state.drones if r.phase == "landed"}
+        self._given_up_flying: dict[int, int] = {}  # drone -> its last position's time_boot_ms
         self.sweep_done_s = state.sweep_done_s
         self.ended_s = 0.0
         self.outcome = "running"
@@ -554,10 +555,41 @@ class ControlCenter:
         return wall_s - self._disarmed_wall.setdefault(k, wall_s)
 
     def _watch_separation(self, t_s: float) -> None:
+        self._track_given_up()
         homes = {k: getattr(a, "launch_m", None) or self.plan.drones[k].launch_m
                  for k, a in self.agents.items()}
-        self.separation.update(t_s, self.bus.tracks, homes,
-                               {k: a.phase for k, a in self.agents.items()})
+        homes.update({k: self._home_m(k) for k in self._given_up_flying})
+        phases = {k: a.phase for k, a in self.agents.items()}
+        phases.update(dict.fromkeys(self._given_up_flying, "given up"))
+        self.separation.update(t_s, self.bus.tracks, homes, phases)
+
+    def _track_given_up(self) -> None:
+        """A drone given up but still flying (its autopilot's RTL on a low battery, a failsafe)
+        stays on the bus from its telemetry, so the others' PCA and the monitor keep it apart;
+        off once it is down, disarmed or silent."""
+        for k in self._lost:
+            v = self.vehicles[k]
+            t = None if v is None else v.telemetry
+            pos = None if t is None else t.position
+            flying = (v is not None and t is not None and pos is not None and t.armed
+                      and not v.is_lost and v.link.error is None and pos.alt_rel_m > 1.0
+                      and bool(pos.lat_deg or pos.lon_deg))
+            if not flying:
+                if self._given_up_flying.pop(k, None) is not None:
+                    self.bus.tracks.pop(k, None)
+                continue
+            assert v is not None and t is not None and pos is not None
+            if self._given_up_flying.get(k) == pos.time_boot_ms:
+                continue
+            self._given_up_flying[k] = pos.time_boot_ms
+            x, y = self.frame.point_to_local(pos.lat_deg, pos.lon_deg)
+            vel = (0.0, 0.0) if t.velocity is None else (t.velocity.east_m_s,
+                                                          t.velocity.north_m_s)
+            here = (float(x), float(y))
+            self.bus.tracks[k] = DroneTrack(
+                position_m=here, velocity_m_s=vel, t_s=pos.time_boot_ms / 1000.0,
+                alt_m=pos.alt_rel_m, clock_rate=v.clock_rate,
+                launching=math.dist(here, self._home_m(k)) < self.launch_zone_m)
 
     def _hold(self, k: int, order: SeparationOrder | None) -> None:
         """The separation monitor's hold (or its end) for drone ``k``'s agent."""

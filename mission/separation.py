@@ -89,8 +89,9 @@ ACT_WITHIN_S = 10.0
 autopilots' 2.5-3 m/s) with a step's lag to spare. Predicted further ahead, constant-velocity
 predictions over a lane end's turn are mostly wrong, and PCA acts within its own horizon."""
 
-STATIONARY_PHASES = frozenset({"deployed", "done"})
-"""Phases in which a drone hovers on its spot or at its path's end: the other one moves."""
+STATIONARY_PHASES = frozenset({"deployed", "done", "given up"})
+"""Phases in which the other drone of a pair is the one to move: hovering on its spot or at
+its path's end, or given up and flown by its autopilot's failsafe (an RTL nobody commands)."""
 
 
 def separation_orders(states: Sequence[DroneState], orders: Mapping[int, SeparationOrder], *,

@@ -191,3 +191,37 @@ async def test_a_take_off_whose_mission_current_never_shows_item_0_still_flies(t
 
     await center._take_off(0, Climbing())
     assert calls == ["takeoff", "set_current", "climbed"]
+
+
+def test_a_drone_given_up_but_flying_home_stays_on_the_bus_until_it_is_down(tmp_path):
+    """Its autopilot's RTL (a low battery) flies it across the others' strips: their PCA and
+    the monitor must still see it; once disarmed it is off the bus."""
+    from types import SimpleNamespace
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from gcs.vehicle import Position, Velocity
+    from mission.area import area_from_config
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    center = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                           out=tmp_path)
+    lat, lon = plan.area.frame.point_to_geodetic(800.0, 300.0)
+    telemetry = SimpleNamespace(armed=True, velocity=Velocity(north_m_s=0.0, east_m_s=-9.0,
+                                                              down_m_s=0.0),
+                                position=Position(lat_deg=float(lat), lon_deg=float(lon),
+                                                  alt_amsl_m=130.0, alt_rel_m=100.0,
+                                                  time_boot_ms=500_000))
+    center.vehicles[1] = SimpleNamespace(telemetry=telemetry, is_lost=False, clock_rate=1.0,
+                                         link=SimpleNamespace(error=None), home_deg=None)
+    center._lost.add(1)
+    center._watch_separation(500.0)
+    track = center.bus.tracks[1]
+    assert track.position_m == pytest.approx((800.0, 300.0), abs=0.01)
+    assert track.velocity_m_s == (-9.0, 0.0) and track.alt_m == 100.0
+    assert center.bus.neighbours(0, (820.0, 300.0), 500.0) != ()  # the others avoid it
+    telemetry.armed = False  # landed at home
+    center._watch_separation(600.0)
+    assert 1 not in center.bus.tracks

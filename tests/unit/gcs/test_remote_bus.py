@@ -154,5 +154,13 @@ async def test_the_control_center_mirrors_a_remote_agent_and_deploys_it():
         assert await _until(lambda: targets == [((700.0, 120.0), 145.0)])
         await asyncio.sleep(0.7)  # re-sent periodically, acted on once
         assert targets == [((700.0, 120.0), 145.0)]
+        holds = []
+        remote.on_hold = holds.append
+        proxy.strategy.hold((650.0, 100.0), 160.0)  # the separation monitor's hold
+        assert await _until(lambda: holds == [((650.0, 100.0), 160.0)])
+        proxy.strategy.release()
+        assert await _until(lambda: holds[-1:] == [None])
+        await asyncio.sleep(0.7)
+        assert holds == [((650.0, 100.0), 160.0), None]
     finally:
         await _close(ground, air, bridge, remote)
