@@ -452,7 +452,7 @@ def simulate(
     others = [[j for j in range(n) if j != i] for i in range(n)]
     in_flight: dict[int, SearchInFlight] = {}  # drone -> the search it flies
     holds: dict[int, SeparationOrder] = {}  # the control center's separation holds
-    held = [0]  # holds given
+    held = 0  # holds given
     deployed_at: float | None = None
     recovery: list[ReturnSlot] = []
     phases: list[list[tuple[float, str]]] = [[] for _ in range(n)]
@@ -484,10 +484,10 @@ def simulate(
         else:
             counts = []
         if active and n > 1:
-            _keep_apart(strategies, holds, [DroneState(
+            held += _keep_apart(strategies, holds, [DroneState(
                 drone=i, position_m=(px_all[i], py_all[i]), velocity_m_s=vel[i],
                 alt_m=pz_all[i], near_home=math.dist((px_all[i], py_all[i]), starts[i])
-                <= home_zone, phase=strategies[i].phase) for i in range(n)], av, alt, held)
+                <= home_zone, phase=strategies[i].phase) for i in range(n)], av, alt)
         # Decisions of the drones not in a quiet stretch.
         for i, users_now in zip(active, counts, strict=True):
             strategy, veh = strategies[i], vehicles[i]
@@ -654,7 +654,7 @@ def simulate(
         encounters=sum(getattr(s, "encounters", 0) for s in strategies),
         skipped_encounters=sum(getattr(s, "skipped", 0) for s in strategies),
         deferred_encounters=sum(getattr(s, "deferred", 0) for s in strategies),
-        separation_holds=held[0],
+        separation_holds=held,
         plan=plan,
         sample_users=np.column_stack([np.asarray(cs[i][: k + 1], dtype=np.int64)
                                       for i in range(n)]),
@@ -665,22 +665,24 @@ def simulate(
 
 
 def _keep_apart(strategies: Sequence[StrategyBase], holds: dict[int, SeparationOrder],
-                states: list[DroneState], av: AvoidanceConfig, alt_m: float,
-                held: list[int]) -> None:
+                states: list[DroneState], av: AvoidanceConfig, alt_m: float) -> int:
     """The control center's separation monitor acting (:func:`mission.separation
-    .separation_orders`): holds given and released as the onboard agents take them."""
+    .separation_orders`): holds given and released as the onboard agents take them; returns
+    how many were given."""
     new = separation_orders(states, holds, d_safe_m=av.d_safe_m,
                             clearance_m=av.d_safe_m + av.margin_m,
                             vertical_separation_m=av.vertical_separation_m,
                             act_within_s=ACT_WITHIN_S, alt_m=alt_m)
     for k in holds.keys() - new.keys():
         strategies[k].release()
+    given = 0
     for k, order in new.items():
         if holds.get(k) != order:
             strategies[k].hold(order.position_m, order.alt_m)
-            held[0] += 1
+            given += 1
     holds.clear()
     holds.update(new)
+    return given
 
 
 def _clusters_found(users: UserField, deployment: tuple[Vec, ...], radius_m: float) -> int:

@@ -91,4 +91,8 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
                       speedup=SPEEDUP, seed=11, params=params)
     saved, result = crash_and_restart(loop, detect_timeout_s=600.0)
     check_resumed(loop, saved, result, failed=3)
-    assert "RTL" in result["failed"][0]["error"], result["failed"]
+    # given up for its failsafe's RTL, or for its charge below 15 % that arrived a moment
+    # before the mode change (measured: "battery at 14 %" with "Battery Failsafe" in the same
+    # 2 ms): returned home either way
+    error = result["failed"][0]["error"]
+    assert "RTL" in error or "returning to launch" in error, result["failed"]
