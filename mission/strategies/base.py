@@ -106,10 +106,6 @@ class StrategyBase:
         self._deploy_alt_m = transit_alt_m
         self._deployed = False
 
-    @property
-    def holding(self) -> bool:
-        return self._hold is not None
-
     def hold(self, position_m: Vec, alt_m: float) -> None:
         """Climb to ``alt_m`` above home until :meth:`release` (the control center keeping two
         drones apart, :func:`mission.separation.separation_orders`): a GUIDED course (a
