@@ -424,6 +424,8 @@ class Agent:
         self.lag_ms_max = 0
         self.path_index = 0
         self.last_t_s: float | None = None
+        self.first_t_s: float | None = None  # vehicle time of its first step
+        self.users_t_s: float | None = None  # vehicle time of the last USERS sample it used
         self.position_m: Vec | None = None
         self.on_step: Callable[[Agent, Decision], None] | None = None
 
@@ -514,6 +516,7 @@ class Agent:
                 or users.time_boot_ms < self._last_step_ms - 10_000):  # a reboot
             t_ms = users.time_boot_ms
             self._last_users_ms = users.time_boot_ms
+            self.users_t_s = users.time_boot_ms / 1000.0
             users_count = users.users
             self.samples += 1
             lag_ms = max(0, self._positions[-1][0] - t_ms)  # how far behind the vehicle
@@ -535,6 +538,8 @@ class Agent:
         self.path_index = self.current_path_index()
         self.position_m = pos
         self.last_t_s = t_s
+        if self.first_t_s is None:
+            self.first_t_s = t_s
         if self.launch_m is None:
             self.launch_m = self._positions[0][1]
         launching = math.dist(pos, self.launch_m) < self.launch_zone_m

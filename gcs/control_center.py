@@ -51,6 +51,7 @@ from gcs.run_state import (
     write_atomic,
 )
 from gcs.separation_monitor import SeparationMonitor
+from gcs.user_count_watch import UserCountWatch
 from gcs.vehicle import Vehicle
 from mission.config import ScenarioConfig
 from mission.coverage import UnionDeployment, measured_or_union, union_deployment
@@ -215,6 +216,8 @@ class ControlCenter:
         self.recovery: dict[int, ReturnSlot] = {}  # drone -> its way home, once returning
         self._landed: set[int] = {r.drone for r in state.drones if r.phase == "landed"}
         self._given_up_flying: dict[int, int] = {}  # drone -> its last position's time_boot_ms
+        self.user_counts = UserCountWatch(gap_s=config.search.users_gap_warn_s,
+                                          notify=self.notify)
         self.sweep_done_s = state.sweep_done_s
         self.ended_s = 0.0
         self.outcome = "running"
@@ -591,6 +594,14 @@ class ControlCenter:
                 alt_m=pos.alt_rel_m, clock_rate=v.clock_rate,
                 launching=math.dist(here, self._home_m(k)) < self.launch_zone_m)
 
+    def _watch_user_counts(self) -> None:
+        for k, agent in self.agents.items():
+            launch = self.state.drone(k).launch_boot_s
+            self.user_counts.update(k, t_s=agent.last_t_s,
+                                    last_sample_t_s=getattr(agent, "users_t_s", None),
+                                    first_t_s=getattr(agent, "first_t_s", None),
+                                    launch_t_s=launch or 0.0)
+
     def _hold(self, k: int, order: SeparationOrder | None) -> None:
         """The separation monitor's hold (or its end) for drone ``k``'s agent."""
         agent = self.agents.get(k)
@@ -960,6 +971,8 @@ class ControlCenter:
             "agent_failovers": self.agent_failovers,
             "rejected_frames": self.rejected_frames(),
             "separation": self.separation.summary(),
+            "user_counts": {**self.user_counts.summary(), "samples": sum(
+                a.samples for a in self._all_agents.values())},
             "agents": {str(k + 1): {"steps": a.steps, "users_samples": a.samples,
                                     "steps_without_users": a.missing,
                                     "command_failures": a.executor.failures,
@@ -1009,6 +1022,7 @@ class ControlCenter:
                 await asyncio.sleep(SUPERVISE_PERIOD_S)
                 t = self.mission_time_s()
                 self._watch_separation(t)
+                self._watch_user_counts()
                 self._check_lost()
                 self._check_remote_agents()
                 if self._pending:
@@ -1049,6 +1063,14 @@ class ControlCenter:
             if self.bridge is not None:
                 await self.bridge.close()
         self.ended_s = self.mission_time_s() or self.ended_s
+        local = [a for a in self._all_agents.values() if not getattr(a, "remote", False)]
+        if local and self.outcome in ("deployed", "landed") and not any(
+                a.samples for a in self._all_agents.values()):
+            # flown blind from start to end: nothing it reports can be trusted
+            self.outcome = "no user counts"
+            comp = self.config.mavlink.users_component
+            self.notify("no user-count sample arrived during the whole run: check the payload "
+                        f"(NAMED_VALUE_INT USERS from component {comp})")
         self._deployment_version = -1
         self._timeline_point(self.ended_s)
         if self.users is not None:

@@ -159,6 +159,13 @@ def report_markdown(result: dict[str, Any]) -> str:
         lines.append(f"- separation (d_safe {sep['d_safe_m']:g} m): {sep['losses']} lost, "
                      f"{sep['warnings']} predicted, {sep.get('holds', 0)} hold(s) given; "
                      f"{where}")
+    counts = result.get("user_counts")
+    if counts and (counts["gaps"] or not counts.get("samples", 1)):
+        gaps = "; ".join(f"drone {g['drone']} from {g['from_t']:.0f} s"
+                         + ("" if g["to_t"] is None else f" to {g['to_t']:.0f} s")
+                         for g in counts["gaps"])
+        lines.append(f"- **user counts missing** (none for over {counts['gap_warn_s']:g} s): "
+                     + (gaps or "no sample in the whole run"))
     lines += ["", "| # | lat | lon | users | drone | t (s) |", "|---|---|---|---|---|---|"]
     for i, s in enumerate(result["detected"], 1):
         lines.append(f"| {i} | {s['lat']:.6f} | {s['lon']:.6f} | {s['users']} | {s['drone']} | "

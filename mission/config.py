@@ -75,6 +75,7 @@ class SearchConfig:
     threshold_users: float = 10.0  # eps_th
     lane_spacing_m: float | None = None  # 2 * R_d when None
     arc_step_m: float = 5.0  # sample spacing along the search arc
+    users_gap_warn_s: float = 30.0  # a drone this long without a user count: warned of
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -283,6 +284,7 @@ def validate(c: ScenarioConfig) -> None:
         raise InvalidConfig("search.threshold_users", "must be >= 0", "give a user count >= 0")
     _positive("search.lane_spacing_m", s.lane_spacing_m, allow_none=True)
     _positive("search.arc_step_m", s.arc_step_m)
+    _positive("search.users_gap_warn_s", s.users_gap_warn_s)
     v = c.avoidance
     _positive("avoidance.d_safe_m", v.d_safe_m)
     _positive("avoidance.margin_m", v.margin_m)

@@ -175,3 +175,17 @@ async def test_a_bad_peer_gets_one_clear_line_and_the_others_go_on(tmp_path, fau
     assert [(t["failed"], t["successor"]) for t in result["takeovers"]] in ([(2, 1)], [(2, 3)])
     assert (out / "keep.txt").read_text() == "written before the run"
     assert (out / "flight.tlog").stat().st_size > 0
+
+
+async def test_a_run_without_any_user_count_says_so_and_does_not_succeed(tmp_path):
+    """The payload never answers (no emulator): every drone's silence is warned of and
+    recorded, and the run ends ``no user counts`` (a non-zero exit), not ``deployed``."""
+    from gcs.commands.run import succeeded
+
+    run = await run_loop(tmp_path, autopilot="ardupilot", sitl_args=["--no-emulator"])
+    r = run.result
+    assert r["outcome"] == "no user counts", r["outcome"]
+    assert not succeeded(r)
+    counts = r["user_counts"]
+    assert counts["samples"] == 0
+    assert sorted(g["drone"] for g in counts["gaps"]) == [1, 2, 3], counts
