@@ -31,7 +31,8 @@ def tracks_from_tlog(path: Path, *, min_alt_m: float | None = None
     """Per system id, rows of (time_boot_s, lat_deg, lon_deg, alt_rel_m) from the tlog.
 
     Only autopilot messages (component 1) count; duplicates (the same time_boot_ms twice, e.g.
-    a message heard on two links) are dropped. ``min_alt_m`` keeps only airborne samples.
+    a message heard on two links) and positions before a fix (0, 0) are dropped. ``min_alt_m``
+    keeps only airborne samples.
     """
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -51,6 +52,8 @@ def tracks_from_tlog(path: Path, *, min_alt_m: float | None = None
             alt = m.relative_alt / 1000.0
             if min_alt_m is not None and alt < min_alt_m:
                 continue
+            if m.lat == 0 and m.lon == 0:
+                continue  # no fix yet (ArduPilot reports 0, 0 for its first ~10 s)
             rows.setdefault(m.get_srcSystem(), {})[int(m.time_boot_ms)] = (
                 m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, alt)
     return {sysid: np.asarray(sorted(r.values()), dtype=float) for sysid, r in rows.items()}

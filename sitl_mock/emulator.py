@@ -92,6 +92,8 @@ class DroneCounter:
         if kind != "GLOBAL_POSITION_INT":
             return self._stream_off(msg, wall_s) if self.px4 and kind not in KEEP_MESSAGES else []
         self.positions += 1
+        if msg.lat == 0 and msg.lon == 0:
+            return []  # no fix yet (ArduPilot's first ~10 s): no place to count users around
         t_ms = int(msg.time_boot_ms)
         if self.next_due_ms is None or t_ms < self.last_boot_ms:  # first fix, or a reboot
             self.next_due_ms = float(t_ms)
