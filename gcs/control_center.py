@@ -857,7 +857,6 @@ class ControlCenter:
             after = None if slot.land_after is None else alive[slot.land_after]
             self.recovery[k] = replace(slot, land_after=after)
             self.agents[k].strategy.return_home(home, slot.return_alt_m)
-            self._drone(k, return_alt_m=round(slot.return_alt_m, 2))
         self._save(recovering=True)
         self.notify("returning home to land, in layers: " + ", ".join(
             f"drone {k + 1} at {s.return_alt_m:.0f} m" for k, s in sorted(self.recovery.items())))
@@ -873,17 +872,11 @@ class ControlCenter:
         return (float(home[0]), float(home[1])) if home is not None else (0.0, 0.0)
 
     def _land_in_turn(self) -> None:
-        keys = sorted(self.recovery)
-        index = {k: i for i, k in enumerate(keys)}
-        slots = [replace(self.recovery[k], land_after=None if self.recovery[k].land_after
-                         not in index else index[self.recovery[k].land_after]) for k in keys]
-        phases = [self.agents[k].phase if k in self.agents else "gone" for k in keys]
-        alts = [getattr(self.bus.tracks.get(k), "alt_m", None) for k in keys]
         # one lost on the way home counts as down: the next does not wait for it
-        landed = [k in self._landed or k in self._lost for k in keys]
-        for i in landing_turns(phases, alts, slots, landed, vertical_separation_m=(
-                self.config.avoidance.vertical_separation_m)):
-            k = keys[i]
+        for k in landing_turns({k: a.phase for k, a in self.agents.items()},
+                               {k: tr.alt_m for k, tr in self.bus.tracks.items()},
+                               self.recovery, self._landed | self._lost,
+                               vertical_separation_m=self.config.avoidance.vertical_separation_m):
             self.agents[k].strategy.land()
             self._drone(k, phase="landing")
             self.notify(f"drone {k + 1} over its home: landing")

@@ -72,7 +72,6 @@ class DroneRecord:
     inherited: tuple[int, ...] = ()  # drones whose remainder this one took over
     deploy_deg: tuple[float, float] | None = None
     deploy_alt_m: float | None = None  # the transit's layer altitude above home
-    return_alt_m: float | None = None  # recovery: the layer it flies home and waits in
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -19,6 +19,7 @@ from mission.separation import (
     ACT_WITHIN_S,
     DroneState,
     SeparationOrder,
+    changed_orders,
     pair_separations,
     separation_orders,
 )
@@ -97,14 +98,14 @@ class SeparationMonitor:
                                 clearance_m=self.clearance_m,
                                 vertical_separation_m=self.vertical_separation_m,
                                 act_within_s=ACT_WITHIN_S, alt_m=self.alt_m)
-        for k in sorted(self.holds.keys() - new.keys()):
+        released, given = changed_orders(self.holds, new)
+        for k in released:
             self.act(k, None)
-        for k, order in sorted(new.items()):
-            if self.holds.get(k) != order:
-                self.holds_given += 1
-                self.notify(f"separation: drone {k + 1} holds and climbs to "
-                            f"{order.alt_m:.0f} m, clear of drone {order.other + 1}")
-                self.act(k, order)
+        for order in given:
+            self.holds_given += 1
+            self.notify(f"separation: drone {order.drone + 1} holds and climbs to "
+                        f"{order.alt_m:.0f} m, clear of drone {order.other + 1}")
+            self.act(order.drone, order)
         self.holds = new
 
     def summary(self) -> dict[str, Any]:

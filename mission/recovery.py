@@ -14,7 +14,7 @@ Frame: local metres; altitudes above home.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 from mission.launch import launch_sites
@@ -64,22 +64,23 @@ def recovery_slots(positions_m: Sequence[Vec], homes_m: Sequence[Vec], *, alt_m:
                        land_after=land_after[i]) for i in range(n)]
 
 
-def landing_turns(phases: Sequence[str], alts_m: Sequence[float | None],
-                  slots: Sequence[ReturnSlot], landed: Sequence[bool], *,
+def landing_turns(phases: Mapping[int, str], alts_m: Mapping[int, float | None],
+                  slots: Mapping[int, ReturnSlot], landed: Collection[int], *,
                   vertical_separation_m: float) -> list[int]:
     """The drones whose turn to land has come: waiting over home (phase ``over home``), and
-    the one landing before each down (``landed``) or a vertical separation below the altitude
-    it waited at (an unknown altitude counts as not yet)."""
+    the one landing before each down (in ``landed``, or not in ``slots``: lost on the way) or
+    a vertical separation below the altitude it waited at (an unknown altitude counts as not
+    yet). Every argument is keyed by drone."""
     out = []
-    for i, slot in enumerate(slots):
-        if phases[i] != "over home":
+    for i, slot in slots.items():
+        if phases.get(i) != "over home":
             continue
         j = slot.land_after
-        if j is None or landed[j]:
+        if j is None or j in landed or j not in slots:
             out.append(i)
             continue
-        alt = alts_m[j]
-        if phases[j] == "landing" and alt is not None and (
+        alt = alts_m.get(j)
+        if phases.get(j) == "landing" and alt is not None and (
                 alt <= slots[j].return_alt_m - vertical_separation_m):
             out.append(i)
     return out

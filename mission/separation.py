@@ -141,3 +141,12 @@ def separation_orders(states: Sequence[DroneState], orders: Mapping[int, Separat
         out[k] = SeparationOrder(drone=k, other=other.drone, position_m=by_drone[k].position_m,
                                  alt_m=max(base, alt_m) + vertical_separation_m)
     return out
+
+
+def changed_orders(old: Mapping[int, SeparationOrder], new: Mapping[int, SeparationOrder]
+                   ) -> tuple[list[int], list[SeparationOrder]]:
+    """What to tell the drones going from ``old`` holds to ``new``: the drones released and
+    the orders given or changed, in drone order."""
+    released = sorted(old.keys() - new.keys())
+    given = [order for k, order in sorted(new.items()) if old.get(k) != order]
+    return released, given

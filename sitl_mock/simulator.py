@@ -49,7 +49,13 @@ from mission.errors import InvalidConfig
 from mission.launch import launch_slots
 from mission.plan import FleetPlan, plan_fleet
 from mission.recovery import ReturnSlot, landing_turns, recovery_slots
-from mission.separation import ACT_WITHIN_S, DroneState, SeparationOrder, separation_orders
+from mission.separation import (
+    ACT_WITHIN_S,
+    DroneState,
+    SeparationOrder,
+    changed_orders,
+    separation_orders,
+)
 from mission.strategies import (
     ALGORITHMS,
     AttractiveSearch,
@@ -604,7 +610,9 @@ def simulate(
                       for i in range(n)]
             if all(landed):
                 break
-            for i in landing_turns([s.phase for s in strategies], pz_all, recovery, landed,
+            for i in landing_turns({i: s.phase for i, s in enumerate(strategies)},
+                                   dict(enumerate(pz_all)), dict(enumerate(recovery)),
+                                   {i for i in range(n) if landed[i]},
                                    vertical_separation_m=vsep):
                 strategies[i].land()
         elif sweep_done_s is not None and active and all(
@@ -673,16 +681,14 @@ def _keep_apart(strategies: Sequence[StrategyBase], holds: dict[int, SeparationO
                             clearance_m=av.d_safe_m + av.margin_m,
                             vertical_separation_m=av.vertical_separation_m,
                             act_within_s=ACT_WITHIN_S, alt_m=alt_m)
-    for k in holds.keys() - new.keys():
+    released, given = changed_orders(holds, new)
+    for k in released:
         strategies[k].release()
-    given = 0
-    for k, order in new.items():
-        if holds.get(k) != order:
-            strategies[k].hold(order.position_m, order.alt_m)
-            given += 1
+    for order in given:
+        strategies[order.drone].hold(order.position_m, order.alt_m)
     holds.clear()
     holds.update(new)
-    return given
+    return len(given)
 
 
 def _clusters_found(users: UserField, deployment: tuple[Vec, ...], radius_m: float) -> int:

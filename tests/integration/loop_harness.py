@@ -14,7 +14,7 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -160,25 +160,31 @@ def min_separation_m(run: LoopRun, *, launch_zone_m: float) -> float:
     """
     tracks = local_tracks(run, min_alt_m=1.0)
     launch = run.area.frame.point_to_local(*run.config.fleet.launch_deg)
-    ids = sorted(tracks)
     best = math.inf
+    for _, _, pa, pb in pairs_on_common_clock(tracks, step_s=0.1):
+        away = (np.hypot(pa[:, 0] - launch[0], pa[:, 1] - launch[1]) > launch_zone_m) & (
+            np.hypot(pb[:, 0] - launch[0], pb[:, 1] - launch[1]) > launch_zone_m)
+        if away.any():
+            d = np.hypot(pa[away, 0] - pb[away, 0], pa[away, 1] - pb[away, 1])
+            best = min(best, float(d.min()))
+    return best
+
+
+def pairs_on_common_clock(tracks: dict[int, np.ndarray], *, step_s: float
+                          ) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
+    """Each pair of tracks (rows: time, then values) over the time both cover, every
+    ``step_s``: (sysid a, sysid b, a's values, b's values), interpolated."""
+    ids = sorted(tracks)
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
             ta, tb = tracks[a], tracks[b]
             t0, t1 = max(ta[0, 0], tb[0, 0]), min(ta[-1, 0], tb[-1, 0])
             if t1 <= t0:
                 continue
-            t = np.arange(t0, t1, 0.1)
-            pa = np.column_stack([np.interp(t, ta[:, 0], ta[:, 1]),
-                                  np.interp(t, ta[:, 0], ta[:, 2])])
-            pb = np.column_stack([np.interp(t, tb[:, 0], tb[:, 1]),
-                                  np.interp(t, tb[:, 0], tb[:, 2])])
-            away = (np.hypot(pa[:, 0] - launch[0], pa[:, 1] - launch[1]) > launch_zone_m) & (
-                np.hypot(pb[:, 0] - launch[0], pb[:, 1] - launch[1]) > launch_zone_m)
-            if away.any():
-                d = np.hypot(pa[away, 0] - pb[away, 0], pa[away, 1] - pb[away, 1])
-                best = min(best, float(d.min()))
-    return best
+            t = np.arange(t0, t1, step_s)
+            cols = range(1, ta.shape[1])
+            yield (a, b, np.column_stack([np.interp(t, ta[:, 0], ta[:, c]) for c in cols]),
+                   np.column_stack([np.interp(t, tb[:, 0], tb[:, c]) for c in cols]))
 
 
 def detected_local(run: LoopRun) -> np.ndarray:
@@ -222,39 +228,46 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str, *,
         time.sleep(poll_s)
 
 
-def closest_approach_m(run: LoopRun) -> float:
-    """The closest two drones came horizontally while less than the vertical separation apart
-    in altitude, once each was more than two acceptance radii from its home (issue 13's rule).
+def tlog_positions(run: LoopRun) -> tuple[dict[int, np.ndarray], dict[int, bool]]:
+    """Per autopilot sysid: rows (tlog receive time, x_m, y_m, alt_rel_m) of every position
+    with a fix, and whether its last heartbeat said armed.
 
-    Instances may boot at different times (real SITL), so their clocks differ: the tracks are
-    put on the tlog's receive time instead (interpolated every 50 ms of it).
-    """
+    Instances may boot at different times (real SITL), so their clocks differ: the receive
+    time is the one clock they share."""
     m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
     rows: dict[int, list[tuple[float, float, float, float]]] = {}
-    while (msg := m.recv_match(type="GLOBAL_POSITION_INT")) is not None:
-        if msg.get_srcComponent() == 1 and msg.relative_alt > 1000:
-            x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
-            rows.setdefault(msg.get_srcSystem(), []).append(
-                (msg._timestamp, float(x), float(y), msg.relative_alt / 1000.0))
+    armed: dict[int, bool] = {}
+    while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])) is not None:
+        if msg.get_srcComponent() != 1:
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            if msg.type != 6:  # not a GCS
+                armed[msg.get_srcSystem()] = bool(msg.base_mode & 128)
+            continue
+        if msg.lat == 0 and msg.lon == 0:
+            continue  # no fix yet (ArduPilot reports 0, 0 before one)
+        x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
+        rows.setdefault(msg.get_srcSystem(), []).append(
+            (msg._timestamp, float(x), float(y), msg.relative_alt / 1000.0))
+    return {k: np.asarray(v) for k, v in rows.items()}, armed
+
+
+def closest_approach_m(run: LoopRun) -> float:
+    """The closest two drones came horizontally while less than the vertical separation apart
+    in altitude, once each was more than two acceptance radii from its home (issue 13's rule),
+    on the tlog's receive time (interpolated every 50 ms of it)."""
+    positions, _ = tlog_positions(run)
+    tracks = {k: tr[tr[:, 3] > 1.0] for k, tr in positions.items()}
+    tracks = {k: tr for k, tr in tracks.items() if len(tr) > 1}
     away_m = 2 * run.config.fleet.acceptance_radius_m
     vsep = run.config.avoidance.vertical_separation_m
-    tracks = {k: np.asarray(v) for k, v in rows.items() if len(v) > 1}
     best = math.inf
-    ids = sorted(tracks)
-    for i, a in enumerate(ids):
-        for b in ids[i + 1:]:
-            ta, tb = tracks[a], tracks[b]
-            t0, t1 = max(ta[0, 0], tb[0, 0]), min(ta[-1, 0], tb[-1, 0])
-            if t1 <= t0:
-                continue
-            t = np.arange(t0, t1, 0.05)
-            pa = np.column_stack([np.interp(t, ta[:, 0], ta[:, c]) for c in (1, 2, 3)])
-            pb = np.column_stack([np.interp(t, tb[:, 0], tb[:, c]) for c in (1, 2, 3)])
-            out_a = np.hypot(pa[:, 0] - ta[0, 1], pa[:, 1] - ta[0, 2]) > away_m
-            out_b = np.hypot(pb[:, 0] - tb[0, 1], pb[:, 1] - tb[0, 2]) > away_m
-            level = np.abs(pa[:, 2] - pb[:, 2]) < vsep
-            both = out_a & out_b & level
-            if both.any():
-                d = np.hypot(pa[both, 0] - pb[both, 0], pa[both, 1] - pb[both, 1])
-                best = min(best, float(d.min()))
+    for a, b, pa, pb in pairs_on_common_clock(tracks, step_s=0.05):
+        ha, hb = tracks[a][0, 1:3], tracks[b][0, 1:3]
+        out_a = np.hypot(pa[:, 0] - ha[0], pa[:, 1] - ha[1]) > away_m
+        out_b = np.hypot(pb[:, 0] - hb[0], pb[:, 1] - hb[1]) > away_m
+        both = out_a & out_b & (np.abs(pa[:, 2] - pb[:, 2]) < vsep)
+        if both.any():
+            d = np.hypot(pa[both, 0] - pb[both, 0], pa[both, 1] - pb[both, 1])
+            best = min(best, float(d.min()))
     return best

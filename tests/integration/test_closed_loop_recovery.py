@@ -14,7 +14,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from tests.integration.loop_harness import (
     best_served,
@@ -22,28 +21,12 @@ from tests.integration.loop_harness import (
     clusters_found_once,
     loop_config,
     run_loop,
+    tlog_positions,
 )
 
 pytestmark = pytest.mark.integration
 
 HEIGHT_TOLERANCE_M = 1.0  # the mock's altitude control settles to within this
-
-
-def _tlog_tracks(run) -> tuple[dict[int, np.ndarray], dict[int, bool]]:
-    """Per sysid rows (receive time, x, y, alt) and whether its last heartbeat said armed."""
-    m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
-    rows: dict[int, list[tuple[float, float, float, float]]] = {}
-    armed: dict[int, bool] = {}
-    while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])) is not None:
-        if msg.get_srcComponent() != 1:
-            continue
-        if msg.get_type() == "HEARTBEAT":
-            armed[msg.get_srcSystem()] = bool(msg.base_mode & 128)
-            continue
-        x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
-        rows.setdefault(msg.get_srcSystem(), []).append(
-            (msg._timestamp, float(x), float(y), msg.relative_alt / 1000.0))
-    return {k: np.asarray(v) for k, v in rows.items()}, armed
 
 
 async def test_after_the_deployment_the_fleet_flies_home_in_layers_and_lands_in_turn(tmp_path):
@@ -60,7 +43,7 @@ async def test_after_the_deployment_the_fleet_flies_home_in_layers_and_lands_in_
     assert closest >= av.d_safe_m, (closest, r["separation"])
     assert r["separation"]["losses"] == 0, r["separation"]
 
-    tracks, armed = _tlog_tracks(run)
+    tracks, armed = tlog_positions(run)
     assert len(tracks) == 4 and not any(armed.values()), armed
     airborne_high = {k: tr[tr[:, 3] > 1.0] for k, tr in tracks.items()}
     homes = {k: tr[0, 1:3] for k, tr in airborne_high.items()}

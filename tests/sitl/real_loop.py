@@ -41,6 +41,7 @@ from tests.integration.loop_harness import (
     local_tracks,
     loop_config,
     run_cli,
+    tlog_positions,
     wait_for,
     write_inputs,
 )
@@ -249,23 +250,9 @@ def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
 def check_landed_home(run: LoopRun) -> None:
     """Every drone's last position within two acceptance radii of where it took off, on the
     ground and disarmed (its last heartbeat), from the tlog."""
-    m = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
-    first: dict[int, tuple[float, float]] = {}
-    last: dict[int, tuple[float, float, float]] = {}
-    armed: dict[int, bool] = {}
-    while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])) is not None:
-        k = msg.get_srcSystem()
-        if msg.get_srcComponent() != 1:
-            continue
-        if msg.get_type() == "HEARTBEAT":
-            if msg.type != 6:  # not a GCS
-                armed[k] = bool(msg.base_mode & 128)
-            continue
-        if msg.lat == 0 and msg.lon == 0:
-            continue  # no fix yet (ArduPilot reports 0, 0 before one)
-        x, y = run.area.frame.point_to_local(msg.lat / 1e7, msg.lon / 1e7)
-        first.setdefault(k, (float(x), float(y)))
-        last[k] = (float(x), float(y), msg.relative_alt / 1000.0)
+    positions, armed = tlog_positions(run)
+    first = {k: tuple(tr[0, 1:3]) for k, tr in positions.items()}
+    last = {k: tuple(tr[-1, 1:4]) for k, tr in positions.items()}
     print("landed:", {k: (round(math.dist(first[k], last[k][:2]), 1), round(last[k][2], 1),
                           armed.get(k)) for k in sorted(last)})
     for k in sorted(last):

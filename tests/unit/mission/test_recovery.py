@@ -19,17 +19,18 @@ def test_landing_waits_until_the_one_before_is_a_vertical_separation_down():
     homes = [(0.0, 0.0), (5.0, 0.0)]
     slots = recovery_slots([(100.0, 0.0), (900.0, 0.0)], homes, **ARGS)  # 0 lands first
     assert slots[1].land_after == 0
-    over = ["over home", "over home"]
-    assert landing_turns(over, [100.0, 115.0], slots, [False, False],
+    slots = dict(enumerate(slots))
+    over = {0: "over home", 1: "over home"}
+    assert landing_turns(over, {0: 100.0, 1: 115.0}, slots, set(),
                          vertical_separation_m=15.0) == [0]
-    landing = ["landing", "over home"]
-    assert landing_turns(landing, [90.0, 115.0], slots, [False, False],
+    landing = {0: "landing", 1: "over home"}
+    assert landing_turns(landing, {0: 90.0, 1: 115.0}, slots, set(),
                          vertical_separation_m=15.0) == []  # 10 m down: not yet
-    assert landing_turns(landing, [85.0, 115.0], slots, [False, False],
+    assert landing_turns(landing, {0: 85.0, 1: 115.0}, slots, set(),
                          vertical_separation_m=15.0) == [1]
-    assert landing_turns(landing, [0.0, 115.0], slots, [True, False],
+    assert landing_turns(landing, {0: 0.0, 1: 115.0}, slots, {0},
                          vertical_separation_m=15.0) == [1]
-    assert landing_turns(["landing", "homebound"], [0.0, 115.0], slots, [True, False],
+    assert landing_turns({0: "landing", 1: "homebound"}, {0: 0.0, 1: 115.0}, slots, {0},
                          vertical_separation_m=15.0) == []  # not over its home yet
 
 
