@@ -463,6 +463,10 @@ def simulate(
     recovery: list[ReturnSlot] = []
     phases: list[list[tuple[float, str]]] = [[] for _ in range(n)]
     home_zone = 2.0 * acceptance  # not judged this near home (gcs.separation_monitor)
+    # No hold can be due while every pair is farther apart than two drones closing at full
+    # speed cover in ACT_WITHIN_S beyond d_safe: the monitor is skipped then (a hot path).
+    hold_reach2 = (av.d_safe_m + 2.0 * limits.speed_m_s * ACT_WITHIN_S) ** 2
+    pairs = list(itertools.combinations(range(n), 2))
     cruise = f.speed_m_s
     t = 0.0
     k = 0
@@ -489,7 +493,9 @@ def simulate(
                 cs[i].append(c)
         else:
             counts = []
-        if active and n > 1:
+        if active and n > 1 and (holds or any(
+                (px_all[i] - px_all[j]) ** 2 + (py_all[i] - py_all[j]) ** 2 < hold_reach2
+                for i, j in pairs)):
             held += _keep_apart(strategies, holds, [DroneState(
                 drone=i, position_m=(px_all[i], py_all[i]), velocity_m_s=vel[i],
                 alt_m=pz_all[i], near_home=math.dist((px_all[i], py_all[i]), starts[i])
