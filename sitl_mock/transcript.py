@@ -437,15 +437,22 @@ def _takeoff(s: Session) -> dict[str, Any]:
         lat = lon = math.nan
     ack = s.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, lat, lon, alt)
     modes: list[int] = []
+
+    def note_modes(msgs: list[Any]) -> None:
+        for m in msgs:
+            if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 \
+                    and int(m.custom_mode) not in modes:
+                modes.append(int(m.custom_mode))
+
     end = s.port.t_boot_s() + 25.0
     while s.port.t_boot_s() < end:
-        for m in s.pump(0.1):
-            if m.get_type() == "HEARTBEAT" and int(m.custom_mode) not in modes:
-                modes.append(int(m.custom_mode))
+        note_modes(s.pump(0.1))
         p = s.position_m()
         if p is not None and p[2] >= ALT_M - 1.0:
             break
-    s.collect(3.0)
+    # the modes through the settle too: PX4 leaves TAKEOFF for LOITER as it reaches the
+    # altitude, before or after the position shows it depending on the machine's load
+    note_modes(s.collect(3.0))
     hb = s.heartbeat_after()
     p = s.position_m()
     return {"step": "takeoff", "ack": ack, "modes_seen": modes,
