@@ -981,12 +981,15 @@ class ControlCenter:
         return out
 
     def rejected_frames(self) -> dict[str, int]:
-        """Frames dropped by the links (broken, or from a second source for a system id) and
-        USERS from a component that is not the payload's, over every link of this run."""
+        """Frames dropped by the links (broken, or from a second source for a system id; with
+        signing, unsigned, wrongly signed or replayed) and USERS from a component that is not
+        the payload's, over every link of this run."""
         links = {id(v.link): v.link for v in self.vehicles if v is not None}
         if self.agents_link is not None:
             links[id(self.agents_link)] = self.agents_link
         out = {"bad_frame": 0, "other_source": 0}
+        if any(getattr(link, "signing_key", None) is not None for link in links.values()):
+            out.update(unsigned=0, bad_signature=0, replayed=0)
         for link in links.values():
             for reason, n in getattr(link, "rejected", {}).items():
                 out[reason] = out.get(reason, 0) + n

@@ -16,6 +16,13 @@ next read continues); a system id is taken from the one source (UDP address) tha
 for it, and frames for it from any other source are dropped; a ``udpin`` link answers at most
 :data:`MAX_UDP_PEERS` peers, the most recently heard. Every dropped frame is counted in
 :attr:`MavLink.rejected`.
+
+With a signing key (:mod:`gcs.signing`) the signature is the trust: only frames signed with the
+key and newer than their stream's last are taken, from any source; unsigned, wrongly signed
+and replayed frames are dropped and counted. While the link provisions (until
+:meth:`MavLink.stop_provisioning`), an autopilot heard unsigned is sent the key with
+SETUP_SIGNING, as MAVProxy's ``signing setup`` does; the key crosses the link in the clear
+then, so provision over a link you trust, or key the vehicles beforehand.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from gcs.signing import enable_signing, keep_timestamp_current, rejection, signing_timestamp
 from gcs.tlog import TlogWriter
 from mission.errors import LinkError
 
@@ -42,6 +50,8 @@ GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 DEFAULT_HEARTBEAT_PERIOD_S = 1.0
 _UDP_MAX_BYTES = 65535
+PROVISION_PERIOD_S = 1.0  # SETUP_SIGNING has no answer: sent again until signed frames come
+_link_ids = iter(range(1, 1 << 30))
 MAX_UDP_PEERS = 8
 """Peers a ``udpin`` link answers, the most recently heard: a ground station, MAVProxy or
 mavlink-router in front of a few vehicles is a handful of addresses; spoofed source ports must
@@ -367,7 +377,8 @@ class MavLink:
 
     def __init__(self, transport: Transport, *, tlog: TlogWriter | None = None,
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
-                 heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S) -> None:
+                 heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S,
+                 signing_key: bytes | None = None) -> None:
         self.transport = transport
         self.name = transport.name
         self.tlog = tlog
@@ -375,6 +386,14 @@ class MavLink:
         self.source_component = source_component
         self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._mav.robust_parsing = True
+        self.signing_key = signing_key
+        self._plain = mavlink.MAVLink(None)  # reads what a signing link refused, to explain it
+        self._plain.robust_parsing = True
+        self._signed_systems: set[int] = set()  # systems heard signed with the key
+        self._provisioning = signing_key is not None
+        self._provisioned_at: dict[int, float] = {}
+        if signing_key is not None:
+            enable_signing(self._mav, signing_key, link_id=next(_link_ids))
         self._listeners: dict[int | None, list[Listener]] = {}
         self._heartbeat_period_s = heartbeat_period_s
         self._tasks: list[asyncio.Task[None]] = []
@@ -385,7 +404,8 @@ class MavLink:
         self.received = 0
         self._sources: dict[int, Source] = {}  # system id -> the source first heard for it
         self._foreign: set[tuple[int, Source]] = set()  # the second sources logged
-        self.rejected: Counter[str] = Counter()  # "bad_frame", "other_source"
+        # "bad_frame", "other_source"; signing: "unsigned", "bad_signature", "replayed"
+        self.rejected: Counter[str] = Counter()
 
     def start(self) -> MavLink:
         if not self._tasks:
@@ -422,6 +442,7 @@ class MavLink:
         """Pack with this link's source ids and sequence number, log and send."""
         if self.error is not None:
             raise self.error
+        keep_timestamp_current(self._mav)
         buf = msg.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
         self.transport.send(buf)
@@ -494,9 +515,14 @@ class MavLink:
                 accepted = False
                 for msg in self._parse(data):
                     if msg.get_type() == "BAD_DATA":
-                        self.rejected["bad_frame"] += 1
+                        if self.signing_key is not None and msg.reason == "Invalid signature":
+                            self._refused(msg.data, source)
+                        else:
+                            self.rejected["bad_frame"] += 1
                         continue
-                    if not self._trusted(msg.get_srcSystem(), source):
+                    if self.signing_key is not None:
+                        self._signed_systems.add(msg.get_srcSystem())
+                    elif not self._trusted(msg.get_srcSystem(), source):
                         self.rejected["other_source"] += 1
                         continue
                     accepted = True
@@ -510,6 +536,37 @@ class MavLink:
             self.error = exc
             log.warning("%s", exc)
 
+    def stop_provisioning(self) -> None:
+        """From now on no vehicle is sent the key, whatever it says unsigned."""
+        self._provisioning = False
+
+    def _refused(self, frame: bytes, source: Source) -> None:
+        assert self.signing_key is not None
+        self.rejected[rejection(frame, self.signing_key)] += 1
+        if not self._provisioning:
+            return
+        msgs = self._plain.parse_buffer(bytes(frame)) or []
+        self._reset_plain()
+        hb = next((m for m in msgs if m.get_type() == "HEARTBEAT"), None)
+        if hb is None or hb.type == MAV_TYPE_GCS or hb.autopilot == MAV_AUTOPILOT_INVALID:
+            return
+        sysid = hb.get_srcSystem()
+        now = asyncio.get_running_loop().time()
+        if sysid in self._signed_systems or now - self._provisioned_at.get(sysid, -1e9) \
+                < PROVISION_PERIOD_S:
+            return
+        self._provisioned_at[sysid] = now
+        log.info("%s: setting up signing on system %d (SETUP_SIGNING)", self.name, sysid)
+        self.transport.note_peer(source)
+        with contextlib.suppress(LinkError):
+            self.send(mavlink.MAVLink_setup_signing_message(
+                sysid, hb.get_srcComponent(), list(self.signing_key), signing_timestamp()))
+
+    def _reset_plain(self) -> None:
+        self._plain.buf = bytearray()
+        self._plain.buf_index = 0
+        self._plain.expected_length = mavlink.HEADER_LEN_V1 + 2
+
     async def _heartbeats(self) -> None:
         assert self._heartbeat_period_s
         while self.error is None:
@@ -520,10 +577,12 @@ class MavLink:
 
 async def open_link(connection: str, *, tlog: TlogWriter | None = None,
                     source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
-                    heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S) -> MavLink:
+                    heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S,
+                    signing_key: bytes | None = None) -> MavLink:
     """Open and start a link; raise :class:`LinkError` if the connection cannot be opened."""
     spec = parse_connection(connection)
     transport = await open_transport(spec)
     link = MavLink(transport, tlog=tlog, source_system=source_system,
-                   source_component=source_component, heartbeat_period_s=heartbeat_period_s)
+                   source_component=source_component, heartbeat_period_s=heartbeat_period_s,
+                   signing_key=signing_key)
     return link.start()

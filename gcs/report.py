@@ -151,7 +151,11 @@ def report_markdown(result: dict[str, Any]) -> str:
     if any(rejected.values()):  # a forger, a noisy link or a misconfigured router
         lines.append(f"- frames rejected: {rejected.get('bad_frame', 0)} broken, "
                      f"{rejected.get('other_source', 0)} from a second source of a system id, "
-                     f"{rejected.get('users_component', 0)} USERS from another component")
+                     f"{rejected.get('users_component', 0)} USERS from another component"
+                     + ("" if "unsigned" not in rejected else
+                        f"; signing: {rejected['unsigned']} unsigned, "
+                        f"{rejected['bad_signature']} wrongly signed, "
+                        f"{rejected['replayed']} replayed"))
     sep = result.get("separation")
     if sep:
         closest = sep.get("closest")

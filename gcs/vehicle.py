@@ -636,8 +636,8 @@ class Vehicle:
 async def connect_vehicle(connection: str, *, config: MavlinkConfig | None = None,
                           tlog: TlogWriter | None = None, sysid: int | None = None,
                           timeout_s: float | None = None, link: MavLink | None = None,
-                          clock: Callable[[], float] | None = None, clock_rate: float = 1.0
-                          ) -> Vehicle:
+                          clock: Callable[[], float] | None = None, clock_rate: float = 1.0,
+                          signing_key: bytes | None = None) -> Vehicle:
     """Open ``connection`` (or use ``link``) and return the vehicle once its heartbeat is in.
 
     With ``sysid`` None, the first autopilot heard on the link. :class:`LinkError` for an
@@ -647,7 +647,8 @@ async def connect_vehicle(connection: str, *, config: MavlinkConfig | None = Non
     cfg = config or MavlinkConfig()
     timeout = cfg.link_lost_after_s if timeout_s is None else timeout_s
     link = link or await open_link(connection, tlog=tlog,
-                                   heartbeat_period_s=cfg.heartbeat_period_s)
+                                   heartbeat_period_s=cfg.heartbeat_period_s,
+                                   signing_key=signing_key)
     try:
         if sysid is None:
             sysid = await link.wait_for_system(timeout_s=timeout)

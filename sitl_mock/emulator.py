@@ -24,6 +24,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from gcs.signing import enable_signing, keep_timestamp_current
 from sitl_mock.mock.link import parse_datagram
 from sitl_mock.mock.transport import UdpTransport
 
@@ -149,13 +150,15 @@ class DroneCounter:
 
 
 class _UdpLink:
-    def __init__(self, counter: DroneCounter, transport: UdpTransport, remote: tuple[str, int]
-                 ) -> None:
+    def __init__(self, counter: DroneCounter, transport: UdpTransport, remote: tuple[str, int],
+                 *, signing_key: bytes | None = None) -> None:
         self.counter = counter
         self.transport = transport
         self.remote = remote
         self.mav = mav.MAVLink(None, srcSystem=counter.own_sysid, srcComponent=counter.compid)
         self.mav.robust_parsing = True
+        if signing_key is not None:  # signs USERS, takes only signed positions
+            enable_signing(self.mav, signing_key, link_id=0)
         self.ignored = 0  # datagrams from elsewhere and broken frames
         transport.set_receiver(self._on_datagram)
 
@@ -173,6 +176,7 @@ class _UdpLink:
     def send(self, msgs: Sequence[Any]) -> None:
         for m in msgs:
             self.mav.srcSystem = self.counter.src_sysid
+            keep_timestamp_current(self.mav)
             buf = m.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
             self.transport.send(bytes(buf), self.remote)
@@ -181,16 +185,18 @@ class _UdpLink:
 class UserEmulator:
     """The emulator over asyncio UDP, one link per drone (the mock fleet's payload ports)."""
 
-    def __init__(self, field: Any, *, radius_m: float, period_s: float) -> None:
+    def __init__(self, field: Any, *, radius_m: float, period_s: float,
+                 signing_key: bytes | None = None) -> None:
         self.field = field
         self.radius_m = radius_m
         self.period_s = period_s
+        self.signing_key = signing_key
         self.links: list[_UdpLink] = []
 
     async def add_udp_link(self, host: str, port: int) -> DroneCounter:
         counter = DroneCounter(self.field, radius_m=self.radius_m, period_s=self.period_s)
         transport = await UdpTransport.open("127.0.0.1", 0)
-        link = _UdpLink(counter, transport, (host, port))
+        link = _UdpLink(counter, transport, (host, port), signing_key=self.signing_key)
         self.links.append(link)
         link.send(counter.on_tick(time.monotonic()))
         return counter
@@ -219,7 +225,7 @@ CONNECT_TIMEOUT_S = 60.0
 before an autopilot's port listens (ArduPilot SITL opens its serial ports a few seconds in)."""
 
 
-def _open(text: str, sysid: int) -> Any:
+def _open(text: str, sysid: int, signing_key: bytes | None = None) -> Any:
     from pymavlink import mavutil
 
     from mission.errors import LinkError
@@ -227,9 +233,12 @@ def _open(text: str, sysid: int) -> Any:
     deadline = time.monotonic() + CONNECT_TIMEOUT_S
     while True:
         try:
-            return mavutil.mavlink_connection(text, source_system=sysid,
+            conn = mavutil.mavlink_connection(text, source_system=sysid,
                                               source_component=PAYLOAD_COMPID, dialect="common",
                                               retries=0)
+            if signing_key is not None:
+                enable_signing(conn.mav, signing_key, link_id=0)
+            return conn
         except OSError as exc:
             if time.monotonic() >= deadline:
                 raise LinkError(text, f"cannot connect for {CONNECT_TIMEOUT_S:g} s "
@@ -240,14 +249,15 @@ def _open(text: str, sysid: int) -> Any:
 
 
 def run_mavutil(field: Any, connections: Sequence[str], *, radius_m: float, period_s: float,
-                duration_s: float | None = None, stop: Any = None) -> list[DroneCounter]:
+                duration_s: float | None = None, stop: Any = None,
+                signing_key: bytes | None = None) -> list[DroneCounter]:
     """The emulator over pymavlink connection strings (one per drone), until ``stop`` is set."""
 
     conns = []
     counters = []
     for text in connections:
         counter = DroneCounter(field, radius_m=radius_m, period_s=period_s)
-        conn = _open(text, counter.own_sysid)
+        conn = _open(text, counter.own_sysid, signing_key)
         conns.append(conn)
         counters.append(counter)
     end = None if duration_s is None else time.monotonic() + duration_s
@@ -269,6 +279,7 @@ def run_mavutil(field: Any, connections: Sequence[str], *, radius_m: float, peri
                         outs.extend(counter.on_message(m, now))
                 for out in outs:
                     conn.mav.srcSystem = counter.src_sysid
+                    keep_timestamp_current(conn.mav)
                     conn.mav.send(out)
             if not busy:
                 time.sleep(0.005)

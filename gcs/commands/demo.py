@@ -31,6 +31,7 @@ from typing import Any
 
 from gcs.config_io import default_config_text, default_scenario, parse_speedup
 from gcs.output_dir import check_target
+from gcs.signing import add_signing_flag, signing_key_from_args
 from mission.config import ScenarioConfig
 from mission.errors import InvalidInput
 
@@ -72,6 +73,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--return-after", metavar="S", dest="return_after",
                    help="stay deployed S seconds, then fly home in altitude layers and land "
                         "one drone at a time (default: stay deployed)")
+    add_signing_flag(p, keyed="the mock vehicles are keyed with it at boot, real SITL ones "
+                     "with SETUP_SIGNING")
     p.set_defaults(run=run)
 
 
@@ -180,10 +183,11 @@ class PayloadEmulators:
     (ArduPilot's SERIAL1 listens only once the control center is on SERIAL0)."""
 
     def __init__(self, field: Any, connections: list[str], *, radius_m: float,
-                 period_s: float) -> None:
+                 period_s: float, signing_key: bytes | None = None) -> None:
         self.field = field
         self.radius_m = radius_m
         self.period_s = period_s
+        self.signing_key = signing_key
         self.stop_event = threading.Event()
         self.threads = [threading.Thread(target=self._run, args=(conn,), daemon=True,
                                          name=f"emulator-{k + 1}")
@@ -201,7 +205,7 @@ class PayloadEmulators:
             return
         try:
             run_mavutil(self.field, [conn], radius_m=self.radius_m, period_s=self.period_s,
-                        stop=self.stop_event)
+                        stop=self.stop_event, signing_key=self.signing_key)
         except Exception as exc:  # noqa: BLE001 - one drone's payload gone, the run goes on
             log.warning("emulator on %s stopped: %s", conn, exc)
 
@@ -215,7 +219,8 @@ def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
+def run_real(args: argparse.Namespace, out: Path, speedup: float,
+             signing_key: bytes | None = None) -> int:
     """The demo on real SITL autopilots (``--autopilot ardupilot-sitl|px4-sitl``)."""
     from gcs.commands.run import fly, succeeded, summary_line
     from gcs.commands.sitl import _launch
@@ -241,11 +246,13 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
                    f"{users.size} users in {len(users.clusters_m)} clusters")
         emulators = PayloadEmulators(users, [i.payload_connect for i in instances],
                                      radius_m=radius_of(config),
-                                     period_s=config.search.sample_period_s)
+                                     period_s=config.search.sample_period_s,
+                                     signing_key=signing_key)
         emulators.start()
         result = asyncio.run(fly(config, area, [i.gcs_connect for i in instances], out,
                                  users=users, speedup=speedup, view=view,
-                                 connect_timeout_s=SITL_READY_TIMEOUT_S))
+                                 connect_timeout_s=SITL_READY_TIMEOUT_S,
+                                 signing_key=signing_key))
     finally:
         if emulators is not None:
             emulators.stop()
@@ -261,8 +268,9 @@ def run(args: argparse.Namespace) -> int:
 
     out = check_target(Path(args.out))
     speedup = parse_speedup(args.speedup)
+    signing_key = signing_key_from_args(args)
     if args.autopilot in REAL_AUTOPILOTS:
-        return run_real(args, out, speedup)
+        return run_real(args, out, speedup, signing_key)
     if args.sitl:
         raise InvalidInput("--sitl", f"a binary for the mock fleet ({args.autopilot})",
                            "use --autopilot ardupilot-sitl or px4-sitl with --sitl")
@@ -272,7 +280,9 @@ def run(args: argparse.Namespace) -> int:
     # A field loaded back from the CSV (as the emulator sees it), with the drawn clusters.
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
                              drones=config.fleet.drones, autopilot=args.autopilot,
-                             speedup=speedup, log_path=out / "sitl.log")
+                             speedup=speedup, log_path=out / "sitl.log",
+                             extra=None if signing_key is None
+                             else ["--signing-key", str(Path(args.signing_key).resolve())])
     from gcs.live_view import LiveView
 
     view = LiveView(title=f"sweepsearch demo ({args.autopilot}, x{speedup:g}) -> {out}")
@@ -282,7 +292,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = asyncio.run(fly(config, area, fleet.connections, out, users=users,
                                  speedup=speedup, view=view,
-                                 connect_timeout_s=SITL_READY_TIMEOUT_S))
+                                 connect_timeout_s=SITL_READY_TIMEOUT_S,
+                                 signing_key=signing_key))
     finally:
         with contextlib.suppress(Exception):
             fleet.stop()

@@ -14,6 +14,7 @@ import threading
 from typing import Any
 
 from gcs.config_io import add_area_flag, add_common_flags, scenario_from_args
+from gcs.signing import add_signing_flag, signing_key_from_args
 from mission.errors import InvalidInput
 
 
@@ -29,6 +30,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=None, help="user-field seed")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S wall seconds (default: run until Ctrl-C)")
+    add_signing_flag(p)
     p.set_defaults(run=run)
 
 
@@ -40,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInput("--connect", "no autopilot given",
                            "give one --connect per drone, e.g. --connect udpout:127.0.0.1:14560")
     config = scenario_from_args(args)
+    signing_key = signing_key_from_args(args)
     users_text = _read_users(args)
     area = area_for(args, config, users_text)
     seed = config.seed if args.seed is None else args.seed
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"sweepsearch emulate: {field.size} users, R_d {radius:g} m, USERS every {period:g} s "
           f"of vehicle time, {len(args.connect)} link(s); Ctrl-C to stop", flush=True)
     counters = run_mavutil(field, args.connect, radius_m=radius, period_s=period,
-                           duration_s=args.duration, stop=stop)
+                           duration_s=args.duration, stop=stop, signing_key=signing_key)
     for conn, c in zip(args.connect, counters, strict=True):
         print(f"  {conn}: drone sysid {c.sysid}, {c.positions} positions heard, {c.sent} USERS "
               f"sent, last count {c.last_count}", flush=True)

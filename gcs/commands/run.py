@@ -31,6 +31,7 @@ from gcs.config_io import (
     scenario_from_args,
 )
 from gcs.output_dir import check_target
+from gcs.signing import add_signing_flag, signing_key_from_args
 from mission.config import MavlinkConfig, ScenarioConfig
 from mission.errors import InvalidInput, LinkError, SweepSearchError
 
@@ -73,6 +74,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--remote", metavar="K1,K2,..",
                    help="with --remote-agents: the drones (1-based) whose agent is remote "
                         "(default: every drone)")
+    add_signing_flag(p)
     add_common_flags(p)
     p.set_defaults(run=run)
 
@@ -97,9 +99,23 @@ def parse_remote(text: str | None, drones: int) -> list[int]:
 
 async def connect_fleet(connections: Sequence[str], drones: int, *, config: ScenarioConfig,
                         tlog: TlogWriter | None, speedup: float = 1.0,
-                        timeout_s: float = CONNECT_TIMEOUT_S
+                        timeout_s: float = CONNECT_TIMEOUT_S, signing_key: bytes | None = None
                         ) -> tuple[list[Vehicle | None], list[str | None], list[MavLink]]:
-    """One vehicle (or None and a message) per drone; links to close at the end."""
+    """One vehicle (or None and a message) per drone; links to close at the end.
+
+    With ``signing_key``, a vehicle heard unsigned while connecting is sent the key
+    (SETUP_SIGNING); once connected, no link sends it again."""
+    links = await _connect_fleet(connections, drones, config=config, tlog=tlog,
+                                 speedup=speedup, timeout_s=timeout_s, signing_key=signing_key)
+    for link in links[2]:
+        link.stop_provisioning()
+    return links
+
+
+async def _connect_fleet(connections: Sequence[str], drones: int, *, config: ScenarioConfig,
+                         tlog: TlogWriter | None, speedup: float, timeout_s: float,
+                         signing_key: bytes | None
+                         ) -> tuple[list[Vehicle | None], list[str | None], list[MavLink]]:
     from gcs.link import open_link
     from gcs.vehicle import Vehicle, connect_vehicle
 
@@ -108,7 +124,7 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
     if len(connections) == drones:
         async def one(conn: str) -> Vehicle:
             return await connect_vehicle(conn, config=mav, tlog=tlog, timeout_s=timeout_s,
-                                         clock_rate=speedup)
+                                         clock_rate=speedup, signing_key=signing_key)
 
         got = await asyncio.gather(*(one(c) for c in connections), return_exceptions=True)
         vehicles: list[Vehicle | None] = []
@@ -125,7 +141,8 @@ async def connect_fleet(connections: Sequence[str], drones: int, *, config: Scen
         return vehicles, errors, [v.link for v in vehicles if v is not None]
     if len(connections) == 1:
         link = await open_link(connections[0], tlog=tlog,
-                               heartbeat_period_s=mav.heartbeat_period_s)
+                               heartbeat_period_s=mav.heartbeat_period_s,
+                               signing_key=signing_key)
         deadline = loop.time() + timeout_s
         while len(link.systems_seen) < drones and loop.time() < deadline:
             await asyncio.sleep(0.05)
@@ -178,8 +195,8 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
               out: Path, *, users: Any = None, speedup: float = 1.0,
               view: LiveView | None = None, time_limit_s: float | None = None,
               connect_timeout_s: float = CONNECT_TIMEOUT_S, report: bool = True,
-              agents_connection: str | None = None, remote_agents: Sequence[int] | None = None
-              ) -> dict[str, Any]:
+              agents_connection: str | None = None, remote_agents: Sequence[int] | None = None,
+              signing_key: bytes | None = None) -> dict[str, Any]:
     """Connect, fly the whole mission, write result.json, the tlog and the report."""
     from gcs.control_center import ControlCenter
     from gcs.link import open_link
@@ -216,10 +233,12 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
     try:
         vehicles, errors, links = await connect_fleet(
             connections, len(plan.drones), config=config, tlog=tlog, speedup=speedup,
-            timeout_s=connect_timeout_s)
+            timeout_s=connect_timeout_s, signing_key=signing_key)
         agents_link = None
         if agents_connection is not None:  # agents on companion computers (gcs.remote_agent)
-            agents_link = await open_link(agents_connection, tlog=tlog)
+            agents_link = await open_link(agents_connection, tlog=tlog,
+                                          signing_key=signing_key)
+            agents_link.stop_provisioning()  # agents are keyed with --signing-key, never sent it
             links.append(agents_link)
         remote = (list(range(n)) if remote_agents is None else list(remote_agents)) \
             if agents_link is not None else []
@@ -263,12 +282,13 @@ def run(args: argparse.Namespace) -> int:
     if args.remote_agents is not None:
         parse_connection(args.remote_agents)
         remote = parse_remote(args.remote, config.fleet.drones)
+    signing_key = signing_key_from_args(args)
     view = LiveView(title=f"sweepsearch run -> {out}")
     try:
         result = asyncio.run(fly(config, area, args.connect, out, users=users,
                                  speedup=speedup, view=view, connect_timeout_s=timeout,
                                  agents_connection=args.remote_agents,
-                                 remote_agents=remote))
+                                 remote_agents=remote, signing_key=signing_key))
     except LinkError:
         raise
     view.console.print(summary_line(result, out))

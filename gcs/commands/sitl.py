@@ -23,6 +23,7 @@ from gcs.config_io import (
     parse_speedup,
     scenario_from_args,
 )
+from gcs.signing import add_signing_flag, signing_key_from_args
 from mission.errors import InvalidInput, InvalidUsers
 from sitl_mock.mock.flavours import FLAVOURS
 
@@ -69,6 +70,7 @@ def add_parser(subparsers: Any) -> None:
                              "failsafe: it falls, its heartbeats go on)")
     faults.add_argument("--gps-noise-m", default="0", metavar="M", help="GPS noise, 1 sigma")
     p.add_argument("--seed", type=int, default=None, help="fault and user-field seed")
+    add_signing_flag(p, keyed="the vehicles are keyed with it at boot and the emulator signs")
     p.set_defaults(run=run)
 
 
@@ -187,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
     drones = config.fleet.drones
     flavour = FLAVOURS[args.autopilot]
     faults = faults_from_args(args, drones)
+    signing_key = signing_key_from_args(args)
     m = config.mavlink
     timing = MissionTiming(timeout_s=m.mission_timeout_s, item_timeout_s=m.mission_item_timeout_s,
                            retries=m.mission_retries)
@@ -196,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
                             max_speed_m_s=max(15.0, 1.5 * config.fleet.speed_m_s),
                             accel_m_s2=config.fleet.max_accel_m_s2,
                             acceptance_radius_m=config.fleet.acceptance_radius_m,
-                            battery_capacity_s=config.fleet.battery_capacity_s, timing=timing)
+                            battery_capacity_s=config.fleet.battery_capacity_s, timing=timing,
+                            signing_key=signing_key)
     check_port(args.gcs_port, "--gcs-port")
     check_port(args.api_port_base, "--api-port-base", span=drones)  # drone i: base + i
     check_port(args.payload_port_base, "--payload-port-base", span=drones)
@@ -206,11 +210,11 @@ def run(args: argparse.Namespace) -> int:
                        bind_port_base=args.bind_port_base)
     field = None if args.no_emulator else load_field(users_text, config, area, seed,
                                                      source=args.users)
-    return asyncio.run(_serve(configs, ports, faults, speedup, field, config))
+    return asyncio.run(_serve(configs, ports, faults, speedup, field, config, signing_key))
 
 
 async def _serve(configs: Any, ports: FleetPorts, faults: FleetFaults, speedup: float,
-                 field: Any, config: Any) -> int:
+                 field: Any, config: Any, signing_key: bytes | None) -> int:
     from sitl_mock.mock.clock import ScaledClock
     from sitl_mock.mock.fleet import MockFleet
 
@@ -225,7 +229,8 @@ async def _serve(configs: Any, ports: FleetPorts, faults: FleetFaults, speedup: 
         from sitl_mock.emulator import UserEmulator, radius_of
 
         emulator = UserEmulator(field, radius_m=radius_of(config),
-                                period_s=config.search.sample_period_s)
+                                period_s=config.search.sample_period_s,
+                                signing_key=signing_key)
         for ep in fleet.endpoints:
             host, port = ep["payload_local"]
             await emulator.add_udp_link(host, port)

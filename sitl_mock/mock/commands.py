@@ -115,6 +115,11 @@ class Commands:
                 names = list(v.params)
                 v.send(self._param_value(msg.param_id, v.params[msg.param_id],
                                          names.index(msg.param_id)), now)
+        elif kind == "SETUP_SIGNING":
+            if msg.target_system in (0, v.sysid):  # ArduPilot takes it broadcast too
+                key = bytes(msg.secret_key)
+                off = not any(key) and msg.initial_timestamp == 0
+                v.set_signing_key(None if off else key)  # no answer, as on ArduPilot
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 v.send(mav.MAVLink_timesync_message(int(now * 1e9), msg.ts1), now, link=link)

@@ -19,12 +19,14 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from gcs.signing import disable_signing, enable_signing, keep_timestamp_current
 from sitl_mock.mock.faults import NO_FAULTS, FaultInjector, LinkFaults
 from sitl_mock.mock.transport import Addr, Transport
 
 log = logging.getLogger(__name__)
 
 COMPID = 1
+UNSIGNED_ACCEPTED = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS})  # ArduPilot's accept list
 
 Source = tuple[int, int]  # (sysid, compid) of a sender
 Handler = Callable[["Link", Any, Source, float], None]
@@ -60,7 +62,7 @@ class Link:
         self._in: list[tuple[float, int, bytes, Addr]] = []
         self._n = itertools.count()
         self.streams: dict[int, Stream] = {}
-        self.bad_frames = 0
+        self.bad_frames = 0  # signature failures included
         self.sent = 0
 
     def dests(self) -> list[Addr]:
@@ -77,7 +79,14 @@ class Link:
         """Whether system ``tsys`` (component ``tcomp``, 0 for any) was heard on this link."""
         return any(s == tsys and (tcomp == 0 or c == tcomp) for s, c in self.seen)
 
+    def set_signing_key(self, key: bytes | None, *, link_id: int) -> None:
+        if key is None:
+            disable_signing(self.mav)
+        else:
+            enable_signing(self.mav, key, link_id=link_id, accept_unsigned=UNSIGNED_ACCEPTED)
+
     def encode(self, msg: Any) -> bytes:
+        keep_timestamp_current(self.mav)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return bytes(buf)

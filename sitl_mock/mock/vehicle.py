@@ -73,6 +73,8 @@ class VehicleConfig:
     # arming refused (as the flavour's autopilot refuses it) until this vehicle time after boot;
     # None: the flavour's measured default (ArduPilot 40 s, PX4 0 s)
     ekf_settle_s: float | None = None
+    # MAVLink 2 signing key the vehicle was keyed with before boot (SETUP_SIGNING sets it too)
+    signing_key: bytes | None = None
 
 
 class MockVehicle:
@@ -128,6 +130,9 @@ class MockVehicle:
         self.progress = MissionProgress(self)
         self.flight = FlightModel(self)
         self.telemetry = Telemetry(self)
+        self.signing_key: bytes | None = None
+        if config.signing_key is not None:
+            self.set_signing_key(config.signing_key)
 
     # ------------------------------------------------------------------ links
     @property
@@ -139,9 +144,18 @@ class MockVehicle:
         link = Link(name, transport, sysid=self.sysid, default_dests=default_dests, faults=faults,
                     seed=f"{self.cfg.seed}:{self.sysid}", boot_s=self.boot_s)
         self.telemetry.start_default_streams(link, self.now_s())
+        if self.signing_key is not None:
+            link.set_signing_key(self.signing_key, link_id=len(self.links))
         transport.set_receiver(lambda data, addr: self.on_datagram(link, data, addr))
         self.router.add(link)
         return link
+
+    def set_signing_key(self, key: bytes | None) -> None:
+        """Sign on every link and take only signed frames, as ArduPilot does on all its
+        channels once keyed; ``None`` (SETUP_SIGNING with a zero key) turns signing off."""
+        self.signing_key = key
+        for i, link in enumerate(self.links):
+            link.set_signing_key(key, link_id=i)
 
     def on_datagram(self, link: Link, data: bytes, addr: Addr) -> None:
         self.router.on_datagram(link, data, addr, self.now_s())
