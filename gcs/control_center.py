@@ -22,7 +22,10 @@ the drones flown there, each in the altitude layer that keeps the transits apart
 
 Everything is recorded as it happens: the state for a resume (:mod:`gcs.run_state`) on every
 change, ``result.json`` (the timeline of DESIGN.md, every 10 s of mission time) and, through
-the links, ``flight.tlog``. Mission time is vehicle time since each drone's launch.
+the links, ``flight.tlog``, all through one :class:`gcs.run_outputs.RunOutputs`: an output
+folder that fails (disk full, read-only) never stops the flight; what waits is written when it
+can, and the result says what could not be. Mission time is vehicle time since each drone's
+launch.
 """
 
 from __future__ import annotations
@@ -42,13 +45,13 @@ import numpy as np
 from gcs.agent import Agent, DroneTrack, FleetBus, cancel_and_wait
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
+from gcs.run_outputs import RunOutputs
 from gcs.run_state import (
     DroneRecord,
     RunState,
     SpotRecord,
     StateStore,
     TakeoverRecord,
-    write_atomic,
 )
 from gcs.separation_monitor import SeparationMonitor
 from gcs.user_count_watch import UserCountWatch
@@ -148,7 +151,7 @@ class ControlCenter:
                  errors: Sequence[str | None] | None = None, state: RunState | None = None,
                  notify: Callable[[str], None] | None = None,
                  time_limit_s: float | None = None, remote_agents: Sequence[int] = (),
-                 agents_link: Any = None) -> None:
+                 agents_link: Any = None, outputs: RunOutputs | None = None) -> None:
         self.config = config
         self.plan = plan
         self.frame = plan.area.frame
@@ -157,6 +160,8 @@ class ControlCenter:
         if len(self.vehicles) != self.n:
             raise ValueError("one vehicle (or None) per planned drone")
         self.out = Path(out)
+        # every write of the run goes through it: a failing folder never stops the flight
+        self.outputs = outputs if outputs is not None else RunOutputs(self.out)
         self.users = users
         self.notify = notify or (lambda text: log.info("%s", text))
         self.time_limit_s = config.time_limit_s if time_limit_s is None else time_limit_s
@@ -184,7 +189,7 @@ class ControlCenter:
         else:
             state = replace(state, restarts=state.restarts + 1, finished=False)
         self.resumed = resumed
-        self.store = StateStore(self.out, state)
+        self.store = StateStore(self.out, state, outputs=self.outputs)
         self.bus = FleetBus(dedupe_m=self.radius_m,
                             detected=[s.to_spot(self.frame) for s in state.detected],
                             candidates=[s.to_spot(self.frame) for s in state.candidates])
@@ -963,6 +968,7 @@ class ControlCenter:
             "restarts": self.state.restarts,
             "agent_failovers": self.agent_failovers,
             "rejected_frames": self.rejected_frames(),
+            "outputs": self.outputs.summary(),
             "separation": self.separation.summary(),
             "user_counts": {**self.user_counts.summary(), "samples": sum(
                 a.samples for a in self._all_agents.values())},
@@ -994,7 +1000,7 @@ class ControlCenter:
         return out
 
     def write_result(self) -> None:
-        write_atomic(self.out / RESULT_FILE, json.dumps(self.result_dict(), indent=1) + "\n")
+        self.outputs.write_text(RESULT_FILE, json.dumps(self.result_dict(), indent=1) + "\n")
 
     # ------------------------------------------------------------------ the run
     async def run(self) -> dict[str, Any]:
@@ -1018,6 +1024,7 @@ class ControlCenter:
                 self._watch_user_counts()
                 self._check_lost()
                 self._check_remote_agents()
+                self.outputs.poll()
                 if self._pending:
                     await self._process_takeovers()
                 if not self.agents and not self._takeover_busy:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from gcs.run_outputs import write_atomic
 from gcs.tlog import read_tlog
 from mission.plan import FleetPlan
 
@@ -202,7 +203,7 @@ def write_report(out: Path, *, plan: FleetPlan, result: dict[str, Any], users: A
     tracks = tracks_from_tlog(out / tlog_name)
     written = [save_map(out, plan, result, tracks, users), save_served(out, result)]
     md = report_markdown(result)
-    (out / "report.md").write_text(md, encoding="utf-8")
-    (out / "report.html").write_text(report_html(md), encoding="utf-8")
+    write_atomic(out / "report.md", md)  # a full disk leaves no half report
+    write_atomic(out / "report.html", report_html(md))
     written += [out / "report.md", out / "report.html"]
     return written

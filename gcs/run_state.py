@@ -7,19 +7,20 @@ each drone's vehicle time at launch (the mission clock). Positions are stored in
 the file does not depend on a frame.
 
 Every save writes a temporary file in the same folder, flushes it to disk and renames it over
-the old one (:func:`os.replace` is atomic), so a crash at any moment leaves either the old or
-the new state, never a torn file.
+the old one (:func:`gcs.run_outputs.write_atomic`), so a crash at any moment leaves either the
+old or the new state, never a torn file. A folder that fails (disk full, read-only) keeps the
+latest state in memory until it can be written (:class:`gcs.run_outputs.RunOutputs`).
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from gcs.run_outputs import RunOutputs, write_atomic
 from mission.deployment import Spot
 from mission.errors import InvalidInput
 from mission.frame import LocalFrame
@@ -148,19 +149,14 @@ def state_from_dict(data: dict[str, Any]) -> RunState:
                            ) from exc
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a crash leaves the old or the new file, whole."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def state_text(state: RunState) -> str:
+    """The ``run_state.json`` content."""
+    return json.dumps(state_to_dict(state), indent=1) + "\n"
 
 
 def save_state(folder: Path, state: RunState) -> Path:
     path = Path(folder) / STATE_FILE
-    write_atomic(path, json.dumps(state_to_dict(state), indent=1) + "\n")
+    write_atomic(path, state_text(state))
     return path
 
 
@@ -183,17 +179,23 @@ def load_state(folder: Path) -> RunState | None:
 
 
 class StateStore:
-    """The current state, saved on every change (only when something changed)."""
+    """The current state, saved on every change (only when something changed).
 
-    def __init__(self, folder: Path, state: RunState) -> None:
+    Saved through ``outputs``: when the folder fails, the latest state waits in memory and is
+    written as soon as the folder accepts it (never an exception that would stop the flight).
+    """
+
+    def __init__(self, folder: Path, state: RunState, *,
+                 outputs: RunOutputs | None = None) -> None:
         self.folder = Path(folder)
         self.state = state
+        self.outputs = outputs if outputs is not None else RunOutputs(self.folder)
         self.saves = 0
         self._saved: RunState | None = None
 
     def update(self, state: RunState) -> None:
         self.state = state
         if state != self._saved:
-            save_state(self.folder, state)
-            self._saved = state
+            self.outputs.write_text(STATE_FILE, state_text(state))
+            self._saved = state  # written, or waiting in ``outputs`` for the folder
             self.saves += 1

@@ -183,6 +183,7 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
     """Connect, fly the whole mission, write result.json, the tlog and the report."""
     from gcs.control_center import ControlCenter
     from gcs.link import open_link
+    from gcs.run_outputs import RunOutputs
     from gcs.run_state import load_state
     from gcs.tlog import TlogWriter
     from sitl_mock.simulator import fleet_plan
@@ -192,7 +193,11 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
     if len(connections) not in (1, n):
         raise InvalidInput("--connect", f"{len(connections)} connections for {n} drones",
                            f"give one --connect per drone ({n}) or one shared link")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # before take-off a folder that fails is refused, not flown with
+        raise InvalidInput("--out", f"cannot create {out} ({exc.strerror})",
+                           "give a folder you can write to") from exc
     state = load_state(out)
     notify = view.event if view is not None else (lambda text: log.info("%s", text))
     if state is not None and state.finished:
@@ -208,9 +213,15 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
         k = 1
         while (out / f"flight-{k}.tlog").exists():
             k += 1
-        tlog_path.rename(out / f"flight-{k}.tlog")
+        try:
+            tlog_path.rename(out / f"flight-{k}.tlog")
+        except OSError as exc:
+            raise InvalidInput("--out", f"cannot rename the previous run's {tlog_path} "
+                               f"({exc.strerror})", "give a folder you can write to") from exc
         notify(f"the previous run's tlog is now flight-{k}.tlog")
-    tlog = TlogWriter(tlog_path)  # appended to when resuming
+    # From here on, a folder that fails (disk full, read-only) never stops the flight.
+    outputs = RunOutputs(out)
+    tlog = TlogWriter(tlog_path, outputs=outputs)  # appended to when resuming
     links: list[MavLink] = []
     center: ControlCenter | None = None
     try:
@@ -226,7 +237,7 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
         center = ControlCenter(config=config, plan=plan, vehicles=vehicles, out=out,
                                users=users, errors=errors, state=state, notify=notify,
                                time_limit_s=time_limit_s, remote_agents=remote,
-                               agents_link=agents_link)
+                               agents_link=agents_link, outputs=outputs)
         if view is not None:
             view.start(center)
         result = await center.run()
@@ -237,10 +248,20 @@ async def fly(config: ScenarioConfig, area: OperatingArea, connections: Sequence
             with contextlib.suppress(Exception):
                 await link.close()
         tlog.close()
+    assert center is not None
+    if result["outputs"] != outputs.summary():  # the tlog's last records, and a last retry
+        center.write_result()
+        result = center.result_dict()
     if report:
         from gcs.report import write_report
 
-        write_report(out, plan=plan, result=result, users=users)
+        try:
+            write_report(out, plan=plan, result=result, users=users)
+        except OSError as exc:
+            outputs.give_up("report", exc)
+            result = {**result, "outputs": outputs.summary()}
+    for line in outputs.end_lines():
+        log.warning("%s", line)
     return result
 
 
@@ -272,7 +293,21 @@ def run(args: argparse.Namespace) -> int:
     except LinkError:
         raise
     view.console.print(summary_line(result, out))
-    return 0 if succeeded(result) else 1
+    return exit_code(result)
+
+
+EXIT_OUTPUTS_INCOMPLETE = 3
+"""The flight ended as asked but some output could not be written (a full or read-only
+folder): not 0, so a script does not take a gap in the tlog or a stale result.json for a
+whole record; not 1, which says the flight itself failed."""
+
+
+def exit_code(result: dict[str, Any]) -> int:
+    """0: flown and recorded; 1: the flight did not end as asked (whatever its outputs);
+    :data:`EXIT_OUTPUTS_INCOMPLETE`: flown, but the outputs are incomplete."""
+    if not succeeded(result):
+        return 1
+    return 0 if result.get("outputs", {}).get("complete", True) else EXIT_OUTPUTS_INCOMPLETE
 
 
 def succeeded(result: dict[str, Any]) -> bool:
@@ -289,4 +324,10 @@ def summary_line(result: dict[str, Any], out: Path) -> str:
         text += f" (full-knowledge placement: {result['full_knowledge_served']})"
     if failed:
         text += f"\nfailed: {failed}"
+    outputs = result.get("outputs", {})
+    if not outputs.get("complete", True):
+        lost = [*outputs.get("unwritten", []), *outputs.get("dropped_records", {}),
+                *outputs.get("lost", {})]
+        text += (f"\noutputs incomplete ({outputs.get('error')}): not written: "
+                 f"{', '.join(sorted(set(lost))) or 'see the log'}")
     return text

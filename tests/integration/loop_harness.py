@@ -9,12 +9,14 @@ between strips 1 and 2, one close to the east edge, and a sparse background.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import math
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -94,19 +96,28 @@ def write_inputs(tmp: Path, config: ScenarioConfig, seed: int = 5, *,
 
 async def run_loop(tmp: Path, *, autopilot: str = "px4", speedup: float = SPEEDUP,
                    sitl_args: list[str] | None = None, config: ScenarioConfig | None = None,
-                   out: Path | None = None, time_limit_s: float | None = None) -> LoopRun:
-    """Mock fleet + emulator subprocess, control center and agents here; the whole mission."""
+                   out: Path | None = None, time_limit_s: float | None = None,
+                   during: Callable[[Path], Awaitable[None]] | None = None) -> LoopRun:
+    """Mock fleet + emulator subprocess, control center and agents here; the whole mission.
+
+    ``during(out)`` runs alongside the flight (a fault injected mid-run), cancelled at its end.
+    """
     config = config or loop_config()
     area, field, clusters, users_csv, config_path = write_inputs(tmp, config)
     out = out or tmp / "out"
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
                              drones=config.fleet.drones, autopilot=autopilot, speedup=speedup,
                              extra=sitl_args, log_path=tmp / "sitl.log")
+    side = asyncio.create_task(during(out)) if during is not None else None
     try:
         result = await fly(config, area, fleet.connections, out, users=field, speedup=speedup,
                            connect_timeout_s=30.0, time_limit_s=time_limit_s, report=False)
     finally:
         fleet.stop()
+        if side is not None:
+            side.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await side
     return LoopRun(out=out, result=result, users=field, clusters_m=clusters, area=area,
                    config=config)
 

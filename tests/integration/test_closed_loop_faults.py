@@ -13,15 +13,21 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
+import logging
 import math
+import os
 import signal
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
 from gcs.commands.demo import start_mock_fleet
+from gcs.tlog import read_tlog
 from tests.integration.loop_harness import (
     SPEEDUP,
     LoopRun,
@@ -189,3 +195,84 @@ async def test_a_run_without_any_user_count_says_so_and_does_not_succeed(tmp_pat
     counts = r["user_counts"]
     assert counts["samples"] == 0
     assert sorted(g["drone"] for g in counts["gaps"]) == [1, 2, 3], counts
+
+
+def _fd_of(path: Path) -> int:
+    for name in os.listdir("/proc/self/fd"):
+        with contextlib.suppress(OSError):
+            if os.readlink(f"/proc/self/fd/{name}") == str(path):
+                return int(name)
+    raise AssertionError(f"{path} is not open")
+
+
+def _phases(out: Path) -> list[str]:
+    try:
+        return [d["phase"] for d in json.loads((out / "run_state.json").read_text())["drones"]]
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        return []
+
+
+async def _outputs_fail_for_a_while(out: Path, *, fail_s: float) -> None:
+    """Once a drone sweeps, the tlog's disk is full (its descriptor now writes to /dev/full:
+    a real ENOSPC) and run_state.json cannot be saved (its temporary file's name is taken by
+    a folder: a real EISDIR), for ``fail_s`` wall seconds; then both come back."""
+    while "sweep" not in _phases(out):
+        await asyncio.sleep(0.05)
+    tlog_fd = _fd_of(out / "flight.tlog")
+    saved, full = os.dup(tlog_fd), os.open("/dev/full", os.O_WRONLY)
+    blocker = out / f".run_state.json.tmp-{os.getpid()}"
+    blocker.mkdir()
+    os.dup2(full, tlog_fd)
+    try:
+        await asyncio.sleep(fail_s)
+    finally:
+        if os.readlink(f"/proc/self/fd/{tlog_fd}") == "/dev/full":  # still the tlog's
+            os.dup2(saved, tlog_fd)
+        os.close(saved)
+        os.close(full)
+        blocker.rmdir()
+
+
+async def test_an_output_folder_that_fails_mid_run_does_not_stop_the_flight(
+        tmp_path, monkeypatch, caplog):
+    """Disk full under the tlog and the run state mid-sweep, then room again: the flight goes
+    on to its deployment, one warning, the latest state written once it can be, the tlog's
+    records beyond its (here small) buffer dropped and counted, the end says so, and the tlog
+    reads to its end."""
+    import gcs.tlog
+
+    monkeypatch.setattr(gcs.tlog, "TLOG_BUFFER_BYTES", 4096,  # overflows in the failure
+                        raising=False)
+    with caplog.at_level(logging.INFO):
+        run = await run_loop(tmp_path, autopilot="px4", time_limit_s=1500.0,
+                             during=partial(_outputs_fail_for_a_while, fail_s=3.0))
+    r = run.result
+    assert r["outcome"] == "deployed" and r["failed"] == [], r.get("failed")
+    assert clusters_found_once(run) == [1, 1, 1]
+    out = r["outputs"]
+    assert set(out["failed_writes"]) == {"flight.tlog", "run_state.json"}, out
+    assert out["unwritten"] == [] and out["dropped_records"]["flight.tlog"] > 0
+    assert not out["complete"] and "ENOSPC" in out["error"]
+    # one warning for the episode, naming the folder; then it recovered
+    msgs = [r for r in caplog.records if r.name == "gcs.run_outputs"]
+    warned = [m.getMessage() for m in msgs if m.levelno == logging.WARNING]
+    assert len(warned) == 1 and str(run.out) in warned[0], warned
+    assert any("accepts writes again" in m.getMessage() for m in msgs)
+    # the end says what could not be written
+    (end,) = [m.getMessage() for m in caplog.records
+              if m.name == "gcs.commands.run" and m.levelno == logging.WARNING]
+    assert "flight.tlog (" in end and "record(s) dropped" in end
+    # the latest state reached the disk once it could; no temporary file left behind
+    assert json.loads((run.out / "run_state.json").read_text())["finished"]
+    assert json.loads((run.out / "result.json").read_text())["outputs"] == out
+    assert [p.name for p in run.out.iterdir() if ".tmp-" in p.name] == []
+    # the tlog is whole: every record readable by pymavlink, to its last byte
+    tlog = run.out / "flight.tlog"
+    records = list(read_tlog(tlog))
+    assert sum(8 + len(rec.packet) for rec in records) == tlog.stat().st_size
+    conn = mavutil.mavlink_connection(str(tlog))
+    count = 0
+    while conn.recv_match() is not None:
+        count += 1
+    conn.close()
+    assert count == len(records) > 1000

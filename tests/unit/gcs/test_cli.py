@@ -97,3 +97,19 @@ def test_only_the_chosen_subcommand_is_built_in_full() -> None:
     assert args.run is plan_command.run and args.drones == "2"
     assert cli._chosen(["-v", "simulate", "--seed", "3"]) == ["simulate"]
     assert cli._chosen(["--help"]) == [] and cli._chosen(["nope"]) == []
+
+
+def test_the_exit_code_says_the_flight_first_then_whether_its_outputs_are_whole() -> None:
+    from gcs.commands.run import EXIT_OUTPUTS_INCOMPLETE, exit_code, summary_line
+
+    whole = {"complete": True}
+    gap = {"complete": False, "unwritten": ["run_state.json"],
+           "dropped_records": {"flight.tlog": 40}, "lost": {}, "error": "ENOSPC (No space)"}
+    assert exit_code({"outcome": "deployed", "outputs": whole}) == 0
+    assert exit_code({"outcome": "landed", "outputs": gap}) == EXIT_OUTPUTS_INCOMPLETE
+    assert exit_code({"outcome": "time limit", "outputs": gap}) == 1
+    assert exit_code({"outcome": "no drone left", "outputs": whole}) == 1
+    result = {"outcome": "deployed", "outputs": gap, "detected": [], "served": 5,
+              "ended_s": 100.0}
+    assert summary_line(result, Path("out")).splitlines()[-1] == (
+        "outputs incomplete (ENOSPC (No space)): not written: flight.tlog, run_state.json")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 
 import pytest
@@ -90,3 +91,54 @@ def test_the_store_writes_on_every_change_and_only_then(tmp_path):
     changed = RunState(scenario="demo", deploying=True)
     store.update(changed)
     assert store.saves == 2 and load_state(tmp_path) == changed
+
+
+def _temp_files(folder):
+    return [p.name for p in folder.iterdir() if ".tmp-" in p.name]
+
+
+def test_a_save_on_a_full_disk_leaves_no_temp_file_and_the_old_state(tmp_path):
+    old = sample_state()
+    save_state(tmp_path, old)
+    # the temporary file lands on a full disk: a real ENOSPC on its write
+    (tmp_path / f".{STATE_FILE}.tmp-{os.getpid()}").symlink_to("/dev/full")
+    with pytest.raises(OSError):
+        save_state(tmp_path, RunState(scenario="new"))
+    assert _temp_files(tmp_path) == []
+    assert load_state(tmp_path) == old
+
+
+def test_the_store_keeps_the_state_in_memory_while_the_folder_fails(tmp_path, caplog):
+    store = StateStore(tmp_path, RunState(scenario="demo"))
+    store.update(store.state)
+    blocker = tmp_path / f".{STATE_FILE}.tmp-{os.getpid()}"
+    blocker.mkdir()  # every save fails at the OS (EISDIR) until it is gone
+    states = [RunState(scenario="demo", restarts=k) for k in range(1, 4)]
+    with caplog.at_level(logging.INFO, logger="gcs.run_outputs"):
+        for s in states:
+            store.update(s)  # never raises: the flight goes on
+        assert load_state(tmp_path) == RunState(scenario="demo")
+        assert store.outputs.pending == [STATE_FILE]
+        blocker.rmdir()
+        store.outputs.retry()  # what the supervisor's poll does
+    assert load_state(tmp_path) == states[-1]  # the latest, kept in memory
+    assert store.outputs.pending == [] and store.outputs.complete
+    msgs = [(r.levelno, r.getMessage()) for r in caplog.records]
+    assert [lv for lv, _ in msgs] == [logging.WARNING, logging.INFO], msgs
+    assert str(tmp_path) in msgs[0][1] and "EISDIR" in msgs[0][1]
+    assert store.outputs.failed_writes == {STATE_FILE: 3}
+    assert "every output was written again" in store.outputs.end_lines()[0]
+    assert _temp_files(tmp_path) == []
+
+
+def test_the_end_says_what_could_not_be_written(tmp_path):
+    store = StateStore(tmp_path, RunState(scenario="demo"))
+    (tmp_path / f".{STATE_FILE}.tmp-{os.getpid()}").mkdir()
+    store.update(store.state)
+    store.outputs.drop("flight.tlog", 12)
+    summary = store.outputs.summary()
+    assert not summary["complete"] and summary["unwritten"] == [STATE_FILE]
+    assert summary["dropped_records"] == {"flight.tlog": 12}
+    (line,) = store.outputs.end_lines()
+    assert STATE_FILE in line and "flight.tlog (12 record(s) dropped)" in line
+    assert str(tmp_path) in line

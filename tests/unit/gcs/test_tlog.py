@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import errno
+import logging
+import os
 import struct
 
 from pymavlink import mavutil
@@ -86,3 +90,111 @@ async def test_a_link_logs_every_message_seen_and_sent(tmp_path):
     assert len(by_source[255]) == sent and "HEARTBEAT" in by_source[255]
     assert len(by_source[4]) == received and "HEARTBEAT" in by_source[4]
     assert sent >= 3 and received >= 3
+
+
+# ---------------------------------------------------------------- a folder that fails
+def heartbeats(count):
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    return [packet(mav, mavlink.MAVLink_heartbeat_message(2, 3, 0, k, 4, 3))
+            for k in range(count)]
+
+
+def fd_of(path):
+    """The file descriptor this process holds open on ``path``."""
+    for name in os.listdir("/proc/self/fd"):
+        with contextlib.suppress(OSError):
+            if os.readlink(f"/proc/self/fd/{name}") == str(path):
+                return int(name)
+    raise AssertionError(f"{path} is not open")
+
+
+def replayed(path):
+    conn = mavutil.mavlink_connection(str(path))
+    got = []
+    while (msg := conn.recv_match()) is not None:
+        got.append(msg)
+    conn.close()
+    return got
+
+
+def test_a_full_disk_never_stops_the_writer_and_says_so_once(tmp_path, caplog):
+    path = tmp_path / "flight.tlog"
+    path.symlink_to("/dev/full")  # every write: a real ENOSPC
+    w = TlogWriter(path)
+    with caplog.at_level(logging.INFO):
+        for p in heartbeats(5):
+            w.write(p)
+        w.close()
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1, [r.getMessage() for r in warnings]
+    assert "ENOSPC" in warnings[0].getMessage() and str(tmp_path) in warnings[0].getMessage()
+    assert w.records == 0 and w.dropped == 5
+
+
+def test_records_seen_while_the_disk_was_full_are_written_when_it_has_room(tmp_path, caplog):
+    path = tmp_path / "flight.tlog"
+    ps = heartbeats(10)
+    stamps = iter(range(1_700_000_000_000_000, 1_800_000_000_000_000, 1000))
+    w = TlogWriter(path, clock_us=lambda: next(stamps))
+    w.write(ps[0])
+    fd = fd_of(path)
+    saved = os.dup(fd)
+    full = os.open("/dev/full", os.O_WRONLY)
+    with caplog.at_level(logging.INFO):
+        os.dup2(full, fd)  # the disk is full from here on
+        for p in ps[1:6]:
+            w.write(p)
+        os.dup2(saved, fd)  # room again
+        for p in ps[6:]:
+            w.write(p)
+    w.close()
+    os.close(saved)
+    os.close(full)
+    got = replayed(path)
+    assert [m.custom_mode for m in got] == list(range(10))  # every one, in order
+    stamps_s = [m._timestamp for m in got]
+    assert stamps_s == sorted(stamps_s)
+    levels = [(r.levelno, r.getMessage()) for r in caplog.records]
+    assert [lv for lv, _ in levels] == [logging.WARNING, logging.INFO], levels
+    assert "again" in levels[1][1]
+
+
+def test_the_memory_held_is_bounded_and_the_oldest_records_go_first(tmp_path):
+    path = tmp_path / "flight.tlog"
+    path.symlink_to("/dev/full")
+    ps = heartbeats(10)
+    w = TlogWriter(path, buffer_bytes=3 * (8 + len(ps[0]) + 48))  # 48: Python's overhead
+    for p in ps:
+        w.write(p)
+    assert w.waiting == 3 and w.dropped == 7
+    assert w.outputs.dropped == {"flight.tlog": 7}
+    w.close()
+
+
+def test_a_short_write_is_cut_back_to_the_last_whole_record(tmp_path, monkeypatch, caplog):
+    """A disk filling up writes part of a record: the file never keeps a cut one."""
+    path = tmp_path / "flight.tlog"
+    ps = heartbeats(4)
+    real_write = os.write
+    calls = {"n": 0}
+
+    def short_on_the_second(fd, data):
+        calls["n"] += 1
+        if calls["n"] == 2:  # half a record reaches the disk, then it is full
+            return real_write(fd, bytes(data)[:len(data) // 2])
+        if calls["n"] == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(fd, data)
+
+    w = TlogWriter(path)
+    monkeypatch.setattr(os, "write", short_on_the_second)
+    with caplog.at_level(logging.WARNING):
+        w.write(ps[0])
+        w.write(ps[1])  # short
+        assert path.stat().st_size == 8 + len(ps[0])  # cut back at once
+        w.write(ps[2])  # ENOSPC
+        w.write(ps[3])  # room again: 1, 2 and 3 go out
+    w.close()
+    assert [m.custom_mode for m in replayed(path)] == [0, 1, 2, 3]
+    assert sum(8 + len(r.packet) for r in read_tlog(path)) == path.stat().st_size
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 1
