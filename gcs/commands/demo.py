@@ -217,7 +217,7 @@ def _interrupt(signum: int, frame: Any) -> None:
 
 def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
     """The demo on real SITL autopilots (``--autopilot ardupilot-sitl|px4-sitl``)."""
-    from gcs.commands.run import fly, succeeded, summary_line
+    from gcs.commands.run import exit_code, fly, summary_line
     from gcs.commands.sitl import _launch
     from sitl_mock.emulator import radius_of
     from sitl_mock.real_sitl import RealFleet
@@ -253,11 +253,11 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float) -> int:
         signal.signal(signal.SIGTERM, old_sigterm)
     view.console.print(summary_line(result, out))
     view.console.print(f"report: {out / 'report.md'}")
-    return 0 if succeeded(result) else 1
+    return exit_code(result)
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.commands.run import fly, succeeded, summary_line
+    from gcs.commands.run import exit_code, fly, summary_line
 
     out = check_target(Path(args.out))
     speedup = parse_speedup(args.speedup)
@@ -288,4 +288,4 @@ def run(args: argparse.Namespace) -> int:
             fleet.stop()
     view.console.print(summary_line(result, out))
     view.console.print(f"report: {out / 'report.md'}")
-    return 0 if succeeded(result) else 1
+    return exit_code(result)
