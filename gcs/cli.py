@@ -22,7 +22,7 @@ from mission.errors import SweepSearchError
 # name -> the summary ``sweepsearch --help`` shows; each module's add_parser gives the same one.
 SUBCOMMANDS = {
     "plan": "split an area among drones and write QGC/WPL/KML/GeoJSON plans",
-    "simulate": "run the fast simulator once: result.json and tracks.csv",
+    "simulate": "run the fast simulator once: result.json, tracks.csv and report.html",
     "campaign": "many seeds x algorithms x scenarios: table and served-users-vs-time figure",
     "sitl": "run the mock autopilot fleet and user emulator",
     "emulate": "run the user-field emulator against autopilots",

@@ -119,9 +119,11 @@ def users_csv_text(users: UserField) -> str:
 
 def write_result_json(path: Path, result: SimulationResult, frame: LocalFrame, *,
                       users: UserField | None = None,
-                      full_knowledge_served: int | None = None) -> None:
+                      full_knowledge_served: int | None = None) -> dict[str, Any]:
+    """Write ``result.json``; return its content (for the report)."""
     data = result_dict(result, frame, users=users, full_knowledge_served=full_knowledge_served)
     Path(path).write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    return data
 
 
 def write_tracks_csv(path: Path, result: SimulationResult, frame: LocalFrame) -> None:

@@ -1,4 +1,4 @@
-"""``sweepsearch simulate``: one run of the fast simulator, written to result.json and tracks.csv.
+"""``sweepsearch simulate``: one run of the fast simulator: result.json, tracks.csv and the report.
 
     sweepsearch simulate --area AREA [--users U.csv] --drones N [--proportions ..]
         [--launch=LAT,LON] --algorithm sweep-search|random|attractive --seed S
@@ -6,7 +6,9 @@
 
 Without ``--users`` the users come from the config's ``users.file`` or, if none, from its
 generator (seed section 4) with the seed; they are written to ``DIR/users.csv`` either way, so
-the run can be repeated. Everything is checked before anything is written, and the outputs land
+the run can be repeated. The report (``report.html`` with its interactive map, ``report.md``
+and the two figures, :func:`gcs.report.write_report`) is written as for a flown run.
+Everything is checked before anything is written, and the outputs land
 in ``DIR`` together or not at all.
 """
 
@@ -47,7 +49,7 @@ log = logging.getLogger(__name__)
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "simulate",
-        help="run the fast simulator once: result.json and tracks.csv",
+        help="run the fast simulator once: result.json, tracks.csv and report.html",
         description=__doc__.splitlines()[0],
     )
     add_area_flag(p, default="the config's [area]")
@@ -150,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
     users = load_users(args.users, config, area, seed)
     from rich.console import Console
 
+    from gcs.report import simulation_tracks, write_report
     from gcs.result_io import write_result_json, write_tracks_csv, write_users_csv
     from mission.deployment import best_placement, served_users
     from sitl_mock.simulator import simulate
@@ -162,9 +165,12 @@ def run(args: argparse.Namespace) -> int:
         placement = best_placement(users.users_m, result.drones, result.coverage_radius_m)
         oracle = served_users(users.users_m, placement, result.coverage_radius_m)
     with staged_output(out) as staging:
-        write_result_json(staging / "result.json", result, area.frame, users=users,
-                          full_knowledge_served=oracle)
+        data = write_result_json(staging / "result.json", result, area.frame, users=users,
+                                 full_knowledge_served=oracle)
         write_tracks_csv(staging / "tracks.csv", result, area.frame)
         write_users_csv(staging / "users.csv", users)
+        tracks, phases = simulation_tracks(result, area.frame)
+        write_report(staging, plan=result.plan, result=data, users=users, tracks=tracks,
+                     phases=phases)
     Console().print(_summary(result, out, oracle, wall_s, config))
     return 0
