@@ -378,7 +378,7 @@ class MavLink:
     def __init__(self, transport: Transport, *, tlog: TlogWriter | None = None,
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
                  heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None, link_id: int | None = None) -> None:
         self.transport = transport
         self.name = transport.name
         self.tlog = tlog
@@ -393,7 +393,8 @@ class MavLink:
         self._provisioning = signing_key is not None
         self._provisioned_at: dict[int, float] = {}
         if signing_key is not None:
-            enable_signing(self._mav, signing_key, link_id=next(_link_ids))
+            enable_signing(self._mav, signing_key,
+                           link_id=next(_link_ids) if link_id is None else link_id)
         self._listeners: dict[int | None, list[Listener]] = {}
         self._heartbeat_period_s = heartbeat_period_s
         self._tasks: list[asyncio.Task[None]] = []
@@ -578,11 +579,11 @@ class MavLink:
 async def open_link(connection: str, *, tlog: TlogWriter | None = None,
                     source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
                     heartbeat_period_s: float | None = DEFAULT_HEARTBEAT_PERIOD_S,
-                    signing_key: bytes | None = None) -> MavLink:
+                    signing_key: bytes | None = None, link_id: int | None = None) -> MavLink:
     """Open and start a link; raise :class:`LinkError` if the connection cannot be opened."""
     spec = parse_connection(connection)
     transport = await open_transport(spec)
     link = MavLink(transport, tlog=tlog, source_system=source_system,
                    source_component=source_component, heartbeat_period_s=heartbeat_period_s,
-                   signing_key=signing_key)
+                   signing_key=signing_key, link_id=link_id)
     return link.start()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import os
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -230,6 +231,10 @@ def _open(text: str, sysid: int, signing_key: bytes | None = None) -> Any:
 
     from mission.errors import LinkError
 
+    if signing_key is not None:
+        # mavutil starts in MAVLink 1 and swaps in a fresh, unsigned codec at the first MAVLink 2
+        # byte (setting MAVLINK20 then, for the whole process); set first, the codec stays ours
+        os.environ["MAVLINK20"] = "1"
     deadline = time.monotonic() + CONNECT_TIMEOUT_S
     while True:
         try:

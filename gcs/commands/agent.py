@@ -28,6 +28,7 @@ from gcs.config_io import (
     parse_speedup,
     scenario_from_args,
 )
+from gcs.signing import add_signing_flag, signing_key_from_args
 from mission.errors import InvalidInput
 from mission.mission_items import NAV_WAYPOINT
 
@@ -53,6 +54,7 @@ def add_parser(subparsers: Any) -> None:
                    help="sweep the convex hull of a non-convex area instead of refusing it")
     p.add_argument("--speedup", default="1", metavar="S",
                    help="the vehicle's clock runs S times real time (default 1)")
+    add_signing_flag(p, keyed="both links, to the autopilot and to the control center")
     add_common_flags(p)
     p.set_defaults(run=run)
 
@@ -88,6 +90,7 @@ async def run_agent(args: argparse.Namespace) -> int:
                            f"give --drone 1..{len(plan.drones)}")
     sysid = _int(args.sysid, "--sysid") if args.sysid else k + 1
     speedup = parse_speedup(args.speedup)
+    signing_key = signing_key_from_args(args)
     parse_connection(args.connect)
     parse_connection(args.gcs)
     frame = plan.area.frame
@@ -95,10 +98,17 @@ async def run_agent(args: argparse.Namespace) -> int:
     mav = floor_timeouts(config.mavlink, speedup)
     ap_link = await open_link(args.connect, source_system=GCS_SYSTEM_ID,
                               source_component=MAV_COMP_ID_ONBOARD_COMPUTER,
-                              heartbeat_period_s=mav.heartbeat_period_s)
+                              heartbeat_period_s=mav.heartbeat_period_s,
+                              signing_key=signing_key,
+                              # every agent speaks as 255/191 to its autopilot, which routes it
+                              # on: a link id of its own keeps the signed streams apart
+                              link_id=100 + k)
     gcs_link = await open_link(args.gcs, source_system=sysid,
                                source_component=MAV_COMP_ID_ONBOARD_COMPUTER,
-                               heartbeat_period_s=mav.heartbeat_period_s)
+                               heartbeat_period_s=mav.heartbeat_period_s,
+                               signing_key=signing_key)
+    for link in (ap_link, gcs_link):  # the control center keys the autopilot, not its agent
+        link.stop_provisioning()
     bus = RemoteBus(gcs_link, drone=k, dedupe_m=plan.coverage_radius_m).start()
     try:
         v = await connect_vehicle(args.connect, config=mav, sysid=sysid, link=ap_link,

@@ -27,9 +27,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
 from gcs.commands.demo import start_mock_fleet
 from gcs.commands.run import fly
+from gcs.signing import is_signed, load_signing_key
 from sitl_mock.mock.fleet import free_udp_ports
 from tests.integration.loop_harness import (
     LoopRun,
@@ -49,18 +51,23 @@ SPEEDUP = 20.0
 async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
                                  kill_after_s: float | None = None,
                                  sitl_args: list[str] | None = None,
-                                 time_limit_s: float | None = None):
+                                 time_limit_s: float | None = None, signed: bool = False):
     """The closed loop with agents ``remote`` (1-based) as subprocesses.
 
     ``kill_after_s``: SIGKILL the first remote agent that many wall seconds after it starts
     flying its drone; ``sitl_args``: the mock fleet's faults. Returns the run, each agent's
-    exit code and the tail of its log.
+    exit code and the tail of its log. ``signed``: one key file for the mock fleet, the
+    emulator, the agents and the control center (MAVLink 2 signing on every link).
     """
     config = loop_config()
     area, field, clusters, users_csv, config_path = write_inputs(tmp_path, config)
+    key_args: list[str] = []
+    if signed:
+        (tmp_path / "signing.key").write_text("remote-agents-key\n", encoding="utf-8")
+        key_args = ["--signing-key", str(tmp_path / "signing.key")]
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
                              drones=config.fleet.drones, autopilot="px4", speedup=SPEEDUP,
-                             extra=sitl_args, log_path=tmp_path / "sitl.log")
+                             extra=(sitl_args or []) + key_args, log_path=tmp_path / "sitl.log")
     all_remote = len(remote) == config.fleet.drones
     shared = f"udpin:127.0.0.1:{fleet.gcs_port}"
     if all_remote:  # agents on the API ports, the control center on the shared GCS link
@@ -79,7 +86,7 @@ async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
             procs[d] = subprocess.Popen(
                 [sys.executable, "-m", "gcs.cli", "agent", "--connect", conn,
                  "--gcs", f"udpout:127.0.0.1:{bus_port}", "--drone", str(d),
-                 "--config", str(config_path), "--speedup", f"{SPEEDUP:g}"],
+                 "--config", str(config_path), "--speedup", f"{SPEEDUP:g}", *key_args],
                 stdout=log_file, stderr=subprocess.STDOUT, env=env)
 
     async def kill_when_flying(d: int, after_s: float) -> None:
@@ -96,7 +103,9 @@ async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
         result = await fly(config, area, center_links, out, users=field, speedup=SPEEDUP,
                            connect_timeout_s=30.0, report=False, time_limit_s=time_limit_s,
                            agents_connection=f"udpin:127.0.0.1:{bus_port}",
-                           remote_agents=[d - 1 for d in remote])
+                           remote_agents=[d - 1 for d in remote],
+                           signing_key=load_signing_key(tmp_path / "signing.key")
+                           if signed else None)
         rcs = {d: p.wait(timeout=30) for d, p in procs.items()}
     finally:
         if killer is not None:
@@ -112,10 +121,22 @@ async def fly_with_remote_agents(tmp_path: Path, remote: tuple[int, ...], *,
     return run, rcs, logs
 
 
-@pytest.mark.parametrize("remote", [(1,), (1, 2, 3)], ids=["one-remote", "all-remote"])
+@pytest.mark.parametrize("remote", [(1,), (1, 2, 3)], ids=["one-remote", "all-remote-signed"])
 async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
-    run, rcs, logs = await fly_with_remote_agents(tmp_path, remote)
+    """All remote: MAVLink 2 signing on every link (fleet, emulator, agents, control center),
+    every frame in the tlog signed."""
+    signed = len(remote) == 3
+    run, rcs, logs = await fly_with_remote_agents(tmp_path, remote, signed=signed)
     result = run.result
+    if signed:
+        rejected = result["rejected_frames"]
+        assert {"unsigned", "bad_signature", "replayed"} <= set(rejected), rejected
+        assert rejected["bad_signature"] == rejected["replayed"] == 0, rejected
+        tlog = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
+        frames = []
+        while (m := tlog.recv_msg()) is not None:
+            frames.append(bytes(m.get_msgbuf()))
+        assert len(frames) > 1000 and all(is_signed(f) for f in frames)
     assert result["outcome"] == "deployed", (result.get("failed"), logs)
     assert rcs == {d: 0 for d in remote}, logs  # every remote agent saw its drone deployed
     assert clusters_found_once(run) == [1, 1, 1]

@@ -26,6 +26,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from gcs.commands.run import fly
+from gcs.signing import load_signing_key
 from mission.area import area_from_config
 from mission.config import ScenarioConfig
 from sitl_mock.lossy_relay import LossyRelay
@@ -95,10 +96,12 @@ def generated_field(config: ScenarioConfig, seed: int) -> tuple[Any, UserField, 
     return area, field, np.asarray(centres)
 
 
-def start_emulator(tmp: Path, config_path: Path, users_csv: Path, payloads: Sequence[str]
-                   ) -> subprocess.Popen[bytes]:
+def start_emulator(tmp: Path, config_path: Path, users_csv: Path, payloads: Sequence[str],
+                   key_file: Path | None = None) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "gcs.cli", "emulate", "--config", str(config_path),
            "--users", str(users_csv)]
+    if key_file is not None:
+        cmd += ["--signing-key", str(key_file)]
     for conn in payloads:
         cmd += ["--connect", conn.replace("udpin:127.0.0.1", "udpin:0.0.0.0")]
     env = dict(os.environ)
@@ -150,6 +153,7 @@ class RealLoop:
     connections: list[str]
     relays: list[LossyRelay]
     router: subprocess.Popen[bytes] | None = None
+    signing_key: bytes | None = None
 
     @property
     def out(self) -> Path:
@@ -159,7 +163,7 @@ class RealLoop:
         result = asyncio.run(fly(self.config, self.area, self.connections, self.out,
                                  users=self.field, speedup=self.fleet.speedup,
                                  connect_timeout_s=90.0, time_limit_s=time_limit_s,
-                                 report=False))
+                                 report=False, signing_key=self.signing_key))
         return self.run(result)
 
     def run(self, result: dict[str, Any]) -> LoopRun:
@@ -177,13 +181,19 @@ class RealLoop:
 def start_loop(tmp: Path, real_fleet: Callable[..., RealFleet], autopilot: str, binary: Path,
                config: ScenarioConfig, *, speedup: float, seed: int = 1, loss: float = 0.0,
                params: Sequence[dict[str, float]] | None = None,
-               shared_link: bool = False) -> RealLoop:
+               shared_link: bool = False, signing_passphrase: str | None = None) -> RealLoop:
+    """``signing_passphrase``: the control center keys the instances (booted without a key)
+    with SETUP_SIGNING, and the emulator signs with the same key file."""
     area, field, clusters, users_csv, config_path = write_inputs(tmp, config, seed,
                                                                  make=generated_field)
+    key_file = None
+    if signing_passphrase is not None:
+        key_file = tmp / "signing.key"
+        key_file.write_text(signing_passphrase + "\n", encoding="utf-8")
     fleet = real_fleet(autopilot, binary, config.fleet.drones, speedup=speedup,
                        launch_deg=config.fleet.launch_deg, home_alt_m=0.0, params=params)
     emulator = start_emulator(tmp, config_path, users_csv,
-                              [i.payload_connect for i in fleet.instances])
+                              [i.payload_connect for i in fleet.instances], key_file)
     relays = []
     connections = [i.gcs_connect for i in fleet.instances]
     if loss > 0:
@@ -195,7 +205,8 @@ def start_loop(tmp: Path, real_fleet: Callable[..., RealFleet], autopilot: str, 
         connections = [shared]
     return RealLoop(tmp=tmp, config=config, area=area, field=field, clusters_m=clusters,
                     fleet=fleet, emulator=emulator, connections=connections, relays=relays,
-                    router=router)
+                    router=router,
+                    signing_key=None if key_file is None else load_signing_key(key_file))
 
 
 def when(predicate: Callable[[], bool], action: Callable[[], None], *, poll_s: float = 0.5
@@ -245,6 +256,21 @@ def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     print(f"closest two drones at the same altitude: {closest:.1f} m; the control center's "
           f"monitor: {json.dumps(r['separation'])}")
     assert closest >= d_safe, f"two drones {closest:.1f} m apart at the same altitude"
+
+
+def check_all_signed(run: LoopRun) -> None:
+    """Every frame in the tlog signed, none of the autopilots' refused: they were keyed."""
+    from pymavlink import mavutil
+
+    from gcs.signing import is_signed
+
+    tlog = mavutil.mavlink_connection(str(run.out / "flight.tlog"))
+    frames = []
+    while (m := tlog.recv_msg()) is not None:
+        frames.append(bytes(m.get_msgbuf()))
+    assert len(frames) > 1000 and all(is_signed(f) for f in frames)
+    rejected = run.result["rejected_frames"]
+    assert rejected["bad_signature"] == rejected["replayed"] == 0, rejected
 
 
 def check_landed_home(run: LoopRun) -> None:

@@ -15,6 +15,7 @@ import pytest
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
     check_agrees_with_simulator,
+    check_all_signed,
     check_deployed,
     check_resumed,
     crash_and_restart,
@@ -34,22 +35,26 @@ center's own 15 % check) the autopilot's failsafe flies it home (BATT_FS_LOW_ACT
 
 
 @pytest.mark.parametrize("drones, proportions, shared", [
-    (3, None, False),
+    (3, None, False),  # signed
     (4, (0.4, 0.3, 0.2, 0.1), True),
-], ids=["3-drones-tcp-each", "4-drones-unequal-shared-link-and-return"])
+], ids=["3-drones-tcp-each-signed", "4-drones-unequal-shared-link-and-return"])
 def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_fleet, tmp_path,
                                                          drones, proportions, shared):
     config = real_config(drones=drones, proportions=proportions)
     if drones == 4:  # the whole cycle: after the deployment, home in layers and land in turn
         config = replace(config, fleet=replace(config.fleet, return_after_s=10.0))
+    # one link per instance: MAVLink 2 signing, the instances keyed with SETUP_SIGNING
     loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
-                      speedup=SPEEDUP, seed=drones, shared_link=shared)
+                      speedup=SPEEDUP, seed=drones, shared_link=shared,
+                      signing_passphrase=None if shared else "real-loop-key")
     try:
         run = loop.fly()
     finally:
         loop.close()
     check_agrees_with_simulator(run)
     check_deployed(run, drones_deployed=drones)
+    if not shared:
+        check_all_signed(run)
 
 
 def test_killed_instance_is_taken_over_on_lossy_links(ardupilot_binary, real_fleet, tmp_path,
