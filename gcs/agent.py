@@ -451,7 +451,10 @@ class Agent:
             seq = int(msg.seq) - self._offset()  # type: ignore[attr-defined]
             state = getattr(msg, "mission_state", 0)
             if self._await_fresh_current:
-                if state == MISSION_STATE_COMPLETE or seq >= len(self.items) - 1 or (
+                # the start itself may be the last item (a mission cut back to the waypoint
+                # the drone flies to): there the old mission and the new one agree
+                if state == MISSION_STATE_COMPLETE or (
+                        seq >= len(self.items) - 1 and seq != self._start_seq) or (
                         seq < self._start_seq):
                     return  # from before the new upload, or before we set its start
                 self._await_fresh_current = False

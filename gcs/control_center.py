@@ -12,7 +12,11 @@ Then supervise: a drone whose heartbeat stops (or whose battery runs low, or tha
 airborne) is lost; its neighbour (:func:`mission.takeover.choose_successor`) takes over the
 unswept remainder of its sub-area (seed section 3.2: move the dividing line): the successor's
 mission is re-uploaded as its remaining waypoints followed by the remainder's zigzag
-(:func:`mission.takeover.takeover_path`). When every drone still flying has finished its sweep,
+(:func:`mission.takeover.takeover_path`). A drone given up for its silence that answers again
+(a stalled autopilot, link or simulator) is adopted again (:meth:`ControlCenter._readopt`): its
+heartbeat, mode, position and mission progress read afresh, the takeover of its strip undone
+or kept, whichever flies less (:func:`mission.takeover.undo_on_return`); while no drone flies,
+the run waits a while for one to come back. When every drone still flying has finished its sweep,
 the deployment is chosen by union coverage (:func:`mission.coverage.union_deployment`: the user
 density fitted to every USERS sample the in-process agents took and to every reported spot,
 then the n spots that serve the most estimated users together; a remote agent's samples stay
@@ -39,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.agent import Agent, DroneTrack, FleetBus, cancel_and_wait
+from gcs.agent import Agent, DroneTrack, FleetBus, cancel_and_wait, path_index_of_seq
 from gcs.exports import drone_mission_items, launch_deg
 from gcs.mission_client import same_mission
 from gcs.run_state import (
@@ -64,7 +68,7 @@ from mission.plan import FleetPlan
 from mission.recovery import ReturnSlot, landing_turns, recovery_slots
 from mission.separation import SeparationOrder
 from mission.strategies import SweepSearch
-from mission.takeover import choose_successor, takeover_path, unswept_remainder
+from mission.takeover import choose_successor, takeover_path, undo_on_return, unswept_remainder
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +91,16 @@ SUPERVISOR_STALL_S = 0.5
 """Wall seconds between two supervisor passes beyond which this process itself stalled (a
 starved CPU, a long computation): the heartbeats queued meanwhile get LOST_WALL_GRACE_S
 to be read before any drone is declared lost."""
+RETURN_SETTLE_WALL_S = 1.0
+"""Wall seconds a drone given up for its silence must be heard again at its own clock's pace
+before it is adopted again: right after a stall its queued messages arrive in a burst (the mock
+fleet, SIGCONTed, flies the stalled time in one go), an old picture read fast."""
+RETURN_BURST_FACTOR = 1.5
+"""Vehicle seconds per wall second, over the nominal rate, that mark such a burst."""
+RETURN_WAIT_S = 120.0
+RETURN_WAIT_WALL_S = 30.0
+"""With no drone flying, one given up for its silence is waited for this long, of its clock
+and of the wall (a fleet stalled at a high speedup), before the run ends 'no drone left'."""
 AGENT_SILENT_HEARTBEATS = 3
 """Heartbeat periods (wall) a remote agent may be silent before the ground runs it."""
 TAKEOFF_CHECK_S = 30.0
@@ -195,6 +209,13 @@ class ControlCenter:
         self._lost: set[int] = set()
         self._pending: list[int] = []  # failed drones whose remainder awaits a successor
         self._takeover_busy: set[int] = set()
+        self._handing: set[int] = set()  # failed drones whose remainder is being uploaded
+        # drone given up for its silence -> (its last heartbeat, wall time): it may come back
+        self._silent: dict[int, tuple[float, float]] = {}
+        self._back: dict[int, tuple[float, int]] = {}  # heard again -> (wall, time_boot_ms)
+        self._cuts: dict[int, int] = {}  # successor -> drone whose strip it is to drop
+        self._waiting_said = False
+        self.returns: list[dict[str, Any]] = list(state.extra.get("returns", ()))
         self._last_hb_wall: dict[int, tuple[float | None, float]] = {}
         self._last_check_wall: float | None = None
         self._disarmed_wall: dict[int, float] = {}  # drone -> when it was first seen disarmed
@@ -224,7 +245,7 @@ class ControlCenter:
         self._tasks: list[asyncio.Task[Any]] = []
         # A restart: drones given up before it stay given up, and only those whose remainder
         # was never handed over wait for a successor (a second takeover would fly it twice).
-        taken_over = {t.failed for t in state.takeovers}
+        taken_over = {t.failed for t in state.takeovers if not t.undone}
         for rec in state.drones:
             if rec.phase in ("lost", "failed"):
                 self._lost.add(rec.drone)
@@ -236,7 +257,8 @@ class ControlCenter:
         self._oracle: int | None = None
         # failed drone -> the remainder handed over (local metres), kept across a restart
         self._inherited: dict[int, Any] = {t.failed: self._polygon_m(t.remainder_deg)
-                                           for t in state.takeovers if t.remainder_deg}
+                                           for t in state.takeovers
+                                           if t.remainder_deg and not t.undone}
         # Drones whose agent runs on its companion computer (gcs.remote_agent), reached
         # through ``agents_link``: mirrored by a proxy, their reports fed into the bus.
         self.remote_agents = frozenset(remote_agents)
@@ -520,7 +542,7 @@ class ControlCenter:
                 self._lose(k, f"link failed ({v.link.error})")
             elif v.is_lost and silent_wall > LOST_WALL_GRACE_S:
                 self._lose(k, f"stopped answering (no heartbeat for "
-                              f"{v.config.link_lost_after_s:g} s)")
+                              f"{v.config.link_lost_after_s:g} s)", silent=True)
             elif k in self.recovery and self.agents[k].phase == "landing":
                 if not v.telemetry.armed and k not in self._landed:  # down: disarmed itself
                     self._landed.add(k)
@@ -651,7 +673,14 @@ class ControlCenter:
         with contextlib.suppress(SweepSearchError):
             await v.set_mode("RTL")
 
-    def _lose(self, k: int, why: str) -> None:
+    def _lose(self, k: int, why: str, *, silent: bool = False) -> None:
+        """Give drone ``k`` up (its strip awaits a successor); ``silent``: it only stopped
+        answering, and is adopted again should it answer (:meth:`_check_returned`)."""
+        v = self.vehicles[k]
+        if silent and v is not None:
+            last = v.telemetry.last_heartbeat_s
+            self._silent[k] = (v.now_s() if last is None else last,
+                               asyncio.get_running_loop().time())
         agent = self.agents.pop(k, None)
         self.bus.tracks.pop(k, None)  # no avoiding a drone that is gone
         if agent is not None:
@@ -660,6 +689,209 @@ class ControlCenter:
                         position_deg=tuple(map(float, self.frame.point_to_geodetic(
                             *agent.position_m))) if agent.position_m else None)
         self._fail(k, why, lost=True)
+
+    # ------------------------------------------------------------------ coming back
+    def _check_returned(self) -> None:
+        """A drone given up for its silence that answers again is adopted again
+        (:meth:`_readopt`), once its messages come at its clock's pace: the first ones after a
+        stall are what it queued meanwhile, read in a burst, an old picture."""
+        wall = asyncio.get_running_loop().time()
+        for k in list(self._silent):
+            v = self.vehicles[k]
+            boot_ms = None if v is None else v.telemetry.time_boot_ms
+            if v is None or k in self._handing or v.link.error is not None or v.is_lost or (
+                    boot_ms is None):
+                self._back.pop(k, None)
+                continue
+            seen = self._back.get(k)
+            if seen is None or boot_ms < seen[1]:  # first heard again, or rebooted
+                self._back[k] = (wall, boot_ms)
+                continue
+            if wall - seen[0] < RETURN_SETTLE_WALL_S:
+                continue
+            pace = (boot_ms - seen[1]) / 1000.0 / (wall - seen[0])
+            if pace > RETURN_BURST_FACTOR * v.nominal_clock_rate:
+                self._back[k] = (wall, boot_ms)  # still reading what it queued
+                continue
+            self._back.pop(k)
+            self._readopt(k)
+
+    def _readopt(self, k: int) -> None:
+        """Drone ``k`` answers again after a silence: back into the run, or given up loudly.
+
+        Its mode, arming, position and mission progress are read afresh. In a failsafe mode
+        (RTL, LAND), disarmed or on the ground, it stays given up. Otherwise, if its strip was
+        handed to a successor, whichever flies less (:func:`mission.takeover.undo_on_return`):
+        the successor drops the extension and this drone sweeps on from where its sweep was
+        last seen, or the successor goes on and this drone hovers for the final deployment. A
+        strip not yet handed over is its own again. Once the deployment is chosen it flies to
+        its spot if it had one, else it hovers.
+        """
+        v = self.vehicles[k]
+        assert v is not None
+        last_hb_s, lost_wall = self._silent.pop(k)
+        silent_s = v.now_s() - last_hb_s
+        t = v.telemetry
+        pos = t.position
+        rec = self.state.drone(k)
+        items = self._items_for(rec)
+        path_m = self._path_m(rec)
+        index = rec.path_index if t.mission_current is None else min(
+            path_index_of_seq(items, t.mission_current), len(path_m))
+        head = (f"drone {k + 1} is back after {silent_s:.0f} s of silence "
+                f"({asyncio.get_running_loop().time() - lost_wall:.0f} s wall), in {t.mode}, "
+                f"{'armed' if t.armed else 'disarmed'}, at waypoint {index} of {len(path_m)}")
+        launch_s = rec.launch_boot_s or 0.0
+        t_s = (t.time_boot_ms or 0) / 1000.0 - launch_s  # mission time, on its own clock
+        back: dict[str, Any] = {"drone": k + 1, "t": round(t_s, 3),
+                                "silent_s": round(silent_s, 1), "mode": t.mode,
+                                "path_index": index}
+        flying = t.armed and pos is not None and pos.alt_rel_m > 1.0 and bool(
+            pos.lat_deg or pos.lon_deg)
+        if t.mode in FAILSAFE_MODES or not flying or pos is None:
+            why = ("its autopilot's failsafe" if t.mode in FAILSAFE_MODES
+                   else "disarmed" if not t.armed else "on the ground")
+            self._returned(k, back, "stays given up", f"{head} ({why}): it stays given up")
+            return
+        x, y = self.frame.point_to_local(pos.lat_deg, pos.lon_deg)
+        here = (float(x), float(y))
+        resume_m = here
+        if rec.position_deg is not None:
+            rx, ry = self.frame.point_to_local(*rec.position_deg)
+            resume_m = (float(rx), float(ry))
+        resume_index = min(rec.path_index, index)
+        sweep = not self.deploying
+        action = "resumes its sweep" if sweep else "held for the deployment"
+        if k in self._pending:
+            self._pending.remove(k)
+        handed = [i for i, tk in enumerate(self.state.takeovers)
+                  if tk.failed == k and not tk.undone]
+        if handed and sweep:
+            i = handed[-1]
+            tk = self.state.takeovers[i]
+            succ = self.agents.get(tk.successor)
+            later = any(o.successor == tk.successor and not o.undone
+                        for o in self.state.takeovers[i + 1:])
+            if succ is None:  # the successor is gone too: this drone flies its own strip
+                undo = True
+            else:
+                undo = not later and undo_on_return(
+                    returned_path_m=path_m, resume_index=resume_index, resume_m=resume_m,
+                    returned_position_m=here, successor_path_m=succ.path_m,
+                    successor_index=succ.path_index, extension_start=tk.successor_path_len)
+            if undo:
+                takeovers = list(self.state.takeovers)
+                takeovers[i] = replace(tk, undone=True)
+                self._save(takeovers=tuple(takeovers))
+                if succ is not None:
+                    self._cuts[tk.successor] = k
+                action = "takeover undone"
+            else:
+                sweep = False
+                action = "takeover kept"
+        self._lost.discard(k)
+        self._given_up_flying.pop(k, None)
+        self._disarmed_wall.pop(k, None)
+        self._last_hb_wall.pop(k, None)
+        # In AUTO its mission progress is the truth, but what it flew unseen is swept again
+        # (no user count of it reached anyone): from the position saved when it was lost.
+        self._drone(k, phase="sweep", error=None, path_index=resume_index,
+                    position_deg=rec.position_deg or (pos.lat_deg, pos.lon_deg))
+        if self.bridge is not None and k in self.remote_agents:
+            self.bridge.ground(k)  # its proxy went with the loss: the agent runs here now
+            self.remote_agents = self.remote_agents - {k}
+        self._start_agent(k, items, resume=sweep, remote=False)
+        if not sweep and rec.deploy_deg is None:
+            strategy = self.agents[k].strategy
+            if isinstance(strategy, SweepSearch):
+                strategy.finish()
+        if action == "takeover undone":
+            said = (f"drone {tk.successor + 1} drops its strip; it sweeps on from where it was "
+                    "last seen (flying less)")
+        elif action == "takeover kept":
+            said = (f"its strip stays with drone {tk.successor + 1} (flying less); it hovers "
+                    "for the final deployment")
+        elif action == "resumes its sweep":
+            said = "it sweeps on from where it was last seen"
+        else:
+            said = "the deployment is under way: it " + (
+                "flies to its spot" if rec.deploy_deg else "hovers where it is")
+        self._waiting_said = False
+        self._returned(k, back, action, f"{head}: {said}")
+
+    def _returned(self, k: int, back: dict[str, Any], action: str, line: str) -> None:
+        self.returns.append({**back, "action": action})
+        self._save(extra={**self.state.extra, "returns": list(self.returns)})
+        self.notify(line)
+
+    def _process_cuts(self) -> None:
+        """Successors to drop a strip whose drone came back, once back on their own path."""
+        for succ, failed in list(self._cuts.items()):
+            agent = self.agents.get(succ)
+            if agent is None:
+                del self._cuts[succ]
+                continue
+            if succ in self._takeover_busy or agent.phase not in ("sweep", "done"):
+                continue
+            del self._cuts[succ]
+            self._takeover_busy.add(succ)
+            self._tasks.append(asyncio.create_task(self._drop_takeover(succ, failed)))
+
+    async def _drop_takeover(self, succ: int, failed: int) -> None:
+        """Drone ``succ``'s mission without ``failed``'s extension (the last one appended)."""
+        agent = self.agents.get(succ)
+        try:
+            tk = next((t for t in reversed(self.state.takeovers)
+                       if t.failed == failed and t.successor == succ), None)
+            if agent is None or tk is None:
+                return
+            rec = self.state.drone(succ)
+            n_before = tk.successor_path_len
+            start_index = min(agent.path_index, len(agent.path_m))
+            if start_index >= n_before:
+                self.notify(f"drone {succ + 1} had begun drone {failed + 1}'s strip meanwhile: "
+                            "both fly it")
+                return
+            new_rec = replace(rec, path_deg=rec.path_deg[:n_before],
+                              inherited=tuple(i for i in rec.inherited if i != failed))
+            path_m = self._path_m(new_rec)
+            strategy = self._strategy(succ, path_m)
+            if isinstance(agent.strategy, SweepSearch):
+                strategy.continue_from(agent.strategy)
+            await agent.replace_mission(self._items_for(new_rec), path_m, strategy,
+                                        start_index=start_index)
+            self._inherited.pop(failed, None)
+            self._drone(succ, path_deg=new_rec.path_deg, path_index=start_index,
+                        inherited=new_rec.inherited, breakpoint_deg=None, breakpoint_index=None)
+            self.notify(f"drone {succ + 1} drops drone {failed + 1}'s strip "
+                        f"({len(rec.path_deg) - n_before} waypoints): drone {failed + 1} is back")
+        except SweepSearchError as exc:
+            self.notify(f"drone {succ + 1}: dropping drone {failed + 1}'s strip failed ({exc}); "
+                        "retrying")
+            self._cuts[succ] = failed
+        finally:
+            self._takeover_busy.discard(succ)
+
+    def _awaiting_return(self) -> bool:
+        """No drone flies: whether one given up for its silence may still come back (waited for
+        :data:`RETURN_WAIT_S` of its clock or :data:`RETURN_WAIT_WALL_S` of the wall)."""
+        wall = asyncio.get_running_loop().time()
+        waiting = []
+        for k, (last_hb_s, lost_wall) in list(self._silent.items()):
+            v = self.vehicles[k]
+            if v is not None and (v.now_s() - last_hb_s < RETURN_WAIT_S
+                                  or wall - lost_wall < RETURN_WAIT_WALL_S
+                                  or k in self._back):
+                waiting.append(k)
+        if waiting and not self._waiting_said:
+            self._waiting_said = True
+            self.notify("no drone answers: waiting for " + ", ".join(
+                f"drone {k + 1}" for k in waiting) + " to come back")
+        elif not waiting:
+            for k in list(self._silent):
+                del self._silent[k]
+                self.notify(f"drone {k + 1}: silent for good, given up")
+        return bool(waiting)
 
     def _alive(self) -> list[int]:
         return sorted(self.agents)
@@ -670,8 +902,8 @@ class ControlCenter:
                 continue
             alive = [a for a in self._alive() if a not in self._takeover_busy]
             if not alive:
-                if not self.agents and all(self.vehicles[k] is None or k in self._lost
-                                           for k in range(self.n)):
+                if not self.agents and failed not in self._silent and all(
+                        self.vehicles[k] is None or k in self._lost for k in range(self.n)):
                     self._pending.remove(failed)
                 continue
             remainder = self._remainder(failed)
@@ -692,6 +924,7 @@ class ControlCenter:
                 continue
             self._pending.remove(failed)
             self._takeover_busy.add(successor)
+            self._handing.add(failed)
             self._tasks.append(asyncio.create_task(
                 self._takeover(failed, successor, remainder)))
 
@@ -743,8 +976,9 @@ class ControlCenter:
     async def _takeover(self, failed: int, successor: int, remainder: Any) -> None:
         agent = self.agents.get(successor)
         try:
-            if agent is None:
-                self._pending.append(failed)
+            if agent is None or failed not in self._lost:  # lost, or the failed one is back
+                if failed in self._lost:
+                    self._pending.append(failed)
                 return
             rest = list(agent.path_m[min(agent.path_index, len(agent.path_m)):])
             here = agent.position_m or agent.path_m[-1]
@@ -776,14 +1010,17 @@ class ControlCenter:
             self._save(takeovers=(*self.state.takeovers, TakeoverRecord(
                 failed=failed, successor=successor, t_s=round(t, 3),
                 remainder_m2=round(float(remainder.area), 1),
-                remainder_deg=self._outline_deg(remainder))))
+                remainder_deg=self._outline_deg(remainder),
+                successor_path_len=len(rec.path_deg))))
             self.notify(f"drone {successor + 1} takes over drone {failed + 1}'s unswept "
                         f"{remainder.area / 1e6:.2f} km^2 ({len(ext)} waypoints added)")
         except SweepSearchError as exc:
             self.notify(f"drone {successor + 1}: takeover upload failed ({exc}); retrying")
-            self._pending.append(failed)
+            if failed in self._lost:
+                self._pending.append(failed)
         finally:
             self._takeover_busy.discard(successor)
+            self._handing.discard(failed)
 
     def _union_deployment(self, n: int) -> UnionDeployment:
         """n spots by union coverage on the density fitted to every sample and spot."""
@@ -957,7 +1194,9 @@ class ControlCenter:
                        "users": s.users, "drone": s.drone + 1, "t": round(s.t_s, 3)}
                       for s in self.bus.all_spots()],
             "takeovers": [{"failed": t.failed + 1, "successor": t.successor + 1, "t": t.t_s,
-                           "remainder_m2": t.remainder_m2} for t in self.state.takeovers],
+                           "remainder_m2": t.remainder_m2, "undone": t.undone}
+                          for t in self.state.takeovers],
+            "returns": self.returns,
             "failed": [{"drone": r.drone + 1, "error": r.error} for r in self.state.drones
                        if r.phase in ("failed", "lost")],
             "restarts": self.state.restarts,
@@ -1017,10 +1256,15 @@ class ControlCenter:
                 self._watch_separation(t)
                 self._watch_user_counts()
                 self._check_lost()
+                self._check_returned()
                 self._check_remote_agents()
                 if self._pending:
                     await self._process_takeovers()
+                if self._cuts:
+                    self._process_cuts()
                 if not self.agents and not self._takeover_busy:
+                    if self._awaiting_return():
+                        continue  # nothing to supervise meanwhile: no agent, no clock
                     self.outcome = "no drone left"
                     self.notify("no drone is flying any more")
                     break

@@ -82,6 +82,8 @@ class TakeoverRecord:
     remainder_m2: float
     # the remainder handed over, its outline (lat, lon): swept again should the successor fail
     remainder_deg: tuple[tuple[float, float], ...] = ()
+    successor_path_len: int = 0  # the successor's path waypoints before the extension
+    undone: bool = False  # the failed drone came back and flies its remainder itself
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -176,6 +176,11 @@ class Vehicle:
         return max(clock_s, 0.0) / self.clock_rate
 
     @property
+    def nominal_clock_rate(self) -> float:
+        """Vehicle seconds per wall second asked of the simulator (1 for a real vehicle)."""
+        return self._clock_rate
+
+    @property
     def clock_rate(self) -> float:
         """Vehicle seconds per wall second (measured against a sped-up simulator)."""
         return self._measured.rate if self._measured is not None else self._clock_rate

@@ -166,3 +166,35 @@ def plan_takeover(
                         fleet.coverage_radius_m, start)
     return Takeover(failed=failed, successor=successor, remainder_m=remainder, extension_m=ext,
                     path_m=own + ext)
+
+
+def path_left_m(path_m: Sequence[Point], index: int, position_m: Point | None) -> float:
+    """Metres still to fly along ``path_m`` heading for waypoint ``index`` from ``position_m``
+    (from waypoint ``index - 1`` when the position is unknown); 0 once the path is flown."""
+    if index >= len(path_m):
+        return 0.0
+    start = position_m if position_m is not None else path_m[max(index - 1, 0)]
+    legs = zip(path_m[index:], path_m[index + 1:], strict=False)
+    return math.dist(start, path_m[index]) + sum(math.dist(a, b) for a, b in legs)
+
+
+def undo_on_return(*, returned_path_m: Sequence[Point], resume_index: int,
+                   resume_m: Point, returned_position_m: Point, successor_path_m: Sequence[Point],
+                   successor_index: int, extension_start: int) -> bool:
+    """Whether a takeover is undone when the failed drone comes back (else it goes on).
+
+    The rule is whichever flies less. Undone, the drone that came back flies from where it is
+    to ``resume_m``, where its sweep was last seen (what it flew unseen was flown without
+    user counts reaching anyone: it is swept again), then its path on from ``resume_index``;
+    the successor skips the extension (its path from ``extension_start`` on). Kept, the
+    successor flies the extension and the drone that came back hovers until the deployment.
+    An extension the successor has begun is kept: cutting it would leave a lane half flown by
+    one drone and flown again by the other.
+    """
+    if successor_index >= extension_start or not 0 < extension_start < len(successor_path_m):
+        return False
+    own_left_m = math.dist(returned_position_m, resume_m) + path_left_m(
+        returned_path_m, resume_index, resume_m)
+    ext = successor_path_m[extension_start - 1:]
+    ext_m = sum(math.dist(a, b) for a, b in zip(ext, ext[1:], strict=False))
+    return own_left_m <= ext_m

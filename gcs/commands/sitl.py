@@ -67,6 +67,9 @@ def add_parser(subparsers: Any) -> None:
     faults.add_argument("--disarm", action="append", default=[], metavar="DRONE@T",
                         help="drone DRONE's autopilot disarms it at T s of vehicle time (its "
                              "failsafe: it falls, its heartbeats go on)")
+    faults.add_argument("--stall", action="append", default=[], metavar="DRONE@START,END",
+                        help="drone DRONE sends and hears nothing from START to END s of "
+                             "vehicle time, flying its mission on; then it answers again")
     faults.add_argument("--gps-noise-m", default="0", metavar="M", help="GPS noise, 1 sigma")
     p.add_argument("--seed", type=int, default=None, help="fault and user-field seed")
     p.set_defaults(run=run)
@@ -104,6 +107,23 @@ def parse_kill(text: str, drones: int, flag: str = "--kill") -> tuple[int, float
     return n, parse_float(t, flag, unit="seconds", positive=False)
 
 
+def parse_stall(text: str, drones: int) -> tuple[int, tuple[float, float]]:
+    drone, sep, window = text.partition("@")
+    if not sep:
+        raise InvalidInput("--stall", f"{text!r} is not DRONE@START,END",
+                           "write e.g. --stall 2@150,250")
+    n, _ = parse_kill(f"{drone}@0", drones, "--stall")
+    parts = window.split(",")
+    if len(parts) != 2:
+        raise InvalidInput("--stall", f"{window!r} is not START,END",
+                           "write e.g. --stall 2@150,250")
+    start, end = (parse_float(x, "--stall", unit="seconds", positive=False) for x in parts)
+    if end < start:
+        raise InvalidInput("--stall", f"end {end:g} is before start {start:g}",
+                           "write DRONE@START,END")
+    return n, (start, end)
+
+
 MAX_PORT = 65535
 
 
@@ -129,7 +149,8 @@ def faults_from_args(args: argparse.Namespace, drones: int) -> FleetFaults:
                       outage_s=parse_outage(args.outage) if args.outage else None)
     kills = dict(parse_kill(k, drones) for k in args.kill)
     disarms = dict(parse_kill(k, drones, "--disarm") for k in args.disarm)
-    return FleetFaults(link=link, kill_s=kills, disarm_s=disarms,
+    stalls = dict(parse_stall(k, drones) for k in args.stall)
+    return FleetFaults(link=link, kill_s=kills, disarm_s=disarms, stall_s=stalls,
                        gps_noise_m=parse_float(args.gps_noise_m, "--gps-noise-m", unit="metres",
                                                positive=False))
 

@@ -247,6 +247,11 @@ class SweepSearch(StrategyBase):
         self._breakpoint = (breakpoint_m, path_index)
         self._state = "return"
 
+    def finish(self) -> None:
+        """The sweep is over without flying the rest of the path (another drone flies it): the
+        drone hovers where it is until the control center deploys it."""
+        self._state = "done"
+
     def adopt_found(self, found: Sequence[Spot]) -> None:
         """Spots this drone reported before a restart count as its own again."""
         # After a restart the registry's records may be plain Spots (no cluster estimate); the

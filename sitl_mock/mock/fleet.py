@@ -43,6 +43,7 @@ class FleetFaults:
     link: LinkFaults = NO_FAULTS
     kill_s: dict[int, float] = field(default_factory=dict)  # sysid -> vehicle time of death
     disarm_s: dict[int, float] = field(default_factory=dict)  # sysid -> its failsafe disarms it
+    stall_s: dict[int, tuple[float, float]] = field(default_factory=dict)  # sysid -> silent then
     gps_noise_m: float = 0.0
 
 
@@ -67,6 +68,7 @@ class MockFleet:
         self.speedup = getattr(self.clock, "speedup", 1.0)
         self.configs = [replace(c, die_at_s=self.faults.kill_s.get(c.sysid, c.die_at_s),
                                 disarm_at_s=self.faults.disarm_s.get(c.sysid, c.disarm_at_s),
+                                stall_s=self.faults.stall_s.get(c.sysid, c.stall_s),
                                 gps_noise_m=self.faults.gps_noise_m or c.gps_noise_m)
                         for c in configs]
         self.vehicles: list[MockVehicle] = []

@@ -67,6 +67,13 @@ class FlightModel:
             v.disarm(t)
             self.falling = True
             log.info("sysid %d: disarmed at %.1f s (fault injection)", v.sysid, t - v.boot_s)
+        stall = v.cfg.stall_s
+        if stall is not None and not v.dead:
+            silent = stall[0] <= t - v.boot_s < stall[1]
+            if silent != v.silent:
+                log.info("sysid %d: %s at %.1f s (fault injection)", v.sysid,
+                         "stalled" if silent else "answers again", t - v.boot_s)
+            v.silent = silent
         if self.falling and not v.armed and v.state.alt_m > 0:  # motors off in the air
             self._fall(h)
         if v.dead:

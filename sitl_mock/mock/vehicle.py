@@ -67,6 +67,9 @@ class VehicleConfig:
     timing: MissionTiming = field(default_factory=MissionTiming)
     die_at_s: float | None = None  # motors stop at this vehicle time: no heartbeat, it falls
     disarm_at_s: float | None = None  # its failsafe disarms it then: it falls, heartbeats go on
+    # (start, end) vehicle time of a stall: nothing in or out meanwhile, the mission flies on
+    # (as a frozen autopilot link or companion looks from the ground); then it answers again
+    stall_s: tuple[float, float] | None = None
     gps_noise_m: float = 0.0
     seed: int = 0
     physics_dt_s: float = 0.05

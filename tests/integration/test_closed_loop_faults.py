@@ -6,6 +6,10 @@
   and the tlog still shows 100 % sweep coverage;
 - the control center killed (SIGKILL) mid-run and restarted on the same ``--out``: it resumes
   and the clusters found are the same, each once;
+- the whole mock fleet stalled (SIGSTOP, 10 s wall, then SIGCONT) mid-sweep: every drone is
+  declared lost, comes back, is adopted again, and the run ends deployed with the area swept;
+- one drone stalled long enough to be lost and its strip handed over, then back: adopted
+  again, the takeover undone (it flies less), the area swept;
 - bad peers: an unreachable connection, a vehicle that refuses to arm, one that rejects the
   mission: one clear line for that drone, the others go on, the failure is in result.json.
 """
@@ -13,8 +17,11 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
+import logging
 import math
+import os
 import signal
 from dataclasses import replace
 from pathlib import Path
@@ -72,6 +79,94 @@ async def test_a_lost_drone_is_taken_over_and_coverage_stays_complete(tmp_path, 
     assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
     if fault == "--kill":
         assert clusters_found_once(run) == [1, 1, 1]
+
+
+def _mission_t_s(out: Path) -> float:
+    """The latest timeline point of the run's result.json (0 before the first)."""
+    try:
+        timeline = json.loads((out / "result.json").read_text())["timeline"]
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        return 0.0
+    return float(timeline[-1]["t"]) if timeline else 0.0
+
+
+async def _stall_process(pid: int, out: Path, *, after_t_s: float, wall_s: float) -> None:
+    """SIGSTOP the process once the run's mission time passed ``after_t_s``, SIGCONT it
+    ``wall_s`` wall seconds later."""
+    while _mission_t_s(out) < after_t_s:
+        await asyncio.sleep(0.1)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        await asyncio.sleep(wall_s)
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # the test may have ended meanwhile
+            os.kill(pid, signal.SIGCONT)
+
+
+async def test_the_whole_fleet_stalled_comes_back_and_the_run_ends_deployed(tmp_path, caplog):
+    """The tester's case: ``sweepsearch sitl`` SIGSTOPped 10 s mid-sweep, then SIGCONT."""
+    from gcs.commands.run import fly, succeeded
+
+    speedup = 10.0
+    config = loop_config()
+    area, users, clusters, users_csv, config_path = write_inputs(tmp_path, config)
+    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv, drones=3,
+                             autopilot="px4", speedup=speedup, log_path=tmp_path / "sitl.log")
+    out = tmp_path / "out"
+    stall = asyncio.create_task(_stall_process(fleet.proc.pid, out, after_t_s=60.0,
+                                               wall_s=10.0))
+    try:
+        with caplog.at_level(logging.INFO):
+            result = await fly(config, area, fleet.connections, out, users=users,
+                               speedup=speedup, connect_timeout_s=30.0, time_limit_s=1500.0,
+                               report=False)
+        assert stall.done() and stall.exception() is None, "the stall never happened"
+    finally:
+        stall.cancel()
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(fleet.proc.pid, signal.SIGCONT)
+        fleet.stop()
+    assert result["outcome"] == "deployed", (result["outcome"], result["failed"])
+    assert succeeded(result)
+    assert result["failed"] == []
+    # every drone was given up for its silence, then adopted again: reported, not hidden
+    assert sorted(r["drone"] for r in result["returns"]) == [1, 2, 3], result["returns"]
+    assert all(r["silent_s"] >= 50.0 for r in result["returns"]), result["returns"]
+    text = caplog.text
+    for k in (1, 2, 3):
+        assert f"drone {k}: stopped answering" in text
+        assert f"drone {k} is back after" in text
+    run = LoopRun(out=out, result=result, users=users, clusters_m=clusters, area=area,
+                  config=config)
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
+
+
+async def test_a_stalled_drone_taken_over_is_adopted_again_when_it_answers(tmp_path, caplog):
+    """Drone 2 silent from 150 s to 400 s of its clock (flying its mission on): lost, its
+    strip handed to a neighbour; back, it is adopted again, and the takeover undone or kept,
+    whichever flies less (both sides of that rule: tests/unit/mission/test_takeover.py)."""
+    with caplog.at_level(logging.INFO):
+        run = await run_loop(tmp_path, autopilot="px4", speedup=20.0,
+                             sitl_args=["--stall", "2@150,400"], time_limit_s=1500.0)
+    r = run.result
+    assert r["outcome"] == "deployed", (r["outcome"], r["failed"])
+    assert r["failed"] == []  # given up for a while, not for good
+    [takeover] = r["takeovers"]
+    assert takeover["failed"] == 2 and takeover["successor"] in (1, 3)
+    [back] = r["returns"]
+    assert back["drone"] == 2 and back["silent_s"] >= 150.0, back
+    assert back["action"] in ("takeover undone", "takeover kept"), back
+    assert takeover["undone"] == (back["action"] == "takeover undone")
+    text = caplog.text
+    assert "drone 2: stopped answering" in text and "drone 2 is back after" in text
+    state = json.loads((run.out / "run_state.json").read_text())
+    assert state["drones"][1]["phase"] == "deployed"  # adopted again, then deployed
+    inherited = [d["inherited"] for d in state["drones"]]
+    successor = takeover["successor"] - 1
+    assert inherited[successor] == ([] if takeover["undone"] else [1]), inherited
+    covered, miss = coverage_fraction(run)
+    assert covered == 1.0, f"{len(miss)} grid points unswept, e.g. {miss[:3].tolist()}"
 
 
 def _detected(out: Path) -> int:

@@ -225,3 +225,51 @@ def test_a_drone_given_up_but_flying_home_stays_on_the_bus_until_it_is_down(tmp_
     telemetry.armed = False  # landed at home
     center._watch_separation(600.0)
     assert 1 not in center.bus.tracks
+
+
+async def test_a_silent_drone_heard_again_is_read_at_its_own_pace_and_a_failsafe_kept(
+        tmp_path, monkeypatch):
+    """Given up for its silence, drone 2 answers again: what it queued meanwhile arrives in a
+    burst (its clock racing ahead) and is not taken for its state; at its clock's pace it is
+    read, found in RTL (its autopilot's failsafe), and stays given up, reported."""
+    import asyncio
+    from types import SimpleNamespace
+
+    from gcs import control_center as cc
+    from gcs.config_io import default_scenario
+    from gcs.vehicle import Position
+    from mission.area import area_from_config
+    from sitl_mock.simulator import fleet_plan
+
+    monkeypatch.setattr(cc, "RETURN_SETTLE_WALL_S", 0.05)
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    lines: list[str] = []
+    center = cc.ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                              out=tmp_path, notify=lines.append)
+    lat, lon = plan.area.frame.point_to_geodetic(800.0, 300.0)
+    telemetry = SimpleNamespace(armed=True, mode="RTL", mission_current=None,
+                                time_boot_ms=100_000, last_heartbeat_s=100.0,
+                                position=Position(lat_deg=float(lat), lon_deg=float(lon),
+                                                  alt_amsl_m=130.0, alt_rel_m=100.0,
+                                                  time_boot_ms=100_000))
+    center.vehicles[1] = SimpleNamespace(telemetry=telemetry, is_lost=False, now_s=lambda: 160.0,
+                                         link=SimpleNamespace(error=None), nominal_clock_rate=1.0,
+                                         users_rejected=0)
+    center._lost.add(1)
+    center._silent[1] = (40.0, asyncio.get_running_loop().time())
+    center._check_returned()  # heard again: its pace is measured from here
+    await asyncio.sleep(0.06)
+    telemetry.time_boot_ms = 160_000  # a minute of its clock in a few wall ms: a burst
+    center._check_returned()
+    assert center.returns == [] and 1 in center._silent
+    await asyncio.sleep(0.06)
+    telemetry.time_boot_ms += 60  # its own pace
+    center._check_returned()
+    assert [(r["drone"], r["action"], r["mode"]) for r in center.returns] == [
+        (2, "stays given up", "RTL")]
+    assert center.returns[0]["silent_s"] == 120.0
+    assert 1 in center._lost and 1 not in center.agents and 1 not in center._silent
+    assert any(line.startswith("drone 2 is back after 120 s") and "stays given up" in line
+               for line in lines), lines
+    assert center.result_dict()["returns"] == center.returns

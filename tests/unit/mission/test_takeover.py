@@ -18,8 +18,10 @@ from mission.plan import FleetPlan, plan_fleet
 from mission.takeover import (
     choose_successor,
     completed_lanes,
+    path_left_m,
     plan_takeover,
     takeover_path,
+    undo_on_return,
     unswept_remainder,
 )
 from tests.shapes import (
@@ -187,3 +189,37 @@ def test_flown_paths_and_the_extension_cover_the_whole_area(data: st.DataObject)
     # and the failed sub-area alone is covered by what it flew plus the extension
     sub_pts = sample_points(d.sub_area.polygon_m, n_interior=300, n_boundary=200)
     assert np.max(distance_to_paths(sub_pts, [flown, t.extension_m])) <= radius + 1e-6
+
+
+# A returned drone's own lane along y = 0 (0..1000 m), its successor's path: its own lane
+# (two waypoints) then an extension of 1000 m starting 100 m from its end.
+OWN = ((0.0, 0.0), (1000.0, 0.0))
+SUCCESSOR = ((0.0, 500.0), (1000.0, 500.0), (1000.0, 400.0), (0.0, 400.0))
+
+
+def test_path_left_counts_the_leg_under_way_and_the_rest() -> None:
+    assert path_left_m(SUCCESSOR, 1, (400.0, 500.0)) == pytest.approx(600 + 100 + 1000)
+    assert path_left_m(SUCCESSOR, 4, (0.0, 400.0)) == 0.0
+
+
+def _undo(position_m: tuple[float, float], resume_m: tuple[float, float], *,
+          successor_index: int = 1) -> bool:
+    return undo_on_return(returned_path_m=OWN, resume_index=1, resume_m=resume_m,
+                          returned_position_m=position_m, successor_path_m=SUCCESSOR,
+                          successor_index=successor_index, extension_start=2)
+
+
+def test_a_takeover_is_undone_when_the_returned_drone_flies_less() -> None:
+    # The extension flies 100 + 1000 m. The returned drone flies back to where it was last
+    # seen (its unseen stretch is swept again), then the rest of its lane from there.
+    assert _undo((99.0, 0.0), (0.0, 0.0)) is True  # 99 + 1000 m
+    assert _undo((500.0, 0.0), (400.0, 0.0)) is True  # 100 + 600 m
+
+
+def test_a_takeover_is_kept_when_the_successor_flies_less() -> None:
+    assert _undo((101.0, 0.0), (0.0, 0.0)) is False  # 101 + 1000 m
+    assert _undo((1000.0, 0.0), (0.0, 0.0)) is False  # flew its lane unseen: 2000 m
+
+
+def test_an_extension_begun_is_kept() -> None:
+    assert _undo((500.0, 0.0), (500.0, 0.0), successor_index=2) is False

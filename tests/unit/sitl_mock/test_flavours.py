@@ -306,3 +306,24 @@ def test_px4_takes_mission_set_current_but_not_the_command():
     c.send(mav.MAVLink_mission_set_current_message(1, 1, 1))
     c.run(0.1)
     assert c.of("MISSION_CURRENT")[-1].seq == 1 and c.v.mission.current_seq == 1
+
+
+def test_a_stalled_vehicle_is_silent_in_its_window_flies_on_and_answers_again():
+    from dataclasses import replace
+
+    c = Client(PX4)
+    c.v.cfg = replace(c.v.cfg, stall_s=(2.0, 5.0))
+    path = [(HOME[0] + 0.01, HOME[1])]
+    c.v.fly_mission(path, alt_m=20.0)
+    c.run(1.9)
+    assert c.of("HEARTBEAT")
+    c.got.clear()
+    c.run(1.0)
+    c.send(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                            *[1.0] + [0.0] * 6))
+    c.run(2.0)  # 1.9 .. 4.9 s: nothing comes out, nothing goes in
+    assert c.got == []
+    c.run(0.5)
+    assert c.of("HEARTBEAT")
+    assert c.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    assert c.v.state.alt_m > 1.0  # it flew its mission meanwhile
