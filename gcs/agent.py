@@ -64,6 +64,9 @@ GOTO_REPEAT_S = 2.0
 """An unchanged PX4 reposition target is sent again after this many vehicle seconds."""
 GOTO_MOVE_M = 1.0
 """A GoTo target moved less than this is not sent again (PX4: one acknowledged command)."""
+RESUME_CURRENT_WAIT_S = 5.0
+"""Vehicle seconds a resumed agent waits for a MISSION_CURRENT of its own before it takes the
+vehicle's last one (a lossy link), so its first step knows the item the vehicle flies."""
 
 
 def path_index_of_seq(items: Sequence[MissionItem], seq: int) -> int:
@@ -236,6 +239,10 @@ class CommandExecutor:
         self.lock = asyncio.Lock()  # held while a command runs (and while a mission is replaced)
         self.failures = 0
         self.last_error: str | None = None
+        # Resumed: the vehicle may already fly the mission in AUTO, at the item the first
+        # FollowMission names; then nothing is sent (a MISSION_SET_CURRENT would restart the
+        # leg it is on, ArduCopter's "restarted command").
+        self.adopt_auto = False
 
     def reset(self) -> None:
         """Forget what the vehicle is believed to do (after a new upload or a resume)."""
@@ -288,9 +295,19 @@ class CommandExecutor:
 
     async def apply(self, cmd: Command) -> None:
         v = self.vehicle
+        adopt, self.adopt_auto = self.adopt_auto, False
         if isinstance(cmd, FollowMission):
             if self._in_auto():
                 return  # in AUTO the vehicle continues by itself (as in the simulator)
+            if adopt and v.telemetry.mode == "AUTO" and self.current_index is not None and (
+                    self.current_index() == cmd.from_index):
+                log.debug("%s: resumed in AUTO at path waypoint %d", v.name, cmd.from_index)
+                await self._speed(self.cruise_speed_m_s)
+                self.mode = "AUTO"
+                self._auto_since_s = v.now_s()
+                self.auto_index = cmd.from_index
+                self.goto_target = None
+                return
             seq = nav_index_of_waypoint(self.items, cmd.from_index) if cmd.from_index < sum(
                 1 for it in self.items if it.command == NAV_WAYPOINT) else len(self.items) - 1
             log.debug("%s: AUTO from path waypoint %d (mission item %d)", v.name,
@@ -379,6 +396,11 @@ class Agent:
     ``drone`` is 0-based. ``items`` is the uploaded mission (no home item), whose NAV_WAYPOINTs
     are the strategy's path. :meth:`run` returns when :meth:`stop` is called.
 
+    ``resume``: the drone flies already (a restarted control center): the first step waits
+    for the vehicle's own MISSION_CURRENT (up to :data:`RESUME_CURRENT_WAIT_S`), so the
+    strategy sees the item it flies, never item 0 for want of one, and a vehicle flying its
+    mission in AUTO at the item the strategy names is left to fly it.
+
     Collision avoidance is not applied within ``launch_zone_m`` of the drone's own launch
     point (to it, or to it by others): drones launched together from one point stand a few
     metres apart, closer than d_safe, and with no relative motion while they climb, PCA would
@@ -389,8 +411,9 @@ class Agent:
                  frame: LocalFrame, items: Sequence[MissionItem], path_m: Sequence[Vec],
                  alt_m: float, cruise_speed_m_s: float, sample_period_s: float, bus: FleetBus,
                  neighbour_range_m: float, launch_zone_m: float = 0.0,
-                 vertical_separation_m: float = math.inf) -> None:
+                 vertical_separation_m: float = math.inf, resume: bool = False) -> None:
         self.drone = drone
+        self.resume = resume
         self.launch_zone_m = launch_zone_m
         self.vertical_separation_m = vertical_separation_m
         self._alt_m: float | None = None  # height above home, from GLOBAL_POSITION_INT
@@ -407,6 +430,9 @@ class Agent:
                                         cruise_speed_m_s=cruise_speed_m_s)
         self.executor.items = self.items
         self.executor.current_index = self.current_path_index
+        self.executor.adopt_auto = resume
+        self._heard_current = not resume  # a MISSION_CURRENT seen by this agent
+        self._first_position_ms: int | None = None
         self._positions: deque[tuple[int, Vec, Vec]] = deque(maxlen=POSITION_HISTORY)
         self._last_users_ms: int | None = None
         self._last_step_ms: int | None = None
@@ -456,6 +482,7 @@ class Agent:
                     return  # from before the new upload, or before we set its start
                 self._await_fresh_current = False
             self._raw_current = seq
+            self._heard_current = True
             if state == MISSION_STATE_COMPLETE or seq >= len(self.items):
                 self._complete = True
             elif state and self._complete and seq < len(self.items) - 1:
@@ -464,6 +491,22 @@ class Agent:
             seq = int(msg.seq) - self._offset()  # type: ignore[attr-defined]
             if not self._await_fresh_current and seq == len(self.items) - 1:
                 self._complete = True
+
+    def _current_from_vehicle(self) -> bool:
+        """Resumed and no MISSION_CURRENT heard yet: after :data:`RESUME_CURRENT_WAIT_S` of
+        positions, the vehicle's latest (True), else keep waiting (False)."""
+        last_ms = self._positions[-1][0]
+        if self._first_position_ms is None:
+            self._first_position_ms = last_ms
+        if last_ms - self._first_position_ms < RESUME_CURRENT_WAIT_S * 1000.0:
+            return False
+        self._heard_current = True
+        seq = self.vehicle.telemetry.mission_current
+        if seq is not None:
+            self._raw_current = seq
+            log.warning("drone %d: no MISSION_CURRENT since the resume; going on from item %d",
+                        self.drone + 1, seq)
+        return True
 
     def current_path_index(self) -> int:
         if self._complete:
@@ -506,6 +549,8 @@ class Agent:
     def _observation(self) -> Observation | None:
         """The observation due now, or None (no new sample and none missing yet)."""
         if not self._positions:
+            return None
+        if not self._heard_current and not self._current_from_vehicle():
             return None
         period_ms = self.sample_period_s * 1000.0
         users = self.vehicle.telemetry.users

@@ -99,6 +99,9 @@ TAKEOFF_CLIMB_M = 3.0
 preflight checks disarmed it."""
 TAKEOFF_ATTEMPTS = 3
 RESULT_FILE = "result.json"
+RESUME_SAVE_M = 60.0
+"""A sweeping drone's position is saved every this many metres (5 s at 12 m/s): after a
+restart it flies again what it swept unattended since, plus at most this."""
 LAUNCH_ZONE_FACTOR = 1.5
 """No collision avoidance within this many (d_safe + margin) of a drone's launch point."""
 
@@ -339,7 +342,9 @@ class ControlCenter:
         if v is None or k in self._lost or k in self._landed:
             return  # a drone the recovery set down before a restart stays down
         rec = self.state.drone(k)
-        self._drone(k, sysid=v.sysid, phase="preparing")
+        # A drone in flight keeps its saved phase until its agent runs again: killed once
+        # more meanwhile, the next restart still knows it was sweeping (or searching).
+        self._drone(k, sysid=v.sysid, **({} if rec.launched else {"phase": "preparing"}))
         items = self._items_for(rec)
         try:
             await v.request_streams()
@@ -349,6 +354,8 @@ class ControlCenter:
                               "the others go on", lost=True)
                 return
             if rec.launched:  # resume: the vehicle flies; check it still holds our mission
+                # the next one from its launch site waits for its climb (flown long ago)
+                self._tasks.append(asyncio.create_task(self._mark_climbed(k, v)))
                 got = await v.download_mission()
                 if not same_mission(items, got):
                     log.warning("drone %d: mission on the vehicle differs; uploading again", k + 1)
@@ -369,33 +376,43 @@ class ControlCenter:
             self._fail(k, f"{exc}; the others go on")
             return
         self._start_agent(k, items, resume=self.resumed and rec.launched,
-                          remote=k in self.remote_agents and self.bridge is not None)
+                          remote=k in self.remote_agents and self.bridge is not None,
+                          saved=rec)
         self.notify(f"drone {k + 1} (sysid {v.sysid}): "
                     + ("resumed" if rec.launched and self.resumed else "airborne, sweeping"))
 
     def _start_agent(self, k: int, items: Sequence[MissionItem], *, resume: bool,
-                     remote: bool) -> None:
+                     remote: bool, saved: DroneRecord | None = None) -> None:
         """Start drone ``k``'s agent (or the proxy of its remote one) on the flying vehicle.
 
-        ``resume``: the drone flew without this agent; it goes on from the saved state.
+        ``resume``: the drone flew without this agent; it goes on as the saved record
+        (``saved``, as read before this start, else the current one) says it was, by the rule
+        of :mod:`mission.strategies.sweep_search` (Resume): the vehicle's MISSION_CURRENT and
+        position say where it is, the record what it was doing and the last point it sensed.
+        A search in flight is flown again from its encounter; a drone returning to its
+        breakpoint returns to it; a sweep goes on where the vehicle is, after flying again
+        only what it swept unattended; a drone deploying flies on to its spot.
         """
         v = self.vehicles[k]
         assert v is not None
-        path_m = self._path_m(self.state.drone(k))
+        rec = saved if saved is not None else self.state.drone(k)
+        path_m = self._path_m(rec)
         strategy = self._strategy(k, path_m)
-        rec = self.state.drone(k)
         strategy.adopt_found([s for s in self.bus.detected if s.drone == k])
         if resume and rec.deploy_deg is None:
-            # The agent's state died with it (or with the control center). A search in
-            # flight is flown again from its breakpoint; a sweep goes on from the last saved
-            # position, so what the drone flew unattended since then is swept again.
             if rec.breakpoint_deg is not None and rec.breakpoint_index is not None:
                 bx, by = self.frame.point_to_local(*rec.breakpoint_deg)
-                strategy.resume_via((float(bx), float(by)), rec.breakpoint_index)
-            elif rec.phase == "sweep" and rec.position_deg is not None and (
-                    rec.path_index < len(path_m)):
+                bp = (float(bx), float(by))
+                if rec.phase == "arc" and rec.search_deg is not None and (
+                        rec.search_heading_rad is not None):
+                    ex, ey = self.frame.point_to_local(*rec.search_deg)
+                    strategy.resume_search((float(ex), float(ey)), rec.search_heading_rad, bp,
+                                           rec.breakpoint_index)
+                else:
+                    strategy.resume_via(bp, rec.breakpoint_index)
+            elif rec.position_deg is not None and rec.path_index < len(path_m):
                 px, py = self.frame.point_to_local(*rec.position_deg)
-                strategy.resume_via((float(px), float(py)), rec.path_index)
+                strategy.resume_sweep((float(px), float(py)), rec.path_index)
         if rec.deploy_deg is not None:
             dx, dy = self.frame.point_to_local(*rec.deploy_deg)
             strategy.deploy((float(dx), float(dy)), rec.deploy_alt_m)
@@ -413,7 +430,8 @@ class ControlCenter:
                           sample_period_s=self.config.search.sample_period_s, bus=self.bus,
                           neighbour_range_m=self.neighbour_range_m,
                           launch_zone_m=self.launch_zone_m,
-                          vertical_separation_m=self.config.avoidance.vertical_separation_m)
+                          vertical_separation_m=self.config.avoidance.vertical_separation_m,
+                          resume=resume)
         launch = self.state.drone(k).launch_deg
         if launch is not None:
             lx, ly = self.frame.point_to_local(*launch)
@@ -485,6 +503,9 @@ class ControlCenter:
                             f"(attempt {attempt}); trying again")
 
     def _on_step(self, agent: Agent, decision: Any) -> None:
+        """Save what a resume needs: on every change of phase, waypoint or search, and every
+        :data:`RESUME_SAVE_M` of a sweep (the last point sensed: a restart flies again only
+        what the drone swept unattended after it)."""
         k = agent.drone
         rec = self.state.drone(k)
         strategy = agent.strategy
@@ -494,13 +515,23 @@ class ControlCenter:
         if bp is not None and strategy.phase in ("arc", "return"):
             bp_deg = tuple(map(float, self.frame.point_to_geodetic(*bp[0])))
             bp_index = bp[1]
+        arc = getattr(strategy, "arc", None)
+        search_deg = None
+        heading = None
+        if arc is not None and strategy.phase == "arc":
+            search_deg = tuple(map(float, self.frame.point_to_geodetic(*arc.encounter_m)))
+            heading = round(float(arc.heading_rad), 6)
         phase = strategy.phase
-        if (rec.phase, rec.path_index, rec.breakpoint_index) != (phase, agent.path_index,
-                                                                  bp_index):
-            pos = agent.position_m
+        pos = agent.position_m
+        moved = phase == "sweep" and pos is not None and (
+            rec.position_deg is None or math.dist(pos, self.frame.point_to_local(
+                *rec.position_deg)) >= RESUME_SAVE_M)
+        if moved or (rec.phase, rec.path_index, rec.breakpoint_index, rec.search_deg) != (
+                phase, agent.path_index, bp_index, search_deg):
             pos_deg = tuple(map(float, self.frame.point_to_geodetic(*pos))) if pos else None
             self._drone(k, phase=phase, path_index=agent.path_index, breakpoint_deg=bp_deg,
-                        breakpoint_index=bp_index, position_deg=pos_deg)
+                        breakpoint_index=bp_index, position_deg=pos_deg,
+                        search_deg=search_deg, search_heading_rad=heading)
 
     # ------------------------------------------------------------------ supervision
     def _check_lost(self) -> None:

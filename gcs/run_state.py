@@ -69,6 +69,9 @@ class DroneRecord:
     launch_deg: tuple[float, float] | None = None  # where it took off
     breakpoint_deg: tuple[float, float] | None = None  # where the current search left the path
     breakpoint_index: int | None = None
+    # the search in flight (phase "arc"): its encounter and the heading there, to fly it again
+    search_deg: tuple[float, float] | None = None
+    search_heading_rad: float | None = None
     error: str | None = None
     inherited: tuple[int, ...] = ()  # drones whose remainder this one took over
     deploy_deg: tuple[float, float] | None = None
@@ -128,6 +131,7 @@ def state_from_dict(data: dict[str, Any]) -> RunState:
                            "position_deg": _tuple2(d.get("position_deg")),
                            "launch_deg": _tuple2(d.get("launch_deg")),
                            "breakpoint_deg": _tuple2(d.get("breakpoint_deg")),
+                           "search_deg": _tuple2(d.get("search_deg")),
                            "deploy_deg": _tuple2(d.get("deploy_deg")),
                            "inherited": tuple(d.get("inherited", ()))})
             for d in data["drones"])

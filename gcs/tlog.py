@@ -76,11 +76,28 @@ class TlogWriter:
                             "give a writable output folder") from exc
         self._end = os.lseek(self._fd, 0, os.SEEK_END)  # the end of the last whole record
         self._cut = False  # a short write left a cut record after _end, not yet truncated
+        if append and self._end > 0:
+            self._cut_tail()
         self._backlog: deque[bytes] = deque()
         self._backlog_bytes = 0
         self._failing = False
         self.records = 0  # written to the file
         self.dropped = 0  # lost for good (a full buffer, or still waiting at close)
+
+    def _cut_tail(self) -> None:
+        """Appending to a log a crashed run left: cut a last record it left half written (a
+        power cut mid-write), so what this run appends is read after it, not taken for the
+        rest of that record."""
+        assert self._fd is not None
+        try:
+            end = whole_records_end(self.path.read_bytes())
+            if end < self._end:
+                log.warning("%s: a cut record at its end (byte %d of %d) removed before "
+                            "appending", self.path, end, self._end)
+                os.ftruncate(self._fd, end)
+                self._end = end
+        except OSError as exc:  # unreadable: appended to as it is
+            log.warning("%s: cannot check its last record (%s)", self.path, exc.strerror)
 
     def write(self, packet: bytes, *, timestamp_us: int | None = None) -> None:
         if self._fd is None or not packet:
@@ -184,6 +201,17 @@ def _packet_length(buf: bytes, start: int) -> int | None:
         signed = buf[start + 2] & 0x01
         return 10 + buf[start + 1] + 2 + (13 if signed else 0)
     return None
+
+
+def whole_records_end(data: bytes) -> int:
+    """The byte offset just past the last whole record of a tlog's content."""
+    pos = 0
+    while pos + _STAMP.size < len(data):
+        length = _packet_length(data, pos + _STAMP.size)
+        if length is None or pos + _STAMP.size + length > len(data):
+            break
+        pos += _STAMP.size + length
+    return pos
 
 
 def read_tlog(path: str | Path) -> Iterator[TlogRecord]:

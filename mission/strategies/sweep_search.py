@@ -26,6 +26,23 @@ States:
 - ``done``: the last waypoint is reached; the best sample of the whole sweep is offered once
   as a deployment candidate if it lies away from every detected cluster (for drones that no
   cluster needs), then hover.
+
+Resume (a restarted control center, or an agent taken over from a companion computer): the
+strategy's state died with its process while the drone flew on unattended, in AUTO along its
+mission or in GUIDED to its last target. What the drone did meanwhile is read from the vehicle
+(its MISSION_CURRENT is the observation's ``path_index``, its position the observation's); the
+saved state only says what the drone was doing and what it had sensed:
+
+- sweeping (:meth:`SweepSearch.resume_sweep`): the sweep goes on from where the vehicle is, on
+  the lane its MISSION_CURRENT names. Only the stretch flown unattended, from the last point
+  sensed (saved) to where the vehicle is now, is flown again, so a cluster met unseen there is
+  not lost: back along the path to that point, then the mission from its waypoint. Never
+  further back than that point (never to a lane's first waypoint from an older index), never
+  back at all when the vehicle has not passed it;
+- in a search arc (:meth:`SweepSearch.resume_search`): the search is flown again, from the
+  encounter that started it (whose report was never made), then back to its breakpoint;
+- returning from an arc (:meth:`SweepSearch.resume_via`): back to the breakpoint, then sweep;
+- deploying (:meth:`~mission.strategies.base.StrategyBase.deploy`): on to its spot.
 """
 
 from __future__ import annotations
@@ -54,6 +71,23 @@ RETURN_ACCEPTANCE_M = 1.0
 RETURN_SPEED_M_S = 0.5
 """The sweep resumes only this close to the breakpoint and this slow (stopped on it), so the
 lane is flown where it was left: lanes 2 R_d apart leave no slack for an offset."""
+
+
+def path_progress_m(path_m: Sequence[Vec], index: int, position_m: Vec) -> float:
+    """Length of ``path_m`` flown at ``position_m`` while flying to waypoint ``index``: the
+    legs before that waypoint's leg and the position's projection on it (clamped to it).
+    0 on the way to the first waypoint, the whole length past the last."""
+    if index <= 0 or len(path_m) < 2:
+        return 0.0
+    legs = [math.dist(a, b) for a, b in zip(path_m, path_m[1:], strict=False)]
+    if index >= len(path_m):
+        return sum(legs)
+    (ax, ay), (bx, by) = path_m[index - 1], path_m[index]
+    leg = legs[index - 1]
+    along = 0.0
+    if leg > 0:
+        along = ((position_m[0] - ax) * (bx - ax) + (position_m[1] - ay) * (by - ay)) / leg
+    return sum(legs[:index - 1]) + min(max(along, 0.0), leg)
 
 
 CENTRE_FACTOR = 1.3
@@ -212,6 +246,7 @@ class SweepSearch(StrategyBase):
         # Encounters left to other drones' searches: (where, heading, users there).
         self._deferred: list[tuple[Vec, float, int]] = []
         self._approach_m: Vec | None = None  # a deferred search's encounter, to fly to first
+        self._resume_from: tuple[Vec, int] | None = None  # last point sensed before a restart
         self.encounters = 0
         self.skipped = 0
         self.deferred = 0
@@ -246,6 +281,47 @@ class SweepSearch(StrategyBase):
         the path from ``path_index`` (a restarted control center resumes its drones so)."""
         self._breakpoint = (breakpoint_m, path_index)
         self._state = "return"
+
+    def resume_sweep(self, sensed_m: Vec, path_index: int) -> None:
+        """Continue a sweep after a restart (the rule in the module's docstring).
+
+        ``sensed_m`` and ``path_index`` are the last point the previous agent sensed on the
+        sweep and the waypoint it was flying to. At the first observation the vehicle's own
+        progress decides: past that point along the path, the drone flies back to it and
+        sweeps on from ``path_index``; not past it (or still on its way to the first
+        waypoint, where nothing is searched), it sweeps on from where it is.
+        """
+        self._resume_from = ((float(sensed_m[0]), float(sensed_m[1])), int(path_index))
+        self._state = "sweep"
+
+    def resume_search(self, encounter_m: Vec, heading_rad: float, breakpoint_m: Vec,
+                      path_index: int) -> None:
+        """Fly again a search that a restart cut short: to its encounter, the whole arc, and
+        back to its breakpoint (``breakpoint_m``, ``path_index``), sweeping on from there."""
+        self._breakpoint = ((float(breakpoint_m[0]), float(breakpoint_m[1])), int(path_index))
+        encounter = (float(encounter_m[0]), float(encounter_m[1]))
+        self._arc = search_arc(encounter, heading_rad, self.radius_m, self.arc_step_m)
+        self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
+        self._arc_progress_m = 0.0
+        self._best = (0, encounter, 0.0)
+        self._arc_samples = []
+        self._approach_m = encounter
+        self._state = "arc"
+
+    def _resumed(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]] | None:
+        """The first step after :meth:`resume_sweep`: back to the last point sensed when the
+        vehicle has flown past it unattended, else None (sweep on from here)."""
+        assert self._resume_from is not None
+        sensed, index = self._resume_from
+        self._resume_from = None
+        if index <= 0 or obs.path_index <= 0 or obs.path_index < index:
+            return None
+        flown_m = path_progress_m(self.path_m, obs.path_index, obs.position_m)
+        if path_progress_m(self.path_m, index, sensed) >= flown_m - RETURN_ACCEPTANCE_M:
+            return None
+        self._breakpoint = (sensed, index)
+        self._state = "return"
+        return self._return(obs)
 
     def adopt_found(self, found: Sequence[Spot]) -> None:
         """Spots this drone reported before a restart count as its own again."""
@@ -376,6 +452,10 @@ class SweepSearch(StrategyBase):
         return math.atan2(ty - obs.position_m[1], tx - obs.position_m[0])
 
     def _sweep(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
+        if self._resume_from is not None:
+            resumed = self._resumed(obs)
+            if resumed is not None:
+                return resumed
         if self._deferred:
             searched = self._settle_deferred(obs)
             if searched is not None:

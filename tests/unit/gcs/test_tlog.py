@@ -72,6 +72,23 @@ def test_truncated_tail_is_skipped(tmp_path):
     assert len(list(read_tlog(path))) == 1
 
 
+def test_a_run_resumed_after_a_cut_record_appends_after_the_last_whole_one(tmp_path):
+    """A crash left half a record; the resumed run's records must not be read as its rest."""
+    path = tmp_path / "flight.tlog"
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    with TlogWriter(path) as w:
+        w.write(packet(mav, mavlink.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3)))
+    path.write_bytes(path.read_bytes() + b"\x00" * 8 + b"\xfd\x09\x00")  # cut mid-record
+    with TlogWriter(path) as w:
+        w.write(packet(mav, mavlink.MAVLink_named_value_int_message(1500, b"USERS", 42)))
+    assert len(list(read_tlog(path))) == 2
+    conn = mavutil.mavlink_connection(str(path))
+    got = []
+    while (msg := conn.recv_match()) is not None:
+        got.append(msg.get_type())
+    assert got == ["HEARTBEAT", "NAMED_VALUE_INT"]
+
+
 async def test_a_link_logs_every_message_seen_and_sent(tmp_path):
     path = tmp_path / "flight.tlog"
     ours, theirs = memory_pair()

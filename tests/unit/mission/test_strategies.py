@@ -28,6 +28,7 @@ from mission.strategies.sweep_search import (
     ClusterSpot,
     explained_by,
     may_share_cluster,
+    path_progress_m,
 )
 
 R_D = 500.0
@@ -206,6 +207,71 @@ def test_resumed_sweep_does_not_search_its_own_cluster_again():
     d = s.step(obs(401.0, (0.0, 115.0), 400))  # rising into the same cluster
     assert d.command == FollowMission(from_index=1)
     assert s.skipped == 1
+
+
+# --- resume after a restart (the vehicle's progress is the truth) -------------------------------
+
+
+def test_path_progress_is_the_legs_flown_and_the_projection_on_the_current_one():
+    assert path_progress_m(PATH, 0, (0.0, 0.0)) == 0.0
+    assert path_progress_m(PATH, 1, (3.0, 1200.0)) == 1200.0
+    assert path_progress_m(PATH, 2, (400.0, 4990.0)) == 5400.0
+    assert path_progress_m(PATH, 2, (-50.0, 5000.0)) == 5000.0  # clamped to its leg
+    assert path_progress_m(PATH, 4, (1000.0, 0.0)) == 11000.0
+
+
+def test_a_sweep_resumed_where_the_vehicle_flies_is_not_sent_back():
+    """Saved at (0, 1200) heading for waypoint 1; the vehicle is there still (no time flown
+    unattended): it sweeps on at the waypoint its MISSION_CURRENT names, never waypoint 0."""
+    s = sweeper()
+    s.resume_sweep((0.0, 1200.0), 1)
+    d = s.step(obs(100.0, (0.0, 1200.5), 3))
+    assert d.command == FollowMission(from_index=1)
+    assert s.phase == "sweep"
+
+
+def test_a_sweep_resumed_flies_again_only_what_it_swept_unattended():
+    """Saved at (0, 1200); the vehicle flew on unattended, onto the next lane: back to the last
+    point sensed (not to the lane's start), then the mission from its waypoint."""
+    s = sweeper()
+    s.resume_sweep((0.0, 1200.0), 1)
+    d = s.step(obs(100.0, (0.0, 1800.0), 3))
+    assert d.command == GoTo(position_m=(0.0, 1200.0), speed_m_s=V)
+    assert s.phase == "return"
+    s.step(obs(150.0, (0.0, 1200.0), 3, vel=(0.0, 0.0)))
+    assert s.phase == "sweep"
+    t = sweeper()
+    t.resume_sweep((0.0, 4900.0), 1)
+    d = t.step(obs(100.0, (300.0, 5000.0), 3, index=2))
+    assert d.command == GoTo(position_m=(0.0, 4900.0), speed_m_s=V)
+    d = t.step(obs(200.0, (0.0, 4900.0), 3, vel=(0.0, 0.0), index=2))
+    assert d.command == FollowMission(from_index=1)
+
+
+@pytest.mark.parametrize(("saved_index", "vehicle_index", "vehicle_m"), [
+    (0, 0, (0.0, -300.0)),  # still on its way to the first waypoint: nothing searched there
+    (1, 0, (0.0, -20.0)),   # the vehicle behind the saved index: the vehicle is the truth
+    (2, 1, (0.0, 4000.0)),
+])
+def test_a_resumed_sweep_goes_on_from_the_vehicle_when_nothing_was_left_unsensed(
+        saved_index, vehicle_index, vehicle_m):
+    s = sweeper()
+    s.resume_sweep((0.0, 4500.0), saved_index)
+    d = s.step(obs(100.0, vehicle_m, 3, index=vehicle_index))
+    assert d.command == FollowMission(from_index=vehicle_index)
+
+
+def test_a_search_cut_short_by_a_restart_is_flown_again_from_its_encounter():
+    s = sweeper()
+    s.resume_search((0.0, 1200.0), math.pi / 2, (0.0, 1200.0), 1)
+    assert s.phase == "arc" and s.breakpoint == ((0.0, 1200.0), 1)
+    d = s.step(obs(100.0, (0.0, 1900.0), 3, index=1))  # flown on unattended: back first
+    assert d.command == GoTo(position_m=(0.0, 1200.0), speed_m_s=V)
+    peak = (300.0, 1600.0)
+    decisions, _, _ = fly_arc(s, lambda p: 4000 - int(math.dist(p, peak)))
+    reports = [r for dec in decisions for r in dec.reports]
+    assert len(reports) == 1 and math.dist(reports[0].position_m, peak) < 15.0
+    assert s.phase in ("return", "sweep")
 
 
 # --- skip detected -----------------------------------------------------------------------------
