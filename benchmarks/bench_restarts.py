@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         r = campaign.run.result
         print(f"kills {len(campaign.restarts)} (" + ", ".join(
             f"{m}: {sum(x.moment == m for x in campaign.restarts)}"
-            for m in ("take-off", "sweep", "search", "deployment")) + ")")
+            for m in ("take-off", "restart", "sweep", "search", "deployment")) + ")")
         print(f"final run: exit {campaign.rc}, outcome {r['outcome']}, restarts saved "
               f"{r['restarts']}, mission time {r['ended_s']:.0f} s, sweep done "
               f"{r['sweep_done_s']} s")

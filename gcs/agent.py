@@ -243,6 +243,9 @@ class CommandExecutor:
         # FollowMission names; then nothing is sent (a MISSION_SET_CURRENT would restart the
         # leg it is on, ArduCopter's "restarted command").
         self.adopt_auto = False
+        # told the item the vehicle was set to fly (a sweep flown again after its mission was
+        # complete: the agent no longer takes it for complete)
+        self.on_current_set: Callable[[int], None] | None = None
 
     def reset(self) -> None:
         """Forget what the vehicle is believed to do (after a new upload or a resume)."""
@@ -313,6 +316,8 @@ class CommandExecutor:
             log.debug("%s: AUTO from path waypoint %d (mission item %d)", v.name,
                       cmd.from_index, seq)
             await v.set_current(seq)
+            if self.on_current_set is not None:
+                self.on_current_set(seq)
             await self._set_mode("AUTO")
             await self._speed(self.cruise_speed_m_s)
             self.mode = "AUTO"
@@ -431,6 +436,7 @@ class Agent:
         self.executor.items = self.items
         self.executor.current_index = self.current_path_index
         self.executor.adopt_auto = resume
+        self.executor.on_current_set = self._current_set
         self._heard_current = not resume  # a MISSION_CURRENT seen by this agent
         self._first_position_ms: int | None = None
         self._positions: deque[tuple[int, Vec, Vec]] = deque(maxlen=POSITION_HISTORY)
@@ -491,6 +497,11 @@ class Agent:
             seq = int(msg.seq) - self._offset()  # type: ignore[attr-defined]
             if not self._await_fresh_current and seq == len(self.items) - 1:
                 self._complete = True
+
+    def _current_set(self, seq: int) -> None:
+        """The vehicle confirmed flying item ``seq`` (MISSION_CURRENT): not complete."""
+        self._complete = False
+        self._raw_current = seq
 
     def _current_from_vehicle(self) -> bool:
         """Resumed and no MISSION_CURRENT heard yet: after :data:`RESUME_CURRENT_WAIT_S` of

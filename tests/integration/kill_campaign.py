@@ -34,7 +34,9 @@ from tests.integration.loop_harness import (
     write_inputs,
 )
 
-KILL_MOMENTS = ("take-off", "sweep", "search", "deployment")
+KILL_MOMENTS = ("take-off", "restart", "sweep", "search", "deployment")
+""""restart": while the restarted control center connects and prepares (no agent yet); the
+others once it has resumed a drone, in that part of the flight."""
 STATE_WAIT_S = 90.0
 """Wall seconds to wait for a kill's moment before killing anyway (a loaded machine)."""
 LANE_TOLERANCE_M = 40.0
@@ -67,10 +69,18 @@ def _state(out: Path) -> dict[str, Any] | None:
         return None
 
 
-def _moment_reached(moment: str, state: dict[str, Any] | None) -> bool:
+def _moment_reached(moment: str, state: dict[str, Any] | None, log: Path,
+                    resumed: int) -> bool:
+    """Whether the run is at ``moment``; ``resumed``: the log's "resumed" lines before this
+    run started (a moment after take-off waits for this run to resume a drone)."""
+    if moment == "restart":
+        return True
     if state is None:
         return False
     drones = state["drones"]
+    if moment != "take-off" and state["restarts"] > 0 and log.read_text(
+            errors="replace").count("resumed") <= resumed:
+        return False
     if moment == "take-off":
         return any(d["launched"] for d in drones)
     if moment == "search":
@@ -82,12 +92,13 @@ def _moment_reached(moment: str, state: dict[str, Any] | None) -> bool:
 
 def schedule(kills: int, rng: random.Random) -> list[str]:
     """The kills' moments in flight order: about a tenth at take-off, a fifth in searches,
-    a tenth in the deployment, the rest in the sweep (searches interleaved)."""
+    a fifth while restarting, a tenth in the deployment, the rest in the sweep."""
     takeoff = max(1, kills // 10)
     deploy = max(1, kills // 10)
     search = max(1, kills // 5)
-    sweep = max(0, kills - takeoff - deploy - search)
-    middle = ["sweep"] * sweep + ["search"] * search
+    restart = kills // 5
+    sweep = max(0, kills - takeoff - deploy - search - restart)
+    middle = ["sweep"] * sweep + ["search"] * search + ["restart"] * restart
     rng.shuffle(middle)
     return (["take-off"] * takeoff + middle + ["deployment"] * deploy)[:kills]
 
@@ -119,7 +130,9 @@ def kill_campaign(tmp: Path, *, kills: int, seed: int, speedup: float,
         for moment in moments:
             deadline = time.monotonic() + STATE_WAIT_S
             state = _state(out)
-            while not _moment_reached(moment, state) and time.monotonic() < deadline:
+            resumed = (tmp / "run.log").read_text(errors="replace").count("resumed")
+            while not _moment_reached(moment, state, tmp / "run.log", resumed) and (
+                    time.monotonic() < deadline):
                 if proc.poll() is not None:
                     break
                 time.sleep(0.02)
