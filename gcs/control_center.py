@@ -934,8 +934,8 @@ class ControlCenter:
 
     async def _process_takeovers(self) -> None:
         for failed in list(self._pending):
-            if failed in self._takeover_busy:
-                continue
+            if failed in self._takeover_busy or failed in self._back:
+                continue  # answering again (a stall of the fleet, of the link): it may come back
             alive = [a for a in self._alive() if a not in self._takeover_busy]
             if not alive:
                 if not self.agents and failed not in self._silent and all(
