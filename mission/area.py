@@ -1,9 +1,14 @@
-"""The operating area: a convex polygon in WGS84, held in its own local metric frame.
+"""The operating area: a simple polygon in WGS84, possibly with holes and no-fly zones, held in
+its own local metric frame.
 
-Seed section 3.1 starts from "a convex polygon P with an area of A_P". This module turns what a
-user gives (GeoJSON, a list of (lat, lon) vertices, or a rectangle) into an
-:class:`OperatingArea`, checking one rule per function. Each rule raises :class:`InvalidArea`
-naming the field and saying how to fix it; nothing is signalled with ``None``.
+Seed section 3.1 starts from "a convex polygon P with an area of A_P"; a disaster area rarely is
+(issue 11). This module turns what a user gives (GeoJSON, a list of (lat, lon) vertices, or a
+rectangle) into an :class:`OperatingArea`, checking one rule per function. Each rule raises
+:class:`InvalidArea` naming the field and saying how to fix it; nothing is signalled with
+``None``. A polygon that is convex within :data:`CONVEX_DEPTH_FRACTION` is held as its convex
+hull exactly as before; any other simple polygon is held as it is. Holes (GeoJSON interior
+rings) and no-fly zones (:class:`NoFlyZone`, each grown by its buffer) are subtracted from the
+swept region and kept in ``no_fly_m``, where no path may go (:mod:`mission.nofly`).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -21,6 +27,7 @@ from shapely.geometry.polygon import orient
 from mission.config import AreaConfig
 from mission.errors import InvalidArea
 from mission.frame import LocalFrame
+from mission.nofly import NoFly
 
 MIN_VERTICES = 3
 MIN_AREA_M2 = 1.0  # a polygon whose convex hull is smaller than this has zero area
@@ -40,21 +47,51 @@ EARTH_RADIUS_M = 6_371_008.8  # mean radius: only to compare distances, not to n
 
 
 @dataclass(frozen=True, kw_only=True)
-class OperatingArea:
-    """A convex operating area: its frame, its polygon in that frame and its vertices in degrees.
+class NoFlyZone:
+    """A polygon no drone may enter, (lat, lon) vertices not closed, grown by ``buffer_m``."""
 
-    ``polygon_m`` is counter-clockwise, in metres east/north of the frame's origin;
-    ``vertices_deg`` are the same vertices as (lat, lon), in the same order, not closed.
+    vertices_deg: tuple[tuple[float, float], ...]
+    buffer_m: float = 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class OperatingArea:
+    """An operating area: its frame, its polygon in that frame and its vertices in degrees.
+
+    ``polygon_m`` is the region to sweep (the *allowed* area), counter-clockwise, in metres
+    east/north of the frame's origin: the outline minus every hole and no-fly zone, so it may
+    be non-convex and have interior rings. ``vertices_deg`` are the outline's vertices as
+    (lat, lon), not closed. ``no_fly_m`` are the holes and no-fly zones (grown by their
+    buffers, whole, also where they reach outside the outline) and ``no_fly_deg`` the same as
+    given, for the exports.
     """
 
     frame: LocalFrame
     polygon_m: Polygon
     vertices_deg: tuple[tuple[float, float], ...]
+    no_fly_m: tuple[Polygon, ...] = ()
+    no_fly_deg: tuple[NoFlyZone, ...] = ()
 
     @property
     def area_m2(self) -> float:
-        """A_P of seed eq. 8-9."""
+        """A_P of seed eq. 8-9: the allowed area."""
         return float(self.polygon_m.area)
+
+    @property
+    def is_convex(self) -> bool:
+        """A convex area without zones: the seed's case, planned exactly as before issue 11."""
+        return not self.no_fly_m and is_convex_polygon(self.polygon_m)
+
+    @cached_property
+    def nofly(self) -> NoFly:
+        """Shortest paths around the zones (built once per area)."""
+        return NoFly(self.no_fly_m)
+
+
+def is_convex_polygon(polygon_m: Polygon) -> bool:
+    """No holes and no area between the polygon and its convex hull (to rounding)."""
+    return (not polygon_m.interiors
+            and polygon_m.convex_hull.area - polygon_m.area <= 1e-9 * max(polygon_m.area, 1.0))
 
 
 # --- the rules: one function each -------------------------------------------------------------
@@ -138,37 +175,11 @@ def check_simple(xy_m: np.ndarray, *, field: str) -> None:
         )
 
 
-def check_no_holes(rings: Sequence[Any], *, field: str) -> None:
-    """A GeoJSON polygon with one ring only: the area must not have holes."""
-    if len(rings) > 1:
-        raise InvalidArea(
-            field,
-            f"the polygon has {len(rings) - 1} hole(s); a sweep area must be one solid polygon",
-            "remove the inner rings (holes) from the polygon",
-        )
-
-
 def convex_depth_m(xy_m: np.ndarray) -> float:
     """How far the deepest vertex lies inside the convex hull of all vertices, in metres."""
     hull = MultiPoint([tuple(p) for p in xy_m]).convex_hull
     depths = shapely.distance(shapely.points(xy_m), hull.exterior)
     return float(np.max(depths))
-
-
-def check_convex(xy_m: np.ndarray, *, allow_convex_hull: bool, field: str) -> None:
-    """Convex within :data:`CONVEX_DEPTH_FRACTION`, unless the caller accepts the hull."""
-    if allow_convex_hull:
-        return
-    minx, miny = xy_m.min(axis=0)
-    maxx, maxy = xy_m.max(axis=0)
-    limit_m = CONVEX_DEPTH_FRACTION * math.hypot(maxx - minx, maxy - miny)
-    depth_m = convex_depth_m(xy_m)
-    if depth_m > limit_m:
-        raise InvalidArea(
-            field,
-            f"is not convex (a vertex lies {depth_m:.1f} m inside the convex hull)",
-            "pass --convex-hull (or set area.allow_convex_hull = true) to sweep its convex hull",
-        )
 
 
 # --- constructors -----------------------------------------------------------------------------
@@ -184,17 +195,40 @@ def _drop_closing(vertices: list[tuple[float, float]]) -> list[tuple[float, floa
     return out
 
 
+def is_nearly_convex(xy_m: np.ndarray) -> bool:
+    """Convex within :data:`CONVEX_DEPTH_FRACTION` of the bounding-box diagonal."""
+    minx, miny = xy_m.min(axis=0)
+    maxx, maxy = xy_m.max(axis=0)
+    return convex_depth_m(xy_m) <= CONVEX_DEPTH_FRACTION * math.hypot(maxx - minx, maxy - miny)
+
+
 def area_from_latlon(
     vertices_deg: Sequence[tuple[float, float]],
     *,
     allow_convex_hull: bool = False,
+    holes_deg: Sequence[Sequence[tuple[float, float]]] = (),
+    no_fly: Sequence[NoFlyZone] = (),
     field: str = "area",
 ) -> OperatingArea:
     """An operating area from (lat, lon) vertices in order around the polygon (closed or not).
 
-    Longitudes may jump across the antimeridian (179.9 -> -179.9). With ``allow_convex_hull`` a
-    non-convex polygon is replaced by its convex hull; otherwise it is refused.
+    Longitudes may jump across the antimeridian (179.9 -> -179.9). A polygon convex within
+    :data:`CONVEX_DEPTH_FRACTION` (or any, with ``allow_convex_hull``) is replaced by its convex
+    hull, as before issue 11; any other simple polygon is kept as it is. ``holes_deg`` (rings of
+    (lat, lon)) and ``no_fly`` are subtracted (:func:`with_no_fly`).
     """
+    outline = _outline_from_latlon(vertices_deg, allow_convex_hull=allow_convex_hull,
+                                   field=field)
+    zones = [NoFlyZone(vertices_deg=tuple((float(a), float(b)) for a, b in ring))
+             for ring in holes_deg]
+    if not zones and not no_fly:
+        return outline
+    return with_no_fly(outline, [*zones, *no_fly], field=field)
+
+
+def _outline_from_latlon(
+    vertices_deg: Sequence[tuple[float, float]], *, allow_convex_hull: bool, field: str
+) -> OperatingArea:
     try:
         verts = _drop_closing([(float(lat), float(lon)) for lat, lon in vertices_deg])
     except (TypeError, ValueError) as exc:
@@ -211,7 +245,12 @@ def area_from_latlon(
     check_extent(xy, field=field)
     check_nonzero_area(xy, field=field)
     check_simple(xy, field=field)
-    check_convex(xy, allow_convex_hull=allow_convex_hull, field=field)
+    if not allow_convex_hull and not is_nearly_convex(xy):
+        ordered = list(verts)
+        if LinearRing([tuple(p) for p in xy]).is_ccw is False:
+            xy, ordered = xy[::-1], ordered[::-1]
+        poly = Polygon([tuple(p) for p in xy])
+        return OperatingArea(frame=frame, polygon_m=poly, vertices_deg=tuple(ordered))
     hull = orient(MultiPoint([tuple(p) for p in xy]).convex_hull, sign=1.0)
     index = {(float(px), float(py)): i for i, (px, py) in enumerate(xy)}
     hull_xy = list(hull.exterior.coords)[:-1]
@@ -220,6 +259,124 @@ def area_from_latlon(
         i = index.get((float(px), float(py)))
         chosen.append(verts[i] if i is not None else frame.point_to_geodetic(px, py))
     return OperatingArea(frame=frame, polygon_m=hull, vertices_deg=tuple(chosen))
+
+
+def check_zone(zone: NoFlyZone, *, field: str) -> None:
+    """A no-fly zone: at least three finite vertices in range and a buffer >= 0."""
+    check_vertex_count(zone.vertices_deg, field=field)
+    check_finite(zone.vertices_deg, field=field)
+    check_range(zone.vertices_deg, field=field)
+    if not math.isfinite(zone.buffer_m) or zone.buffer_m < 0:
+        raise InvalidArea(field, f"buffer_m {zone.buffer_m!r} is not a distance >= 0",
+                          "give the buffer in metres, 0 or more")
+
+
+def with_no_fly(area: OperatingArea, zones: Sequence[NoFlyZone], *,
+                field: str = "--no-fly") -> OperatingArea:
+    """The area with ``zones`` (each grown by its buffer) added to its no-fly zones and
+    subtracted from the region to sweep.
+
+    Refused when nothing is left to sweep, or when the zones cut the area in two (each part
+    would need its own fleet; fly them as two areas).
+    """
+    if not zones:
+        return area
+    frame = area.frame
+    grown: list[Polygon] = []
+    for k, zone in enumerate(zones):
+        zfield = f"{field}[{k}]"
+        check_zone(zone, field=zfield)
+        lats = [v[0] for v in zone.vertices_deg]
+        lons = [v[1] for v in zone.vertices_deg]
+        x, y = frame.to_local(lats, lons)
+        poly = shapely.make_valid(Polygon(list(zip(x, y, strict=True))))
+        if poly.area <= MIN_AREA_M2:
+            raise InvalidArea(zfield, "encloses no area", "give corners that enclose the zone")
+        grown.append(poly.buffer(zone.buffer_m, quad_segs=4) if zone.buffer_m > 0 else poly)
+    zones_m = (*area.no_fly_m, *(orient(g, sign=1.0) for g in _flatten(grown)))
+    allowed = area.polygon_m.difference(shapely.union_all(zones_m))
+    if allowed.is_empty or allowed.area <= MIN_AREA_M2:
+        raise InvalidArea(field, "the no-fly zones cover the whole area", "leave room to sweep")
+    if not isinstance(allowed, Polygon):
+        parts = [g for g in getattr(allowed, "geoms", []) if g.area > MIN_AREA_M2]
+        if len(parts) != 1:
+            raise InvalidArea(
+                field, f"the no-fly zones cut the area into {len(parts)} parts",
+                "fly each part as its own area (one --area each), or shrink the zones",
+            )
+        allowed = parts[0]
+    return OperatingArea(frame=frame, polygon_m=orient(allowed, sign=1.0),
+                         vertices_deg=area.vertices_deg, no_fly_m=zones_m,
+                         no_fly_deg=(*area.no_fly_deg, *zones))
+
+
+def _flatten(polys: Sequence[Any]) -> list[Polygon]:
+    out: list[Polygon] = []
+    for g in polys:
+        out.extend([g] if isinstance(g, Polygon) else
+                   [p for p in getattr(g, "geoms", []) if isinstance(p, Polygon)])
+    return [p for p in out if not p.is_empty]
+
+
+def no_fly_from_geojson(obj: Mapping[str, Any], *, field: str = "--no-fly") -> list[NoFlyZone]:
+    """No-fly zones from GeoJSON: Polygons and MultiPolygons, bare or in Features (optional
+    ``buffer_m`` property) or a FeatureCollection. A polygon's own holes are ignored (the zone
+    is its outline)."""
+    out: list[NoFlyZone] = []
+
+    def ring_deg(ring: Any, where: str) -> tuple[tuple[float, float], ...]:
+        if not isinstance(ring, list):
+            raise InvalidArea(where, "a ring is not a list of [lon, lat]", _SWAP_HINT)
+        pts = []
+        for i, pos in enumerate(ring):
+            if (not isinstance(pos, list | tuple) or len(pos) < 2
+                    or not all(isinstance(c, int | float) and not isinstance(c, bool)
+                               for c in pos[:2])):
+                raise InvalidArea(where, f"position {i} ({pos!r}) is not [lon, lat]", _SWAP_HINT)
+            pts.append((float(pos[1]), float(pos[0])))
+        return tuple(_drop_closing(pts))
+
+    def take(geom: Any, buffer_m: float, where: str) -> None:
+        if not isinstance(geom, Mapping):
+            raise InvalidArea(where, "is not a GeoJSON geometry", "give Polygons")
+        kind = geom.get("type")
+        coords = geom.get("coordinates")
+        if kind == "Polygon" and isinstance(coords, list) and coords:
+            out.append(NoFlyZone(vertices_deg=ring_deg(coords[0], where), buffer_m=buffer_m))
+        elif kind == "MultiPolygon" and isinstance(coords, list):
+            for k, part in enumerate(coords):
+                if isinstance(part, list) and part:
+                    out.append(NoFlyZone(vertices_deg=ring_deg(part[0], f"{where}[{k}]"),
+                                         buffer_m=buffer_m))
+        elif kind == "GeometryCollection":
+            for k, g in enumerate(geom.get("geometries") or []):
+                take(g, buffer_m, f"{where}[{k}]")
+        else:
+            raise InvalidArea(where, f"GeoJSON type {kind!r} is not a polygon",
+                              "give Polygon or MultiPolygon zones")
+
+    def feature(f: Any, where: str) -> None:
+        if not isinstance(f, Mapping):
+            raise InvalidArea(where, "is not a GeoJSON Feature", "give Features with polygons")
+        props = f.get("properties") or {}
+        buffer_m = props.get("buffer_m", 0.0) if isinstance(props, Mapping) else 0.0
+        if isinstance(buffer_m, bool) or not isinstance(buffer_m, int | float):
+            raise InvalidArea(f"{where}.properties.buffer_m", f"{buffer_m!r} is not a number",
+                              "give the buffer in metres")
+        take(f.get("geometry"), float(buffer_m), where)
+
+    if not isinstance(obj, Mapping):
+        raise InvalidArea(field, "is not a GeoJSON object", "give a GeoJSON FeatureCollection")
+    if obj.get("type") == "FeatureCollection":
+        for k, f in enumerate(obj.get("features") or []):
+            feature(f, f"{field} feature {k}")
+    elif obj.get("type") == "Feature":
+        feature(obj, field)
+    else:
+        take(obj, 0.0, field)
+    if not out:
+        raise InvalidArea(field, "holds no polygon", "give at least one no-fly polygon")
+    return out
 
 
 def _join_at_antimeridian(parts: list[Any]) -> list[list[float]] | None:
@@ -299,16 +456,23 @@ def area_from_geojson(
     rings = geom.get("coordinates")
     if not isinstance(rings, list) or not rings or not isinstance(rings[0], list):
         raise InvalidArea(field, "polygon has no coordinates", "give [[[lon, lat], ...]]")
-    check_no_holes(rings, field=field)
-    vertices: list[tuple[float, float]] = []
-    for i, pos in enumerate(rings[0]):
-        if (
-            not isinstance(pos, list | tuple) or len(pos) < 2
-            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in pos[:2])
-        ):
-            raise InvalidArea(field, f"position {i} ({pos!r}) is not [lon, lat]", _SWAP_HINT)
-        vertices.append((float(pos[1]), float(pos[0])))
-    return area_from_latlon(vertices, allow_convex_hull=allow_convex_hull, field=field)
+    rings_deg: list[list[tuple[float, float]]] = []
+    for k, ring in enumerate(rings):
+        if not isinstance(ring, list):
+            raise InvalidArea(field, f"ring {k} is not a list of positions", _SWAP_HINT)
+        vertices: list[tuple[float, float]] = []
+        for i, pos in enumerate(ring):
+            if (
+                not isinstance(pos, list | tuple) or len(pos) < 2
+                or not all(isinstance(c, int | float) and not isinstance(c, bool)
+                           for c in pos[:2])
+            ):
+                raise InvalidArea(field, f"position {i} ({pos!r}) is not [lon, lat]", _SWAP_HINT)
+            vertices.append((float(pos[1]), float(pos[0])))
+        rings_deg.append(vertices)
+    # Interior rings are places the drones must never enter (DESIGN: no-fly zones).
+    return area_from_latlon(rings_deg[0], allow_convex_hull=allow_convex_hull,
+                            holes_deg=rings_deg[1:], field=field)
 
 
 def haversine_m(a_deg: tuple[float, float], b_deg: tuple[float, float]) -> float:

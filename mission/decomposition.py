@@ -1,6 +1,8 @@
 """Area decomposition of seed section 3.1 (Table 1): minimum-width sweep direction, then slices.
 
-Everything here works on a convex shapely polygon in a local metric frame. A direction
+The seed's case is a convex shapely polygon in a local metric frame; a non-convex one or one
+with holes (issue 11) takes the general branch of each function (:func:`sweep_cost_m`,
+:func:`_cut_levels_general`), a convex one keeps the exact code it always had. A direction
 ``theta`` (radians, math angle from +x/east, counter-clockwise) defines the rotated frame
 ``u = x cos(theta) + y sin(theta)`` (along the lanes) and ``v = -x sin(theta) + y cos(theta)``
 (along the normal). A convex polygon is monotone in ``v``: its boundary splits into a left and
@@ -15,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from shapely.geometry import Polygon
+import shapely
+import shapely.affinity
+from shapely.geometry import MultiPolygon, Polygon, box
 from shapely.geometry.polygon import orient
 
 from mission.errors import InvalidArea, InvalidFleet
@@ -47,7 +51,7 @@ class SubArea:
     """Sub-area S_i of seed eq. 8: ``area_m2`` = p_i * A_P."""
 
     index: int
-    polygon_m: Polygon
+    polygon_m: Polygon | MultiPolygon  # several parts where a cut crosses a non-convex area
     proportion: float
     direction: SweepDirection
     area_m2: float
@@ -140,13 +144,67 @@ def width_m(polygon_m: Polygon, normal_rad: float) -> float:
     return float(proj.max() - proj.min())
 
 
-def optimal_sweep_direction(polygon_m: Polygon) -> SweepDirection:
+def _is_convex(polygon_m: Polygon | MultiPolygon) -> bool:
+    return (isinstance(polygon_m, Polygon) and not polygon_m.interiors
+            and polygon_m.convex_hull.area - polygon_m.area <= 1e-9 * max(polygon_m.area, 1.0))
+
+
+def _all_edges(polygon_m: Polygon | MultiPolygon) -> FloatArray:
+    """Every edge vector of every ring (exteriors and holes), (m, 2)."""
+    parts = polygon_m.geoms if isinstance(polygon_m, MultiPolygon) else [polygon_m]
+    out = []
+    for part in parts:
+        for ring in (part.exterior, *part.interiors):
+            xy = np.asarray(ring.coords, dtype=float)
+            out.append(np.diff(xy, axis=0))
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def sweep_cost_m(polygon_m: Polygon | MultiPolygon,
+                 direction_rad: float | FloatArray) -> FloatArray:
+    """Half the boundary's total extent across the lanes: sum over all edges of |edge . n| / 2.
+
+    A lane at height v crosses the boundary 2 k(v) times when the area's chord there has k
+    pieces, so this is the integral of k(v) dv: the lanes' count of ends times the spacing, the
+    turns a sweep in that direction costs. For a convex polygon it is the width d(theta).
+    """
+    e = _all_edges(polygon_m)
+    a = np.atleast_1d(np.asarray(direction_rad, dtype=float))
+    n = np.vstack([-np.sin(a), np.cos(a)])  # (2, k)
+    return np.asarray(0.5 * np.abs(e @ n).sum(axis=0), dtype=float)
+
+
+def _general_sweep_direction(polygon_m: Polygon | MultiPolygon) -> SweepDirection:
+    """The edge direction with the least :func:`sweep_cost_m` (ends of lane pieces).
+
+    The cost is piecewise sinusoidal between edge directions and concave on each piece, so its
+    minimum is at an edge direction, as for the width of a convex polygon.
+    """
+    e = _all_edges(polygon_m)
+    lengths = np.hypot(e[:, 0], e[:, 1])
+    keep = lengths > 1e-9 * max(float(lengths.max()), 1.0)
+    angles = np.unique(np.round(np.arctan2(e[keep, 1], e[keep, 0]) % math.pi, 12))
+    costs = np.concatenate([sweep_cost_m(polygon_m, angles[k:k + 256])
+                            for k in range(0, len(angles), 256)])
+    best = float(angles[int(np.argmin(costs))]) % math.pi
+    hull = polygon_m.convex_hull
+    return SweepDirection(direction_rad=best,
+                          min_width_m=width_m(hull, best + math.pi / 2))
+
+
+def optimal_sweep_direction(polygon_m: Polygon | MultiPolygon) -> SweepDirection:
     """theta_opt of seed eq. 10: the lane direction across which the width is smallest.
+
+    A non-convex area or one with holes takes the direction with the fewest lane ends instead
+    (:func:`sweep_cost_m`, which is the width for a convex polygon).
 
     For a convex polygon the minimum width is attained with an edge flush against one of the
     two supporting lines, so only the edge normals are tested (Fig. 2; the paper's [27]). Lanes
     run along that edge.
     """
+    if not _is_convex(polygon_m):
+        return _general_sweep_direction(polygon_m)
+    assert isinstance(polygon_m, Polygon)
     xy = exterior_xy(polygon_m)
     edges = np.roll(xy, -1, axis=0) - xy
     lengths = np.hypot(edges[:, 0], edges[:, 1])
@@ -221,8 +279,83 @@ def slab(ch: Chains, v_lo: float, v_hi: float) -> Polygon:
     return Polygon(points) if len(points) >= 3 else Polygon()
 
 
+def rotate_to_uv(geom: Polygon | MultiPolygon, direction_rad: float) -> Polygon | MultiPolygon:
+    """The geometry in the rotated frame (u along the lanes, v across)."""
+    c, s = math.cos(direction_rad), math.sin(direction_rad)
+    out = shapely.affinity.affine_transform(geom, [c, s, -s, c, 0.0, 0.0])
+    assert isinstance(out, Polygon | MultiPolygon)
+    return out
+
+
+def rotate_from_uv(geom: shapely.Geometry, direction_rad: float) -> shapely.Geometry:
+    c, s = math.cos(direction_rad), math.sin(direction_rad)
+    return shapely.affinity.affine_transform(geom, [c, -s, s, c, 0.0, 0.0])
+
+
+def _cut_levels_general(poly_uv: Polygon | MultiPolygon, targets_m2: FloatArray) -> FloatArray:
+    """Heights v below which the area equals each target, for any polygon (with holes).
+
+    The area below a line is continuous and non-decreasing in its height, so each cut is a
+    bisection on the height, every step one shapely intersection with a half-plane.
+    """
+    u0, v0, u1, v1 = poly_uv.bounds
+    shapely.prepare(poly_uv)
+    out = []
+    for target in targets_m2:
+        lo, hi = v0, v1
+        while hi - lo > 1e-7 * max(v1 - v0, 1.0):
+            mid = 0.5 * (lo + hi)
+            if poly_uv.intersection(box(u0 - 1.0, v0 - 1.0, u1 + 1.0, mid)).area < target:
+                lo = mid
+            else:
+                hi = mid
+        out.append(0.5 * (lo + hi))
+    return np.array(out, dtype=float)
+
+
+def _parts(geom: shapely.Geometry) -> Polygon | MultiPolygon:
+    """The polygonal parts of an intersection (points and lines on a cut dropped)."""
+    if isinstance(geom, Polygon | MultiPolygon):
+        return geom
+    polys = [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and g.area > 0]
+    return MultiPolygon(polys) if len(polys) > 1 else (polys[0] if polys else Polygon())
+
+
+def _decompose_general(polygon_m: Polygon | MultiPolygon, props: list[float],
+                       direction: SweepDirection) -> tuple[SubArea, ...]:
+    """Seed Table 1 on a non-convex area: the same cuts across the normal, sub-areas that may
+    have holes or several parts (a cut across the arms of a U)."""
+    theta = direction.direction_rad
+    poly_uv = rotate_to_uv(polygon_m, theta)
+    total = float(polygon_m.area)
+    fractions = np.cumsum(props) / math.fsum(props)
+    cuts: Sequence[float] = (_cut_levels_general(poly_uv, fractions[:-1] * total).tolist()
+                             if len(props) > 1 else [])
+    u0, v0, u1, v1 = poly_uv.bounds
+    bounds = [v0 - 1.0, *[float(c) for c in cuts], v1 + 1.0]
+    out: list[SubArea] = []
+    for i, p in enumerate(props):
+        piece = _parts(rotate_from_uv(
+            poly_uv.intersection(box(u0 - 1.0, bounds[i], u1 + 1.0, bounds[i + 1])), theta))
+        if piece.is_empty or piece.area <= 0.0:
+            raise InvalidFleet(
+                "proportions", f"share {p:g} of {total:.0f} m^2 gives an empty sub-area",
+                "give every drone a larger share",
+            )
+        out.append(SubArea(index=i, polygon_m=orient_parts(piece), proportion=p / math.fsum(props),
+                           direction=direction, area_m2=float(piece.area)))
+    return tuple(out)
+
+
+def orient_parts(geom: Polygon | MultiPolygon) -> Polygon | MultiPolygon:
+    """Counter-clockwise exteriors (clockwise holes), part by part."""
+    if isinstance(geom, MultiPolygon):
+        return MultiPolygon([orient(g, sign=1.0) for g in geom.geoms])
+    return orient(geom, sign=1.0)
+
+
 def decompose(
-    polygon_m: Polygon,
+    polygon_m: Polygon | MultiPolygon,
     proportions: Sequence[float],
     *,
     direction: SweepDirection | None = None,
@@ -240,6 +373,9 @@ def decompose(
                            "give one share > 0 per drone")
     if direction is None:
         direction = optimal_sweep_direction(polygon_m)
+    if not _is_convex(polygon_m):
+        return _decompose_general(polygon_m, props, direction)
+    assert isinstance(polygon_m, Polygon)
     ch = chains(polygon_m, direction.direction_rad)
     total = float(polygon_m.area)
     fractions = np.cumsum(props) / math.fsum(props)

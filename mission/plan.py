@@ -12,8 +12,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from shapely.geometry import Point as ShapelyPoint
+from shapely.geometry import Polygon
 
 from mission.area import OperatingArea, swapped_distance_m
+from mission.boustrophedon import sweep_path
 from mission.config import check_proportions
 from mission.decomposition import SubArea, SweepDirection, decompose, optimal_sweep_direction
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
@@ -35,8 +37,8 @@ class DronePlan:
     drone: int  # 0-based drone index
     sub_area: SubArea
     launch_m: tuple[float, float]  # launch point in the area's local frame
-    # Waypoints between the launch and the zigzag's first point, excluding both; the transit
-    # inside a convex area is a straight line, so plan_fleet leaves this empty.
+    # Waypoints between the launch and the zigzag's first point, excluding both: empty for a
+    # straight transit, the corners of the shortest path around the no-fly zones otherwise.
     route_m: tuple[tuple[float, float], ...]
     zigzag_m: tuple[tuple[float, float], ...]  # the sweep path, lane ends in order
     lanes: int
@@ -192,17 +194,26 @@ def plan_fleet(
         launch = default_launch_m(area)
     else:
         launch = _launch_m(area, launch_deg, launch_field)
+    nofly = area.nofly
+    if nofly.inside(launch):
+        raise InvalidFleet(launch_field, "lies inside a no-fly zone",
+                           "launch from outside every zone (and its buffer)")
     direction = optimal_sweep_direction(area.polygon_m)
     subs = _subareas_from_launch(area, props, direction, launch)
     plans: list[DronePlan] = []
     for k, sub in enumerate(subs):
-        zz = zigzag(sub.polygon_m, direction.direction_rad, spacing, coverage_radius_m,
-                    start_near_m=launch)
-        route: tuple[Point, ...] = ()
+        if area.is_convex:  # the seed's case, exactly as before issue 11
+            assert isinstance(sub.polygon_m, Polygon)
+            zz = zigzag(sub.polygon_m, direction.direction_rad, spacing, coverage_radius_m,
+                        start_near_m=launch)
+            n_lanes = len(lane_groups(zz, direction.direction_rad))
+        else:
+            zz, n_lanes = sweep_path(sub.polygon_m, direction.direction_rad, spacing,
+                                     coverage_radius_m, nofly=nofly, start_near_m=launch)
+        route: tuple[Point, ...] = nofly.path(launch, zz[0])
         full = (launch, *route, *zz)
         length = path_length_m(full)
         turns = count_turns(full)
-        n_lanes = len(lane_groups(zz, direction.direction_rad))
         plans.append(DronePlan(
             drone=k, sub_area=sub, launch_m=launch, route_m=route, zigzag_m=zz, lanes=n_lanes,
             path_length_m=length, turns=turns,

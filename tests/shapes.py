@@ -148,3 +148,61 @@ def ellipse_latlon(n: int, *, centre_deg: tuple[float, float] = TABLE2_CENTRE_DE
     frame = LocalFrame(lat0_deg=centre_deg[0], lon0_deg=centre_deg[1])
     lat, lon = frame.to_geodetic(a_m * np.cos(t), b_m * np.sin(t))
     return list(zip(lat.tolist(), lon.tolist(), strict=True))
+
+
+
+# --- non-convex areas, holes and no-fly zones (issue 11), in metres ------------------------------
+
+
+def _comb(teeth: int, *, tooth_m: float, gap_m: float, base_m: float, length_m: float) -> Polygon:
+    """A base ``base_m`` tall with ``teeth`` teeth ``tooth_m`` wide and ``length_m`` long."""
+    top = base_m + length_m
+    pts = [(0.0, 0.0), (teeth * tooth_m + (teeth - 1) * gap_m, 0.0)]
+    for k in range(teeth - 1, -1, -1):
+        x0 = k * (tooth_m + gap_m)
+        pts += [(x0 + tooth_m, top), (x0, top)]
+        if k > 0:
+            pts += [(x0, base_m), (x0 - gap_m, base_m)]
+    return orient(Polygon(pts))
+
+
+def _star(points: int, r_out_m: float, r_in_m: float) -> Polygon:
+    return Polygon([((r_out_m if k % 2 == 0 else r_in_m) * math.cos(math.pi * k / points + 0.3),
+                     (r_out_m if k % 2 == 0 else r_in_m) * math.sin(math.pi * k / points + 0.3))
+                    for k in range(2 * points)])
+
+
+def regular_polygon(centre_m: tuple[float, float], radius_m: float, n: int,
+                    phase_rad: float = 0.0) -> Polygon:
+    cx, cy = centre_m
+    return Polygon([(cx + radius_m * math.cos(2 * math.pi * k / n + phase_rad),
+                     cy + radius_m * math.sin(2 * math.pi * k / n + phase_rad)) for k in range(n)])
+
+
+L_SHAPE_M = Polygon([(0, 0), (6000, 0), (6000, 3000), (3000, 3000), (3000, 6000), (0, 6000)])
+U_SHAPE_M = Polygon([(0, 0), (6000, 0), (6000, 5000), (4000, 5000), (4000, 1500), (2000, 1500),
+                     (2000, 5000), (0, 5000)])
+COMB_M = _comb(4, tooth_m=1000.0, gap_m=4000.0 / 3, base_m=1500.0, length_m=4000.0)
+STAR_M = _star(5, 5000.0, 2000.0)
+SQUARE_8KM_M = orient(box(-4000.0, -4000.0, 4000.0, 4000.0))
+HOLES_M = [regular_polygon((-1500.0, 1200.0), 700.0, 6, 0.2),
+           Polygon([(1000, -2500), (2600, -2200), (1800, -1000)]),
+           orient(box(500.0, 1500.0, 2500.0, 2200.0))]
+# Non-convex shapes and their holes, by name: (outline, holes).
+NON_CONVEX_M: dict[str, tuple[Polygon, list[Polygon]]] = {
+    "L": (L_SHAPE_M, []), "U": (U_SHAPE_M, []), "comb": (COMB_M, []), "star": (STAR_M, []),
+    "1 hole": (SQUARE_8KM_M, HOLES_M[:1]), "2 holes": (SQUARE_8KM_M, HOLES_M[:2]),
+    "3 holes": (SQUARE_8KM_M, HOLES_M), "L with a hole": (L_SHAPE_M, [
+        regular_polygon((1500.0, 1500.0), 600.0, 8)]),
+}
+
+
+def latlon_ring(polygon_m: Polygon, centre_deg: tuple[float, float] = TABLE2_CENTRE_DEG
+                ) -> list[tuple[float, float]]:
+    """A metre polygon's exterior as (lat, lon), laid out around ``centre_deg`` (not closed)."""
+    from mission.frame import LocalFrame
+
+    frame = LocalFrame(lat0_deg=centre_deg[0], lon0_deg=centre_deg[1])
+    xy = np.asarray(polygon_m.exterior.coords)[:-1]
+    lat, lon = frame.to_geodetic(xy[:, 0], xy[:, 1])
+    return list(zip(lat.tolist(), lon.tolist(), strict=True))

@@ -20,10 +20,10 @@ from mission.area import (
     area_from_config,
     area_from_geojson,
     area_from_latlon,
-    check_convex,
     check_nonzero_area,
     check_not_swapped,
     check_range,
+    is_nearly_convex,
     rectangle_area,
 )
 from mission.config import AreaConfig
@@ -110,10 +110,13 @@ def test_self_intersecting_boundary_is_refused() -> None:
         area_from_latlon(BOWTIE_LATLON, field="--area")
 
 
-def test_holes_are_refused() -> None:
+def test_holes_become_no_fly_zones() -> None:
     hole = [[150.69, -33.76], [150.71, -33.76], [150.71, -33.74], [150.69, -33.76]]
-    with _raises("--area", "hole"):
-        area_from_geojson(geojson_polygon(TABLE2_LATLON, holes=[hole]), field="--area")
+    full = area_from_geojson(geojson_polygon(TABLE2_LATLON), field="--area")
+    area = area_from_geojson(geojson_polygon(TABLE2_LATLON, holes=[hole]), field="--area")
+    assert len(area.no_fly_m) == 1 and len(area.polygon_m.interiors) == 1
+    assert full.area_m2 - area.area_m2 == pytest.approx(area.no_fly_m[0].area, rel=1e-9)
+    assert not area.is_convex and full.is_convex
 
 
 def _dented_square(depth_m: float) -> np.ndarray:
@@ -123,18 +126,19 @@ def _dented_square(depth_m: float) -> np.ndarray:
 
 
 def test_convexity_rule_at_its_limit() -> None:
+    """Just inside the limit a polygon is held as its hull (as before issue 11), beyond it as
+    it is."""
     limit_m = CONVEX_DEPTH_FRACTION * math.hypot(10_000.0, 10_000.0)
-    check_convex(_dented_square(0.98 * limit_m), allow_convex_hull=False, field="f")
-    with _raises("f", "not convex"):
-        check_convex(_dented_square(1.02 * limit_m), allow_convex_hull=False, field="f")
-    check_convex(_dented_square(1000.0), allow_convex_hull=True, field="f")
+    assert is_nearly_convex(_dented_square(0.98 * limit_m))
+    assert not is_nearly_convex(_dented_square(1.02 * limit_m))
 
 
-def test_non_convex_area_is_refused_with_the_way_out() -> None:
-    with pytest.raises(InvalidArea) as info:
-        area_from_latlon(L_SHAPE_LATLON, field="--area")
-    assert info.value.field == "--area"
-    assert "--convex-hull" in info.value.fix and "area.allow_convex_hull" in info.value.fix
+def test_non_convex_area_is_kept_as_it_is() -> None:
+    area = area_from_latlon(L_SHAPE_LATLON, field="--area")
+    full = area_from_latlon([(0.0, 0.0), (0.0, 0.02), (0.02, 0.02), (0.02, 0.0)])
+    assert area.area_m2 == pytest.approx(full.area_m2 * 3 / 4, rel=1e-3)
+    assert not area.is_convex and area.polygon_m.exterior.is_ccw
+    assert sorted(area.vertices_deg) == sorted(L_SHAPE_LATLON)
 
 
 def test_convex_hull_is_used_when_allowed() -> None:
@@ -238,8 +242,7 @@ def test_area_from_config() -> None:
     assert (default.frame.lat0_deg, default.frame.lon0_deg) == DEFAULT_CENTRE_DEG
     given = area_from_config(AreaConfig(vertices_deg=tuple(TABLE2_LATLON)))
     assert given.area_m2 == pytest.approx(_geod_area_m2(TABLE2_LATLON), rel=1e-5)
-    with _raises("area.vertices_deg", "not convex"):
-        area_from_config(AreaConfig(vertices_deg=tuple(L_SHAPE_LATLON)))
+    assert not area_from_config(AreaConfig(vertices_deg=tuple(L_SHAPE_LATLON))).is_convex
     hull = area_from_config(AreaConfig(vertices_deg=tuple(L_SHAPE_LATLON),
                                        allow_convex_hull=True))
     assert len(hull.vertices_deg) == 5
