@@ -4,12 +4,12 @@
    starts KML, JSON with ``"fileType": "Plan"`` is a QGC plan, other JSON is GeoJSON) and, for
    text that is none of these, by its extension (``.poly``).
 2. One parser per format turns the text into :class:`FoundPolygon` candidates, each with its
-   exterior ring as (lat, lon) and what it carries that the planner cannot fly yet (holes,
-   exclusion fences): :func:`kml_polygons`, :func:`plan_polygons`, :func:`poly_polygons`.
+   exterior ring as (lat, lon), its holes and the file's no-fly zones (a QGC plan's exclusion
+   fences): :func:`kml_polygons`, :func:`plan_polygons`, :func:`poly_polygons`.
    GeoJSON goes to :func:`mission.area.area_from_geojson` as before.
 3. :func:`choose_polygon` keeps exactly one candidate or refuses with the candidates' names.
 4. :func:`mission.area.area_from_latlon` checks the ring (vertex count, range, swapped order,
-   self-crossing, convexity) as for any area.
+   self-crossing) as for any area; holes and exclusion fences become no-fly zones (issue 11).
 
 Every error is an :class:`InvalidArea` whose problem starts with the file's name. The parsers
 use the standard library only: the four formats need a few dozen lines of ``xml.etree``,
@@ -26,11 +26,12 @@ import logging
 import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mission.errors import InvalidArea
+from mission.nofly_zone import NoFlyZone, circle_zone
 
 if TYPE_CHECKING:
     from mission.area import OperatingArea
@@ -46,11 +47,12 @@ LatLon = tuple[float, float]
 
 @dataclass(frozen=True, kw_only=True)
 class FoundPolygon:
-    """One polygon found in a file: its exterior ring and what the planner cannot fly yet."""
+    """One polygon found in a file: its exterior ring, its holes and the file's no-fly zones."""
 
     label: str  # how the error messages name it: "Placemark 'Field 1'", "survey item 3"
     ring_deg: tuple[LatLon, ...]  # (lat, lon), as in the file (closed or not)
-    holes: int = 0
+    holes_deg: tuple[tuple[LatLon, ...], ...] = ()  # inner rings: places never to enter
+    no_fly: tuple[NoFlyZone, ...] = ()  # a plan's exclusion fences
 
 
 def _err(file_name: str, problem: str, fix: str, field: str) -> InvalidArea:
@@ -111,9 +113,12 @@ def kml_polygons(text: str | bytes, *, file_name: str = "area.kml",
                 raise _err(file_name, f"{label}: Polygon has no outerBoundaryIs/LinearRing/"
                            "coordinates", "draw the polygon again or export it as KML",
                            field)
-            holes = len(_children(element, "innerBoundaryIs"))
+            inner = [c for b in _children(element, "innerBoundaryIs")
+                     for r in _children(b, "LinearRing") for c in _children(r, "coordinates")]
             ring = _kml_ring(outer[0].text or "", label, file_name, field)
-            found.append(FoundPolygon(label=label, ring_deg=ring, holes=holes))
+            holes = tuple(_kml_ring(c.text or "", f"{label} inner boundary {k + 1}", file_name,
+                                    field) for k, c in enumerate(inner))
+            found.append(FoundPolygon(label=label, ring_deg=ring, holes_deg=holes))
             return
         for child in element:
             visit(child, placemark)
@@ -177,8 +182,7 @@ def plan_polygons(doc: Any, *, file_name: str = "area.plan",
     fence is the flight envelope, see :mod:`gcs.exports.qgc_plan`). Several survey items are
     returned together (the caller refuses the ambiguity); of several inclusion fences the first
     is used, as QGC lists them, with a warning naming it. Exclusion fences (polygons or
-    circles) are no-fly zones, which the planner cannot route around yet: refused rather than
-    flown through.
+    circles) are no-fly zones, carried by every polygon returned.
     """
     if not isinstance(doc, Mapping) or doc.get("fileType") != "Plan":
         raise _err(file_name, 'is not a QGroundControl plan ("fileType": "Plan")', FORMATS_HINT,
@@ -186,13 +190,34 @@ def plan_polygons(doc: Any, *, file_name: str = "area.plan",
     fence = doc.get("geoFence") if isinstance(doc.get("geoFence"), Mapping) else {}
     polygons = fence.get("polygons") if isinstance(fence.get("polygons"), list) else []
     circles = fence.get("circles") if isinstance(fence.get("circles"), list) else []
-    exclusions = sum(1 for f in polygons + circles
-                     if isinstance(f, Mapping) and f.get("inclusion") is False)
-    if exclusions:
-        raise _err(file_name, f"has {exclusions} exclusion fence(s) (no-fly zones), which the "
-                   "planner cannot route around yet",
-                   "remove the exclusion fences from the plan in QGroundControl, or keep the "
-                   "area clear of them", field)
+    zones = tuple(_exclusions(polygons, circles, file_name, field))
+    found = _plan_areas(doc, fence, polygons, file_name, field)
+    return [replace(f, no_fly=zones) for f in found]
+
+
+def _exclusions(polygons: list[Any], circles: list[Any], file_name: str,
+                field: str) -> list[NoFlyZone]:
+    out: list[NoFlyZone] = []
+    for k, f in enumerate(polygons):
+        if isinstance(f, Mapping) and f.get("inclusion") is False:
+            label = f"exclusion fence {k + 1}"
+            out.append(NoFlyZone(vertices_deg=_latlon_list(f.get("polygon"), label, file_name,
+                                                           field)))
+    for k, f in enumerate(circles):
+        if isinstance(f, Mapping) and f.get("inclusion") is False:
+            label = f"exclusion circle {k + 1}"
+            circle = f.get("circle") if isinstance(f.get("circle"), Mapping) else {}
+            centre = _latlon_list([circle.get("center")], label, file_name, field)[0]
+            radius = circle.get("radius")
+            if isinstance(radius, bool) or not isinstance(radius, int | float) or radius <= 0:
+                raise _err(file_name, f"{label}: radius {radius!r} is not a distance > 0",
+                           "give the circle's radius in metres", field)
+            out.append(circle_zone(centre, float(radius)))
+    return out
+
+
+def _plan_areas(doc: Mapping[str, Any], fence: Mapping[str, Any], polygons: list[Any],
+                file_name: str, field: str) -> list[FoundPolygon]:
     ours = doc.get("sweepSearch")
     if isinstance(ours, Mapping) and "areaPolygon" in ours:
         label = "sweepSearch.areaPolygon"
@@ -252,7 +277,7 @@ def poly_polygons(text: str, *, file_name: str = "area.poly",
 
 def choose_polygon(found: Sequence[FoundPolygon], *, file_name: str,
                    field: str = "--area") -> FoundPolygon:
-    """The one polygon of a file; none, several or one with holes is refused by name."""
+    """The one polygon of a file; none or several are refused by name."""
     if not found:
         raise _err(file_name, "no polygon found", FORMATS_HINT + " holding the area's polygon",
                    field)
@@ -260,11 +285,7 @@ def choose_polygon(found: Sequence[FoundPolygon], *, file_name: str,
         names = ", ".join(p.label for p in found[:5]) + (", ..." if len(found) > 5 else "")
         raise _err(file_name, f"holds {len(found)} polygons ({names}), expected exactly one",
                    "keep only the operating area's polygon in the file", field)
-    chosen = found[0]
-    if chosen.holes:
-        raise _err(file_name, f"{chosen.label} has {chosen.holes} hole(s); a sweep area must "
-                   "be one solid polygon", "remove the inner boundaries (holes)", field)
-    return chosen
+    return found[0]
 
 
 # The coordinate order each format is read in, for the messages about range and swapped order.
@@ -323,6 +344,7 @@ def read_area(path: str | Path, *, field: str = "--area",
         chosen = choose_polygon(found, file_name=name, field=field)
         try:
             return area_from_latlon(chosen.ring_deg, allow_convex_hull=allow_convex_hull,
+                                    holes_deg=chosen.holes_deg, no_fly=chosen.no_fly,
                                     field=field)
         except InvalidArea as exc:
             fix = exc.fix  # mission.area's hints speak of GeoJSON's order; say this file's
@@ -336,3 +358,36 @@ def read_area(path: str | Path, *, field: str = "--area",
         if exc.problem.startswith(f"{name}: "):
             raise
         raise _err(name, exc.problem, exc.fix, exc.field) from exc
+
+
+def read_no_fly(path: str | Path, *, field: str = "--no-fly") -> list[NoFlyZone]:
+    """No-fly zones in a file: GeoJSON polygons (:func:`mission.area.no_fly_from_geojson`,
+    a Feature's ``buffer_m`` grows its zone) or a QGroundControl plan's exclusion fences."""
+    from mission.area import no_fly_from_geojson
+
+    file = Path(path).expanduser()
+    try:
+        data = file.read_bytes()
+    except OSError as exc:
+        raise InvalidArea(field, f"cannot read {file} ({exc.strerror or exc})",
+                          "give a GeoJSON file of no-fly polygons") from exc
+    try:
+        doc = json.loads(data.decode("utf-8-sig"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _err(file.name, f"is not JSON ({exc})",
+                   "give a GeoJSON file of no-fly polygons or a QGC .plan", field) from exc
+    try:
+        if isinstance(doc, Mapping) and doc.get("fileType") == "Plan":
+            fence = doc.get("geoFence") if isinstance(doc.get("geoFence"), Mapping) else {}
+            polygons = fence.get("polygons") if isinstance(fence.get("polygons"), list) else []
+            circles = fence.get("circles") if isinstance(fence.get("circles"), list) else []
+            zones = _exclusions(polygons, circles, file.name, field)
+            if not zones:
+                raise _err(file.name, "has no exclusion fence", "draw the no-fly zones as "
+                           "exclusion fences in QGroundControl", field)
+            return zones
+        return no_fly_from_geojson(doc, field=field)
+    except InvalidArea as exc:
+        if exc.problem.startswith(f"{file.name}: "):
+            raise
+        raise _err(file.name, exc.problem, exc.fix, exc.field) from exc

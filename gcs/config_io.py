@@ -12,6 +12,7 @@ import argparse
 import logging
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
@@ -122,6 +123,10 @@ def add_area_flag(parser: argparse.ArgumentParser, *, default: str) -> None:
     """``--area FILE``, the same in every command that takes it (formats: :mod:`gcs.area_io`)."""
     parser.add_argument("--area", metavar="AREA",
                         help=f"operating area: {AREA_FORMATS} (default: {default})")
+    parser.add_argument("--no-fly", metavar="FILE", dest="no_fly", action="append",
+                        help="no-fly zones to keep out of: GeoJSON polygons (a Feature's "
+                             "buffer_m property grows its zone) or a QGroundControl .plan's "
+                             "exclusion fences; may be given more than once")
 
 
 def parse_float(text: str, field: str, *, unit: str, positive: bool = True) -> float:
@@ -273,7 +278,18 @@ def load_area(args: argparse.Namespace | None, config: ScenarioConfig) -> Operat
     allow_hull = bool(_flag(args, "convex_hull")) or config.area.allow_convex_hull
     area_path = _flag(args, "area")
     if area_path is not None:
-        return read_area(area_path, field="--area", allow_convex_hull=allow_hull)
-    if config.area.file is not None:
-        return read_area(config.area.file, field="area.file", allow_convex_hull=allow_hull)
-    return area_from_config(replace(config.area, allow_convex_hull=allow_hull))
+        area = read_area(area_path, field="--area", allow_convex_hull=allow_hull)
+    elif config.area.file is not None:
+        area = read_area(config.area.file, field="area.file", allow_convex_hull=allow_hull)
+    else:
+        area = area_from_config(replace(config.area, allow_convex_hull=allow_hull))
+    return with_no_fly_files(area, _flag(args, "no_fly") or ())
+
+
+def with_no_fly_files(area: OperatingArea, paths: Sequence[str]) -> OperatingArea:
+    """The area with the zones of every ``--no-fly FILE`` (:func:`gcs.area_io.read_no_fly`)."""
+    from gcs.area_io import read_no_fly
+    from mission.area import with_no_fly
+
+    zones = [z for path in paths for z in read_no_fly(path)]
+    return with_no_fly(area, zones, field="--no-fly") if zones else area

@@ -331,7 +331,8 @@ class ControlCenter:
         return SweepSearch(drone=k, path_m=path_m, coverage_radius_m=self.radius_m,
                            threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
                            speed_m_s=self.speed_m_s, avoidance=self.config.avoidance,
-                           acceptance_m=self.config.fleet.acceptance_radius_m)
+                           acceptance_m=self.config.fleet.acceptance_radius_m,
+                           no_fly=self.plan.area.nofly)
 
     async def _prepare(self, k: int) -> None:
         """Upload (confirmed), take off, AUTO, start the agent; a failure loses the drone."""
@@ -728,6 +729,8 @@ class ControlCenter:
         if not pieces:
             return None
         merged = unary_union(pieces)
+        if not self.plan.area.is_convex:  # swept by a boustrophedon path: any shape will do
+            return merged.intersection(self.plan.area.polygon_m)
         return merged.convex_hull if merged.geom_type != "Polygon" else merged
 
     def _inherited_polygon(self, other: int) -> Any:
@@ -755,7 +758,8 @@ class ControlCenter:
             here = agent.position_m or agent.path_m[-1]
             start = rest[-1] if rest else here
             ext = takeover_path(remainder, self.plan.sweep_direction_rad,
-                                self.plan.lane_spacing_m, self.radius_m, start)
+                                self.plan.lane_spacing_m, self.radius_m, start,
+                                no_fly=self.plan.area.nofly)
             # The mission on the vehicle with the remainder's zigzag appended: every item the
             # drone may be flying keeps its index and its target, so an autopilot that goes on
             # at its current index after the upload (ArduCopter and PX4 both do) stays on its
@@ -781,7 +785,8 @@ class ControlCenter:
             self._save(takeovers=(*self.state.takeovers, TakeoverRecord(
                 failed=failed, successor=successor, t_s=round(t, 3),
                 remainder_m2=round(float(remainder.area), 1),
-                remainder_deg=self._outline_deg(remainder))))
+                remainder_deg=self._outline_deg(remainder if remainder.geom_type == "Polygon"
+                                                else remainder.convex_hull))))
             self.notify(f"drone {successor + 1} takes over drone {failed + 1}'s unswept "
                         f"{remainder.area / 1e6:.2f} km^2 ({len(ext)} waypoints added)")
         except SweepSearchError as exc:

@@ -92,8 +92,13 @@ def save_map(out: Path, plan: FleetPlan, result: dict[str, Any],
     fig, ax = plt.subplots(figsize=(9, 6))
     x, y = plan.area.polygon_m.exterior.xy
     ax.plot(x, y, color="black", lw=1.5, label="area")
+    from mission.decomposition import parts_of
+
+    for zone in plan.area.no_fly_m:
+        zx, zy = zone.exterior.xy
+        ax.fill(zx, zy, color="red", alpha=0.3, label=None)
     for d in plan.drones:
-        sx, sy = d.sub_area.polygon_m.exterior.xy
+        sx, sy = parts_of(d.sub_area.polygon_m)[0].exterior.xy
         ax.fill(sx, sy, alpha=0.08)
     if users is not None and users.size:
         u = users.users_m

@@ -79,7 +79,9 @@ class MapLayers:
 
 
 def _ring_deg(plan: FleetPlan, polygon_m: Any) -> tuple[LatLon, ...]:
-    xs, ys = polygon_m.exterior.xy
+    from mission.decomposition import parts_of
+
+    xs, ys = parts_of(polygon_m)[0].exterior.xy
     lat, lon = plan.area.frame.to_geodetic(list(xs), list(ys))
     return tuple((float(a), float(o)) for a, o in zip(lat, lon, strict=True))
 
@@ -125,7 +127,8 @@ def map_layers(plan: FleetPlan, result: Mapping[str, Any], tracks: Mapping[int, 
         area_deg=tuple((float(a), float(o)) for a, o in plan.area.vertices_deg),
         sub_areas_deg=tuple((d.drone + 1, float(d.sub_area.proportion),
                              _ring_deg(plan, d.sub_area.polygon_m)) for d in plan.drones),
-        no_fly_deg=tuple(tuple((float(a), float(o)) for a, o in ring) for ring in no_fly_deg),
+        no_fly_deg=tuple(tuple((float(a), float(o)) for a, o in ring) for ring in no_fly_deg)
+        or tuple(_ring_deg(plan, z) for z in plan.area.no_fly_m),
         tracks_deg={k: _simplified(tr) for k, tr in sorted(tracks.items()) if len(tr)},
         arcs_deg={k: _split_arcs(tr, (phases or {}).get(k, ()))
                   for k, tr in sorted(tracks.items()) if len(tr)},

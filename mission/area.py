@@ -28,8 +28,10 @@ from mission.config import AreaConfig
 from mission.errors import InvalidArea
 from mission.frame import LocalFrame
 from mission.nofly import NoFly
+from mission.nofly_zone import NoFlyZone
 
 MIN_VERTICES = 3
+_BUFFER_QUAD_SEGS = 4  # corners of a zone's buffer: 4 chords a quarter circle
 MIN_AREA_M2 = 1.0  # a polygon whose convex hull is smaller than this has zero area
 # A vertex may lie this far inside the convex hull, as a fraction of the hull's bounding-box
 # diagonal, and still count as convex: straight edges in degrees are slightly curved in metres
@@ -44,14 +46,6 @@ DEFAULT_CENTRE_DEG = (-33.75, 150.70)
 
 _SWAP_HINT = "GeoJSON order is [lon, lat]"
 EARTH_RADIUS_M = 6_371_008.8  # mean radius: only to compare distances, not to navigate
-
-
-@dataclass(frozen=True, kw_only=True)
-class NoFlyZone:
-    """A polygon no drone may enter, (lat, lon) vertices not closed, grown by ``buffer_m``."""
-
-    vertices_deg: tuple[tuple[float, float], ...]
-    buffer_m: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -292,7 +286,9 @@ def with_no_fly(area: OperatingArea, zones: Sequence[NoFlyZone], *,
         poly = shapely.make_valid(Polygon(list(zip(x, y, strict=True))))
         if poly.area <= MIN_AREA_M2:
             raise InvalidArea(zfield, "encloses no area", "give corners that enclose the zone")
-        grown.append(poly.buffer(zone.buffer_m, quad_segs=4) if zone.buffer_m > 0 else poly)
+        # The round corners' chords lie inside the circle: grow a little more so they do not.
+        grown.append(poly.buffer(zone.buffer_m / math.cos(math.pi / (4 * _BUFFER_QUAD_SEGS)),
+                                 quad_segs=_BUFFER_QUAD_SEGS) if zone.buffer_m > 0 else poly)
     zones_m = (*area.no_fly_m, *(orient(g, sign=1.0) for g in _flatten(grown)))
     allowed = area.polygon_m.difference(shapely.union_all(zones_m))
     if allowed.is_empty or allowed.area <= MIN_AREA_M2:

@@ -40,6 +40,7 @@ COVERAGE_TOLERANCE_M = 0.5
 """Uncovered slivers thinner than twice this are rounding of the disks' polygons, not gaps."""
 _DISK_QUAD_SEGS = 32
 _MAX_PATCH_ROUNDS = 3
+_SAME_POINT_M = 0.1  # consecutive waypoints nearer than this are one
 
 
 def _lane_heights(v0: float, v1: float, spacing_m: float, inset_m: float) -> list[float]:
@@ -172,7 +173,7 @@ def _order(pieces: list[list[Vec]], start_m: Vec, nofly: NoFly) -> list[Vec]:
         if path:
             path.extend(nofly.path(path[-1], piece[0]))
         for q in piece:
-            if not path or math.dist(q, path[-1]) > 1e-9:
+            if not path or math.dist(q, path[-1]) > _SAME_POINT_M:
                 path.append(q)
         here = path[-1]
     return path

@@ -144,6 +144,11 @@ def width_m(polygon_m: Polygon, normal_rad: float) -> float:
     return float(proj.max() - proj.min())
 
 
+def is_convex(polygon_m: Polygon | MultiPolygon) -> bool:
+    """One part, no holes, no area between it and its convex hull (to rounding)."""
+    return _is_convex(polygon_m)
+
+
 def _is_convex(polygon_m: Polygon | MultiPolygon) -> bool:
     return (isinstance(polygon_m, Polygon) and not polygon_m.interiors
             and polygon_m.convex_hull.area - polygon_m.area <= 1e-9 * max(polygon_m.area, 1.0))
@@ -345,6 +350,12 @@ def _decompose_general(polygon_m: Polygon | MultiPolygon, props: list[float],
         out.append(SubArea(index=i, polygon_m=orient_parts(piece), proportion=p / math.fsum(props),
                            direction=direction, area_m2=float(piece.area)))
     return tuple(out)
+
+
+def parts_of(geom: shapely.Geometry) -> list[Polygon]:
+    """The polygons of a Polygon or MultiPolygon, largest first."""
+    polys = [g for g in getattr(geom, "geoms", [geom]) if isinstance(g, Polygon) and not g.is_empty]
+    return sorted(polys, key=lambda g: -g.area)
 
 
 def orient_parts(geom: Polygon | MultiPolygon) -> Polygon | MultiPolygon:

@@ -25,8 +25,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import shapely
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points
@@ -93,6 +91,20 @@ class NoFly:
         self.nodes_m = np.array(nodes, dtype=float).reshape(-1, 2)
         self._dist, self._pred = self._solve()
 
+    # Immutable: copies (a strategy's deepcopy) share it, equal zones make equal objects.
+    def __deepcopy__(self, memo: dict[int, object]) -> NoFly:
+        return self
+
+    def __copy__(self) -> NoFly:
+        return self
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, NoFly) and self.margin_m == other.margin_m
+                and self.zones_m == other.zones_m)
+
+    def __hash__(self) -> int:
+        return hash((self.margin_m, len(self.zones_m)))
+
     # --- the graph ----------------------------------------------------------------------------
 
     def _visible(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -106,6 +118,10 @@ class NoFly:
         n = len(self.nodes_m)
         if n == 0:
             return np.zeros((0, 0)), np.zeros((0, 0), dtype=int)
+        # scipy costs ~0.4 s to import: only where there are zones
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
         i, j = np.triu_indices(n, k=1)
         ok = self._visible(self.nodes_m[i], self.nodes_m[j])
         i, j = i[ok], j[ok]

@@ -45,6 +45,9 @@ class DronePlan:
     path_length_m: float  # launch -> end of zigzag
     turns: int  # waypoints where the heading changes (launch and last point excluded)
     estimated_time_s: float  # path_length / speed plus turn_time_s per turn
+    # "zigzag" (seed Fig. 4, a convex area) or "boustrophedon" (mission.boustrophedon: a
+    # non-convex area or one with no-fly zones, issue 11), which the takeover needs to know.
+    sweep: str = "zigzag"
 
     @property
     def path_m(self) -> tuple[tuple[float, float], ...]:
@@ -218,6 +221,7 @@ def plan_fleet(
             drone=k, sub_area=sub, launch_m=launch, route_m=route, zigzag_m=zz, lanes=n_lanes,
             path_length_m=length, turns=turns,
             estimated_time_s=length / speed_m_s + turns * turn_time_s,
+            sweep="zigzag" if area.is_convex else "boustrophedon",
         ))
     return FleetPlan(
         area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,

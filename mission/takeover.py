@@ -5,6 +5,10 @@ operating area of the failing drone-BS, by simply moving the dividing line to co
 remaining undetected area." The failed drone's sub-area is cut parallel to the lanes just past
 its last completed lane: the strip it had already swept stays behind, the unswept remainder is
 convex and gets its own zigzag, which the successor flies after finishing its own path.
+
+A sub-area swept by :mod:`mission.boustrophedon` (non-convex, no-fly zones: issue 11) has no
+lane order to cut at: its remainder is what the flown part of the path left farther than R_d,
+swept by its own boustrophedon path round the zones.
 """
 
 from __future__ import annotations
@@ -14,10 +18,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, MultiPolygon, Polygon
+from shapely.geometry import Point as ShapelyPoint
 
-from mission.decomposition import chains, slab, to_uv
+from mission.boustrophedon import COVERAGE_TOLERANCE_M, sweep_path
+from mission.decomposition import chains, is_convex, parts_of, slab, to_uv
 from mission.errors import InvalidFleet
+from mission.nofly import NoFly
 from mission.plan import DronePlan, FleetPlan
 from mission.zigzag import lane_groups, zigzag
 
@@ -48,18 +55,35 @@ def completed_lanes(plan: DronePlan, reached_index: int, position_m: Point, *,
     return sum(1 for g in groups if g[-1] <= reached)
 
 
+def _unswept_by_path(plan: DronePlan, reached_index: int, position_m: Point,
+                     coverage_radius_m: float) -> Polygon | MultiPolygon | None:
+    """What the flown part of a boustrophedon path (to ``position_m``) left farther than R_d."""
+    flown = [plan.launch_m, *plan.path_m[:max(reached_index + 1, 0)], position_m]
+    covered = (LineString(flown) if len(set(flown)) > 1 else ShapelyPoint(flown[0])).buffer(
+        coverage_radius_m, quad_segs=32)
+    rest = plan.sub_area.polygon_m.difference(covered)
+    rest = rest.buffer(-COVERAGE_TOLERANCE_M).buffer(COVERAGE_TOLERANCE_M)
+    parts = [p for p in parts_of(rest) if p.area > _MIN_REMAINDER_M2]
+    if not parts:
+        return None
+    return parts[0] if len(parts) == 1 else MultiPolygon(parts)
+
+
 def unswept_remainder(
     plan: DronePlan, reached_index: int, position_m: Point, coverage_radius_m: float, *,
     reached_tolerance_m: float = REACHED_TOLERANCE_M,
-) -> Polygon | None:
+) -> Polygon | MultiPolygon | None:
     """The part of a failed drone's sub-area its flown path has not yet covered, or None.
 
     Cut at the last completed lane (see :func:`completed_lanes`): each lane covers the band of
     heights halfway to its neighbours (:func:`mission.zigzag.lanes`), so everything on the swept
     side of the line halfway past the last completed lane is within R_d of the flown path. The
     remainder beyond it is convex. A partly flown lane is swept again. ``coverage_radius_m`` is
-    the R_d the plan was made with; it is checked against the lane spacing.
+    the R_d the plan was made with; it is checked against the lane spacing. A boustrophedon
+    plan's remainder is what its flown part left uncovered (:func:`_unswept_by_path`).
     """
+    if plan.sweep == "boustrophedon":
+        return _unswept_by_path(plan, reached_index, position_m, coverage_radius_m)
     direction = plan.sub_area.direction.direction_rad
     groups = lane_groups(plan.zigzag_m, direction)
     done = completed_lanes(plan, reached_index, position_m,
@@ -77,6 +101,7 @@ def unswept_remainder(
             "give the coverage radius the plan was made with",
         )
     cut = 0.5 * (v_last + v_next)
+    assert isinstance(plan.sub_area.polygon_m, Polygon)
     ch = chains(plan.sub_area.polygon_m, direction)
     piece = slab(ch, cut, ch.v_max) if v_next > v_last else slab(ch, ch.v_min, cut)
     if piece.is_empty or piece.area <= _MIN_REMAINDER_M2:
@@ -91,7 +116,8 @@ def to_uv_point(p: Point, direction_rad: float) -> tuple[float, float]:
 
 
 def choose_successor(
-    failed: int, alive: Sequence[int], fleet: FleetPlan, *, remainder_m: Polygon | None = None
+    failed: int, alive: Sequence[int], fleet: FleetPlan, *,
+    remainder_m: Polygon | MultiPolygon | None = None
 ) -> int:
     """The drone that takes over ``failed``'s sub-area.
 
@@ -119,21 +145,29 @@ def choose_successor(
 
 
 def takeover_path(
-    remainder_m: Polygon, direction_rad: float, spacing_m: float, inset_m: float, start_m: Point
+    remainder_m: Polygon | MultiPolygon, direction_rad: float, spacing_m: float, inset_m: float,
+    start_m: Point, *, no_fly: NoFly | None = None,
 ) -> tuple[Point, ...]:
     """The zigzag of the remainder, starting at the corner nearest ``start_m``.
 
     ``start_m`` is where the successor will be when it starts the extension: the end of its own
-    remaining path. The result is appended after that path.
+    remaining path. The result is appended after that path. A remainder that is not convex, or
+    an area with no-fly zones, gets a boustrophedon path instead, reached round the zones.
     """
-    return zigzag(remainder_m, direction_rad, spacing_m, inset_m, start_near_m=start_m)
+    if isinstance(remainder_m, Polygon) and is_convex(remainder_m) and (
+            no_fly is None or not no_fly.zones_m):
+        return zigzag(remainder_m, direction_rad, spacing_m, inset_m, start_near_m=start_m)
+    nofly = NoFly(()) if no_fly is None else no_fly
+    path, _ = sweep_path(remainder_m, direction_rad, spacing_m, inset_m, nofly=nofly,
+                         start_near_m=start_m)
+    return (*nofly.path(start_m, path[0]), *path)
 
 
 @dataclass(frozen=True, kw_only=True)
 class Takeover:
     failed: int
     successor: int
-    remainder_m: Polygon | None
+    remainder_m: Polygon | MultiPolygon | None
     extension_m: tuple[Point, ...]  # the remainder's zigzag
     path_m: tuple[Point, ...]  # successor's remaining own waypoints, then the extension
 
@@ -163,6 +197,6 @@ def plan_takeover(
                         path_m=own)
     start = own[-1] if own else fleet.drones[successor].path_m[-1]
     ext = takeover_path(remainder, fleet.sweep_direction_rad, fleet.lane_spacing_m,
-                        fleet.coverage_radius_m, start)
+                        fleet.coverage_radius_m, start, no_fly=fleet.area.nofly)
     return Takeover(failed=failed, successor=successor, remainder_m=remainder, extension_m=ext,
                     path_m=own + ext)

@@ -267,7 +267,7 @@ def make_strategies(algorithm: str, config: ScenarioConfig, plan: FleetPlan,
     if algorithm == "sweep-search":
         return [SweepSearch(drone=d.drone, path_m=d.path_m, coverage_radius_m=radius,
                             threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
-                            **common) for d in plan.drones]
+                            no_fly=plan.area.nofly, **common) for d in plan.drones]
     variant = SWEEP_VARIANTS.get(algorithm)  # past the paper (mission/strategies/variants.py)
     if variant is not None:
         return list(variant(config=config, plan=plan))
@@ -586,6 +586,8 @@ def simulate(
             else:
                 targets = [c.position_m for c in deployment_from(detected, candidates, n, radius)]
                 estimated = None
+            # A spot inside a no-fly zone is moved to the nearest allowed point (issue 11).
+            targets = [plan.area.nofly.nearest_allowed(p) for p in targets]
             flight = plan_deployment_flight(pos, targets, alt_m=alt,
                                             clearance_m=av.d_safe_m + av.margin_m,
                                             vertical_separation_m=vsep)

@@ -118,7 +118,8 @@ async def run_agent(args: argparse.Namespace) -> int:
         strategy = SweepSearch(drone=k, path_m=path_m, coverage_radius_m=plan.coverage_radius_m,
                                threshold_users=s.threshold_users,
                                sample_period_s=s.sample_period_s, speed_m_s=speed,
-                               avoidance=av, acceptance_m=config.fleet.acceptance_radius_m)
+                               avoidance=av, acceptance_m=config.fleet.acceptance_radius_m,
+                               no_fly=plan.area.nofly)
         agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=frame, items=items,
                       path_m=path_m, alt_m=plan.altitude_m, cruise_speed_m_s=speed,
                       sample_period_s=s.sample_period_s, bus=bus,

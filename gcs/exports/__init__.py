@@ -63,6 +63,20 @@ def fence_deg(plan: FleetPlan) -> list[tuple[float, float]]:
     return [(float(lat), float(lon)) for lat, lon in zip(lats, lons, strict=True)]
 
 
+def exclusions_deg(plan: FleetPlan) -> list[list[tuple[float, float]]]:
+    """Each no-fly zone (grown by its buffer) as (lat, lon), counter-clockwise, not closed."""
+    frame = plan.area.frame
+    out = []
+    for zone in plan.area.no_fly_m:
+        ring = zone.exterior
+        xs, ys = ring.xy
+        if not ring.is_ccw:
+            xs, ys = xs[::-1], ys[::-1]
+        lats, lons = frame.to_geodetic(list(xs)[:-1], list(ys)[:-1])
+        out.append([(float(a), float(o)) for a, o in zip(lats, lons, strict=True)])
+    return out
+
+
 def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
                        firmware_type: int = FIRMWARE_ARDUPILOT,
                        warnings: Sequence[PlanWarning] = ()) -> list[Path]:
@@ -79,13 +93,15 @@ def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
 
     put("areas.geojson", areas_text(plan))
     fence = fence_deg(plan)
+    exclusions = exclusions_deg(plan)
     for d in plan.drones:
         k = d.drone + 1
         items = drone_mission_items(plan, d.drone)
         home = launch_deg(plan, d.drone)
         put(f"drone-{k}.plan", plan_text(items, home_deg=home, cruise_speed_m_s=plan.speed_m_s,
                                          firmware_type=firmware_type, fence_deg=fence,
-                                         area_deg=plan.area.vertices_deg))
+                                         area_deg=plan.area.vertices_deg,
+                                         exclusions_deg=exclusions))
         put(f"drone-{k}.waypoints", wpl_text(items, home_deg=home))
     put("plan.kml", kml_text(plan))
     put("plan.json", plan_json_text(plan, name=name, warnings=warnings))

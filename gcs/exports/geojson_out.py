@@ -18,20 +18,44 @@ from typing import Any
 from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
-from mission.decomposition import SubArea
+from mission.decomposition import SubArea, parts_of
 from mission.frame import LocalFrame
 from mission.plan import FleetPlan
 
 
-def ring_deg(frame: LocalFrame, sub_area: SubArea) -> list[list[float]]:
-    """The sub-area's closed exterior ring as [lon, lat] pairs, counter-clockwise."""
-    xs, ys = sub_area.polygon_m.exterior.xy
-    if not sub_area.polygon_m.exterior.is_ccw:
+def _ring(frame: LocalFrame, ring_m: Any, *, ccw: bool) -> list[list[float]]:
+    xs, ys = ring_m.xy
+    if ring_m.is_ccw != ccw:
         xs, ys = xs[::-1], ys[::-1]
     lats, lons = frame.to_geodetic(list(xs), list(ys))
     ring = [[float(lon), float(lat)] for lat, lon in zip(lats, lons, strict=True)]
     ring[-1] = list(ring[0])  # closed exactly, not to within rounding
     return ring
+
+
+def ring_deg(frame: LocalFrame, sub_area: SubArea) -> list[list[float]]:
+    """The sub-area's closed exterior ring as [lon, lat] pairs, counter-clockwise (of a
+    sub-area in several parts, the largest part's)."""
+    return _ring(frame, parts_of(sub_area.polygon_m)[0].exterior, ccw=True)
+
+
+def parts_deg(frame: LocalFrame, geom: Any) -> list[list[list[list[float]]]]:
+    """Each part of a polygon or multipolygon as GeoJSON rings ([lon, lat], closed): the
+    exterior counter-clockwise, then the holes clockwise (RFC 7946 3.1.6), largest part first."""
+    return [[_ring(frame, p.exterior, ccw=True),
+             *(_ring(frame, r, ccw=False) for r in p.interiors)] for p in parts_of(geom)]
+
+
+def _geometry(frame: LocalFrame, sub_area: SubArea) -> dict[str, Any]:
+    """A convex sub-area as before (cut at the antimeridian if it crosses it); one with holes
+    or several parts (issue 11) as a Polygon with holes or a MultiPolygon."""
+    geom = sub_area.polygon_m
+    if isinstance(geom, Polygon) and not geom.interiors:
+        return split_at_antimeridian(ring_deg(frame, sub_area))
+    parts = parts_deg(frame, geom)
+    if len(parts) == 1:
+        return {"type": "Polygon", "coordinates": parts[0]}
+    return {"type": "MultiPolygon", "coordinates": parts}
 
 
 def _closed_ccw(polygon: Polygon, shift_deg: float) -> list[list[float]]:
@@ -74,7 +98,7 @@ def areas_document(plan: FleetPlan) -> dict[str, Any]:
     for d in plan.drones:
         features.append({
             "type": "Feature",
-            "geometry": split_at_antimeridian(ring_deg(plan.area.frame, d.sub_area)),
+            "geometry": _geometry(plan.area.frame, d.sub_area),
             "properties": {
                 "drone": d.drone + 1,
                 "proportion": float(d.sub_area.proportion),

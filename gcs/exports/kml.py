@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import simplekml
 
-from gcs.exports.geojson_out import ring_deg
+from gcs.exports.geojson_out import parts_deg
 from mission.plan import FleetPlan
 
 # KML colours are aabbggrr; one per drone, repeating.
@@ -29,15 +29,17 @@ def kml_text(plan: FleetPlan) -> str:
         k = d.drone + 1
         colour = _kml_colour(_COLOURS[d.drone % len(_COLOURS)])
         folder = doc.newfolder(name=f"drone {k}")
-        poly = folder.newpolygon(
-            name=f"drone {k} sub-area",
-            outerboundaryis=[tuple(p) for p in ring_deg(frame, d.sub_area)],
-            description=(f"proportion {d.sub_area.proportion:.4f}, "
-                         f"{d.sub_area.area_m2 / 1e6:.3f} km^2, "
-                         f"lanes at {d.sub_area.direction.bearing_deg:.1f} deg"),
-        )
-        poly.style.polystyle.color = "40" + colour[2:]
-        poly.style.linestyle.color = colour
+        for rings in parts_deg(frame, d.sub_area.polygon_m):
+            poly = folder.newpolygon(
+                name=f"drone {k} sub-area",
+                outerboundaryis=[tuple(p) for p in rings[0]],
+                innerboundaryis=[[tuple(p) for p in r] for r in rings[1:]],
+                description=(f"proportion {d.sub_area.proportion:.4f}, "
+                             f"{d.sub_area.area_m2 / 1e6:.3f} km^2, "
+                             f"lanes at {d.sub_area.direction.bearing_deg:.1f} deg"),
+            )
+            poly.style.polystyle.color = "40" + colour[2:]
+            poly.style.linestyle.color = colour
         launch_lat, launch_lon = frame.point_to_geodetic(*d.launch_m)
         path = [(launch_lon, launch_lat, 0.0)]
         path.extend((lon, lat, plan.altitude_m) for lat, lon in plan.path_deg(d.drone))
@@ -46,4 +48,12 @@ def kml_text(plan: FleetPlan) -> str:
         line.style.linestyle.color = colour
         line.style.linestyle.width = 2
         folder.newpoint(name=f"drone {k} launch", coords=[(launch_lon, launch_lat)])
+    if plan.area.no_fly_m:
+        zones = doc.newfolder(name="no-fly zones")
+        for n, zone in enumerate(plan.area.no_fly_m, start=1):
+            rings = parts_deg(frame, zone)[0]
+            poly = zones.newpolygon(name=f"no-fly zone {n}", outerboundaryis=[tuple(p) for p in
+                                                                             rings[0]])
+            poly.style.polystyle.color = "600000ff"
+            poly.style.linestyle.color = "ff0000ff"
     return doc.kml()

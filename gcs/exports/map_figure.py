@@ -13,6 +13,7 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from mission.decomposition import parts_of
 from mission.plan import FleetPlan
 
 
@@ -23,11 +24,16 @@ def draw_plan(plan: FleetPlan, *, title: str = "") -> Figure:
     colours = [f"C{i % 10}" for i in range(len(plan.drones))]
     xs, ys = plan.area.polygon_m.exterior.xy
     ax.plot(xs, ys, color="black", linewidth=1.5)
+    for zone in plan.area.no_fly_m:
+        zx, zy = zone.exterior.xy
+        ax.fill(zx, zy, color="red", alpha=0.35, hatch="//", edgecolor="red", linewidth=1.0)
     for d, colour in zip(plan.drones, colours, strict=True):
         poly = d.sub_area.polygon_m
-        px, py = poly.exterior.xy
-        ax.fill(px, py, color=colour, alpha=0.25, linewidth=0.8, edgecolor=colour,
-                label=f"drone {d.drone + 1}: p = {d.sub_area.proportion:.2f}")
+        for n, part in enumerate(parts_of(poly)):
+            px, py = part.exterior.xy
+            ax.fill(px, py, color=colour, alpha=0.25, linewidth=0.8, edgecolor=colour,
+                    label=f"drone {d.drone + 1}: p = {d.sub_area.proportion:.2f}" if n == 0
+                    else None)
         if d.zigzag_m:
             zx, zy = zip(*d.zigzag_m, strict=True)
             ax.plot(zx, zy, color=colour, linewidth=1.0)

@@ -56,16 +56,22 @@ def plan_document(items: Sequence[MissionItem], *, home_deg: tuple[float, float]
                   hover_speed_m_s: float | None = None,
                   firmware_type: int = FIRMWARE_ARDUPILOT,
                   fence_deg: Sequence[tuple[float, float]] = (),
-                  area_deg: Sequence[tuple[float, float]] = ()) -> dict[str, Any]:
+                  area_deg: Sequence[tuple[float, float]] = (),
+                  exclusions_deg: Sequence[Sequence[tuple[float, float]]] = ()
+                  ) -> dict[str, Any]:
     """The ``.plan`` JSON document for one drone's mission (home = its launch point).
 
     ``fence_deg``: the inclusion fence's vertices (lat, lon), not closed; ``area_deg``: the
-    operating area's, kept under ``sweepSearch`` so ``--area`` reads the area back exactly.
+    operating area's, kept under ``sweepSearch`` so ``--area`` reads the area back exactly;
+    ``exclusions_deg``: the no-fly zones (grown by their buffers), as exclusion fences, which
+    ``--area`` reads back as no-fly zones.
     """
     if firmware_type not in FIRMWARE_TYPES.values():
         raise ValueError(f"firmware_type {firmware_type} is not ArduPilot (3) or PX4 (12)")
     polygons = [{"inclusion": True, "polygon": _latlon_pairs(fence_deg), "version": 1}
                 ] if fence_deg else []
+    polygons += [{"inclusion": False, "polygon": _latlon_pairs(z), "version": 1}
+                 for z in exclusions_deg]
     extra = {"sweepSearch": {"areaPolygon": _latlon_pairs(area_deg), "version": 1}
              } if area_deg else {}
     return {

@@ -18,6 +18,7 @@ from dataclasses import replace
 from mission.avoidance import Track, avoidance_offsets, avoidance_velocity
 from mission.config import AvoidanceConfig
 from mission.deployment import Spot
+from mission.nofly import EMPTY, NoFly
 from mission.strategies.observation import Command, Decision, GoTo, Land, Observation, Vec
 
 TRIGGER_MARGIN_SHARE = 0.5
@@ -32,8 +33,10 @@ class StrategyBase:
     """Deployment order and PCA detours around the nominal command of a concrete strategy."""
 
     def __init__(self, *, drone: int, speed_m_s: float, avoidance: AvoidanceConfig,
-                 acceptance_m: float = 5.0) -> None:
+                 acceptance_m: float = 5.0, no_fly: NoFly | None = None) -> None:
         self.drone = drone
+        # Every GUIDED course goes round these (:meth:`_around`); spots inside are moved out.
+        self.no_fly = EMPTY if no_fly is None else no_fly
         self.speed_m_s = speed_m_s
         self.avoidance = avoidance
         self.acceptance_m = acceptance_m
@@ -102,7 +105,8 @@ class StrategyBase:
     def deploy(self, position_m: Vec, transit_alt_m: float | None = None) -> None:
         """Fly to the deployment spot, at ``transit_alt_m`` above home when given (its layer,
         :mod:`mission.deployment_flight`), and hover there at the mission's altitude."""
-        self._deploy_to = (float(position_m[0]), float(position_m[1]))
+        self._deploy_to = self.no_fly.nearest_allowed((float(position_m[0]),
+                                                       float(position_m[1])))
         self._deploy_alt_m = transit_alt_m
         self._deployed = False
 
@@ -146,6 +150,7 @@ class StrategyBase:
             reports = ()
         else:
             command, reports = self.decide(obs)
+        command = self._around(obs, command)
         if self._hold is not None:
             (hx, hy), alt = self._hold
             if isinstance(command, GoTo):
@@ -155,6 +160,16 @@ class StrategyBase:
         if obs.neighbours or self._detour_v is not None:
             command = self._avoid(obs, command)
         return Decision(command=command, reports=reports, candidates=self.take_candidates())
+
+    def _around(self, obs: Observation, command: Command) -> Command:
+        """A GoTo whose straight leg would cross a no-fly zone flies to the first corner of
+        the shortest path round it instead (issue 11); the next sample goes on from there."""
+        if not isinstance(command, GoTo) or not self.no_fly.zones_m:
+            return command
+        if self.no_fly.clear(obs.position_m, command.position_m):
+            return command
+        via = self.no_fly.path(obs.position_m, self.no_fly.nearest_allowed(command.position_m))
+        return replace(command, position_m=via[0]) if via else command
 
     def _avoid(self, obs: Observation, command: Command) -> Command:
         """Replace ``command`` by a detour while a conflict is predicted (eq. 17-23, errata)."""

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 from mission.config import AvoidanceConfig
 from mission.deployment import Spot
+from mission.nofly import NoFly
 from mission.search_arc import SearchArc, search_arc
 from mission.strategies.base import StrategyBase
 from mission.strategies.observation import (
@@ -185,9 +186,10 @@ class SweepSearch(StrategyBase):
         avoidance: AvoidanceConfig,
         arc_step_m: float | None = None,
         acceptance_m: float = 5.0,
+        no_fly: NoFly | None = None,
     ) -> None:
         super().__init__(drone=drone, speed_m_s=speed_m_s, avoidance=avoidance,
-                         acceptance_m=acceptance_m)
+                         acceptance_m=acceptance_m, no_fly=no_fly)
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
         self.radius_m = coverage_radius_m
         self.threshold_users = threshold_users
@@ -200,6 +202,7 @@ class SweepSearch(StrategyBase):
         self._breakpoint: tuple[Vec, int] | None = None
         self._arc: SearchArc | None = None
         self._arc_points: list[Vec] = []
+        self._arc_length_m = 0.0  # of the arc as flown (round the no-fly zones)
         self._arc_progress_m = 0.0
         self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
         self._sweep_best: tuple[int, Vec, float] | None = None
@@ -491,8 +494,7 @@ class SweepSearch(StrategyBase):
         self._breakpoint = (obs.position_m, obs.path_index)
         encounter_m = obs.position_m if at_m is None else at_m
         self._arc = search_arc(encounter_m, heading, self.radius_m, self.arc_step_m)
-        # The arc's samples (every arc_step_m of path) as plain tuples: the GUIDED targets.
-        self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
+        self.set_arc_points(self._arc)
         self._arc_progress_m = 0.0
         if at_m is None:
             self._best = (obs.users or 0, obs.position_m, obs.t_s)
@@ -504,6 +506,14 @@ class SweepSearch(StrategyBase):
         if self._approach_m is not None:
             return GoTo(position_m=self._approach_m, speed_m_s=self.speed_m_s), ()
         return self._arc_target(), ()
+
+    def set_arc_points(self, arc: SearchArc) -> None:
+        """The arc's samples (every arc_step_m of path) as plain tuples: the GUIDED targets;
+        a run of them inside a no-fly zone is replaced by the way round it (issue 11)."""
+        points = [(float(x), float(y)) for x, y in arc.samples_m]
+        self._arc_points = self.no_fly.detour_samples(points, arc.step_m)
+        # Progress is counted in samples, each step_m of path: a detour adds its samples.
+        self._arc_length_m = arc.length_m + (len(self._arc_points) - len(points)) * arc.step_m
 
     def _arc_target(self) -> GoTo:
         assert self._arc is not None
@@ -531,7 +541,7 @@ class SweepSearch(StrategyBase):
             self._arc_samples.append((obs.users, obs.position_m))
             if obs.users > self._best[0]:
                 self._best = (obs.users, obs.position_m, obs.t_s)
-        if self._arc_progress_m + LOOKAHEAD_M < self._arc.length_m:
+        if self._arc_progress_m + LOOKAHEAD_M < self._arc_length_m:
             return self._arc_target(), ()
         # The arc is flown: report the best spot, then go back to the breakpoint.
         n, pos = self._arc_best(obs.detected) if self._arc_samples else self._best[:2]

@@ -59,7 +59,7 @@ class SweepSearchShortReturn(SweepSearch):
             rejoin = self._short_return_point()
             if rejoin is not None:
                 self._arc = front_half(self._arc)
-                self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
+                self.set_arc_points(self._arc)
                 self._breakpoint = (rejoin, self._breakpoint[1])
         return command, reports
 
@@ -159,7 +159,7 @@ def _factory(cls: type[SweepSearch], *, early: bool) -> Callable[..., list[Sweep
             "speed_m_s": config.fleet.speed_m_s, "avoidance": config.avoidance,
             "acceptance_m": config.fleet.acceptance_radius_m,
             "coverage_radius_m": plan.coverage_radius_m, "threshold_users": s.threshold_users,
-            "sample_period_s": s.sample_period_s,
+            "sample_period_s": s.sample_period_s, "no_fly": plan.area.nofly,
         }
         if early:
             common["board"] = ServeBoard(drones=len(plan.drones),

@@ -162,7 +162,6 @@ BAD_FILES: dict[str, tuple[Writer, str]] = {
     "kml with two placemarks": (_text("two.kml", kml_text([PENTAGON_DEG, PENTAGON_DEG],
                                                           names=["North", "South"])),
                                 "holds 2 polygons (Placemark 'North', Placemark 'South')"),
-    "kml with a hole": (_text("h.kml", kml_text([PENTAGON_DEG], holes=1)), "1 hole(s)"),
     "kml lat,lon swapped": (_text("s.kml", kml_text([SWAPPED])), "swapped"),
     "kml two vertices": (_text("t.kml", kml_text([TWO_POINTS])), "at least 3"),
     "kml bad coordinate": (_text("c.kml", kml_text([PENTAGON_DEG]).replace(
@@ -170,10 +169,6 @@ BAD_FILES: dict[str, tuple[Writer, str]] = {
     "not xml": (_text("x.kml", "<kml><Placemark>"), "is not valid KML/XML"),
     "kmz not a zip": (_text("z.kmz", "garbage"), "is not a valid KMZ"),
     "kmz without kml": (lambda folder: _zip_without_kml(folder / "e.kmz"), "no .kml document"),
-    "plan with an exclusion fence": (_text("x.plan", json.dumps(qgc_plan(
-        surveys=[PENTAGON_DEG], fences=[(False, PENTAGON_DEG[:3])]))), "1 exclusion fence"),
-    "plan with an exclusion circle": (_text("c.plan", json.dumps(qgc_plan(
-        fences=[(True, PENTAGON_DEG)], circles=[False]))), "1 exclusion fence"),
     "plan with two surveys": (_text("s.plan", json.dumps(qgc_plan(
         surveys=[PENTAGON_DEG, PENTAGON_DEG]))), "(survey item 2, survey item 3)"),
     "plan with no polygon": (_text("n.plan", json.dumps(qgc_plan())), "no polygon found"),
@@ -192,6 +187,32 @@ BAD_FILES: dict[str, tuple[Writer, str]] = {
     "geojson bad json": (_text("g.geojson", '{"type": "Polygon"'), "is not valid JSON"),
     "missing file": (lambda folder: folder / "missing.kml", "does not exist"),
 }
+
+
+@pytest.mark.parametrize(("name", "text", "zones"), [
+    ("h.kml", kml_text([PENTAGON_DEG], holes=1), 1),
+    ("x.plan", json.dumps(qgc_plan(surveys=[PENTAGON_DEG], fences=[(False, PENTAGON_DEG[:3])])),
+     1),
+    ("c.plan", json.dumps(qgc_plan(fences=[(True, PENTAGON_DEG)], circles=[False, False])), 2),
+])
+def test_holes_and_exclusion_fences_become_no_fly_zones(name: str, text: str, zones: int,
+                                                         tmp_path: Path,
+                                                         reference: OperatingArea) -> None:
+    (tmp_path / name).write_text(text)
+    area = read_area(tmp_path / name)
+    assert len(area.no_fly_m) == zones and len(area.no_fly_deg) == zones
+    assert area.area_m2 < reference.area_m2
+    assert area.vertices_deg == reference.vertices_deg
+
+
+def test_an_exclusion_circle_is_held_whole(tmp_path: Path) -> None:
+    (tmp_path / "c.plan").write_text(json.dumps(qgc_plan(fences=[(True, PENTAGON_DEG)],
+                                                         circles=[False])))
+    area = read_area(tmp_path / "c.plan")
+    centre = area.frame.point_to_local(-35.36, 149.16)
+    from shapely.geometry import Point
+
+    assert area.no_fly_m[0].contains(Point(centre).buffer(49.9))
 
 
 def _zip_without_kml(path: Path) -> Path:

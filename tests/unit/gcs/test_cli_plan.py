@@ -91,6 +91,29 @@ def test_convex_hull_flag_accepts_a_non_convex_area(tmp_path: Path,
     assert rc == 0, err
 
 
+def test_a_hole_and_a_no_fly_file_are_planned_round_and_exported(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 11: the area's hole and a --no-fly zone become the .plan's exclusion fences and
+    holes of the sub-areas; the .plan reads back as the same area with its zones."""
+    area = _write(tmp_path, "h.geojson", {"type": "Polygon", "coordinates": [RING, HOLE]})
+    zone = [[151.214, -33.899], [151.216, -33.899], [151.216, -33.897], [151.214, -33.899]]
+    zones = _write(tmp_path, "z.geojson", {"type": "Feature", "properties": {"buffer_m": 50},
+                                           "geometry": {"type": "Polygon",
+                                                        "coordinates": [zone]}})
+    rc, _, err = _plan(capsys, "--area", str(area), "--no-fly", str(zones), "--drones", "2",
+                       "--coverage-radius", "100", "--out", str(tmp_path / "out"))
+    assert rc == 0, err
+    doc = json.loads((tmp_path / "out" / "drone-1.plan").read_text())
+    assert [f["inclusion"] for f in doc["geoFence"]["polygons"]] == [True, False, False]
+    rc, _, err = _plan(capsys, "--area", str(tmp_path / "out" / "drone-1.plan"), "--drones",
+                       "2", "--coverage-radius", "100", "--out", str(tmp_path / "again"))
+    assert rc == 0, err
+    first = json.loads((tmp_path / "out" / "plan.json").read_text())
+    again = json.loads((tmp_path / "again" / "plan.json").read_text())
+    assert [d["area_m2"] for d in again["drones"]] == pytest.approx(
+        [d["area_m2"] for d in first["drones"]], rel=1e-4)
+
+
 def test_installed_console_script_plans(tmp_path: Path) -> None:
     out = tmp_path / "out"
     proc = subprocess.run([*SWEEPSEARCH, "plan", "--config", str(ROOT / "configs/demo.toml"),
@@ -107,9 +130,7 @@ RING = [[151.20, -33.90], [151.22, -33.90], [151.22, -33.89], [151.20, -33.89], 
 HOLE = [[151.205, -33.898], [151.21, -33.898], [151.21, -33.895], [151.205, -33.898]]
 
 BAD_AREAS: dict[str, tuple[Any, str]] = {
-    "non-convex": (geojson_polygon(L_SHAPE_LATLON), "--convex-hull"),
     "self-intersecting": (geojson_polygon(BOWTIE_LATLON), "crosses itself"),
-    "with a hole": ({"type": "Polygon", "coordinates": [RING, HOLE]}, "hole"),
     "lat/lon swapped": ({"type": "Polygon", "coordinates": [[[lat, lon] for lon, lat in RING]]},
                         "swapped"),
     "out of range": ({"type": "Polygon", "coordinates": [[[200.0, -33.9], [200.1, -33.9],

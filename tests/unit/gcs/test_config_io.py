@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from shapely.geometry import Polygon
 
 from gcs.area_io import read_area
 from gcs.config_io import (
@@ -22,7 +23,7 @@ from gcs.config_io import (
 )
 from mission.config import ScenarioConfig
 from mission.errors import InvalidArea, InvalidConfig, SweepSearchError
-from tests.shapes import L_SHAPE_LATLON, TABLE2_GEOJSON, geojson_polygon
+from tests.shapes import L_SHAPE_LATLON, TABLE2_GEOJSON, TABLE2_LATLON, geojson_polygon
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -173,12 +174,33 @@ def test_load_area_reads_the_configs_area_file_next_to_it(tmp_path: Path) -> Non
     assert err.value.field == "area.file" and "t2.geojson" in err.value.problem
 
 
+def test_no_fly_files_are_subtracted_and_named_in_errors(tmp_path: Path) -> None:
+    zone = [(-33.76, 150.69), (-33.76, 150.71), (-33.74, 150.71), (-33.74, 150.69)]
+    ring = [[lon, lat] for lat, lon in [*zone, zone[0]]]
+    (tmp_path / "z.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"buffer_m": 100},
+         "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
+    (tmp_path / "a.geojson").write_text(json.dumps(geojson_polygon(TABLE2_LATLON)))
+    args = argparse.Namespace(area=str(tmp_path / "a.geojson"), convex_hull=False,
+                              no_fly=[str(tmp_path / "z.geojson")])
+    area = load_area(args, ScenarioConfig())
+    plain = load_area(argparse.Namespace(area=str(tmp_path / "a.geojson"), convex_hull=False),
+                      ScenarioConfig())
+    assert len(area.no_fly_m) == 1 and not area.is_convex
+    assert plain.area_m2 - area.area_m2 == pytest.approx(area.no_fly_m[0].area, rel=1e-6)
+    raw = Polygon([area.frame.point_to_local(lat, lon) for lat, lon in zone])
+    assert area.no_fly_m[0].contains(raw.buffer(99.9))  # grown by its buffer_m
+    (tmp_path / "bad.geojson").write_text(json.dumps({"type": "Point", "coordinates": [0, 0]}))
+    args.no_fly = [str(tmp_path / "bad.geojson")]
+    with pytest.raises(InvalidArea) as err:
+        load_area(args, ScenarioConfig())
+    assert err.value.field == "--no-fly" and "bad.geojson" in err.value.problem
+
+
 def test_load_area_flag_beats_the_config(tmp_path: Path) -> None:
     (tmp_path / "l.geojson").write_text(json.dumps(geojson_polygon(L_SHAPE_LATLON)))
     args = argparse.Namespace(area=str(tmp_path / "l.geojson"), convex_hull=False)
-    with pytest.raises(InvalidArea) as err:
-        load_area(args, ScenarioConfig())
-    assert err.value.field == "--area" and "--convex-hull" in err.value.fix
+    assert len(load_area(args, ScenarioConfig()).vertices_deg) == 6  # the L as it is
     args.convex_hull = True
     hull = load_area(args, ScenarioConfig())
     assert len(hull.vertices_deg) == 5  # the L's inner corner is gone

@@ -149,3 +149,28 @@ def test_a_launch_inside_a_zone_is_refused() -> None:
     with pytest.raises(InvalidFleet, match="no-fly"):
         plan_fleet(area, drones=2, launch_deg=inside, coverage_radius_m=R_M, altitude_m=100.0,
                    speed_m_s=10.0)
+
+
+@pytest.mark.parametrize("name", ["U", "3 holes", "no-fly across a strip border"])
+def test_a_takeover_covers_what_the_failed_drone_left_and_keeps_out_of_the_zones(name) -> None:
+    from mission.takeover import plan_takeover
+
+    area = _area(name)
+    plan = _plan(area)
+    failed = 1
+    own = plan.drones[failed]
+    reached = len(own.path_m) // 2
+    here = own.path_m[reached]
+    t = plan_takeover(plan, failed=failed, alive=[0, 2], reached_index=reached, position_m=here,
+                      successor_reached_index=-1)
+    assert t.remainder_m is not None and t.extension_m
+    flown = LineString([own.launch_m, *own.path_m[:reached + 1]])
+    successor = LineString([plan.drones[t.successor].launch_m, *t.path_m])
+    for zone in area.no_fly_m:
+        assert successor.distance(zone) >= 0.5 * NoFly(()).margin_m - 1e-6
+    sub = own.sub_area.polygon_m
+    minx, miny, maxx, maxy = sub.bounds
+    grid = np.mgrid[minx:maxx:GRID_M, miny:maxy:GRID_M].reshape(2, -1).T
+    grid = grid[shapely.contains_xy(sub, grid[:, 0], grid[:, 1])]
+    far = shapely.distance(shapely.points(grid), shapely.union_all([flown, successor]))
+    assert float(np.max(far)) <= R_M + 0.5
