@@ -25,6 +25,7 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--return-after", metavar="S", dest="return_after",
                    help="stay deployed S seconds, then fly home in altitude layers and land "
                         "one drone at a time (default: stay deployed)")
+    p.add_argument("--no-fly", metavar="FILE", dest="no_fly", action="append",
+                   help="no-fly zones in the embedded area: GeoJSON polygons (a Feature's "
+                        "buffer_m grows its zone) or a .plan's exclusion fences")
     add_signing_flag(p, keyed="the mock vehicles are keyed with it at boot, real SITL ones "
                      "with SETUP_SIGNING")
     p.set_defaults(run=run)
@@ -140,13 +144,16 @@ def start_mock_fleet(*, config_path: Path, users_csv: Path | None, drones: int,
                             drones=drones)
 
 
-def demo_inputs(out: Path, config: ScenarioConfig) -> tuple[Any, Any, Path, Path]:
-    """The area, the user field, and the config and users files the mock fleet reads."""
+def demo_inputs(out: Path, config: ScenarioConfig, no_fly: Sequence[str] = ()
+                ) -> tuple[Any, Any, Path, Path]:
+    """The area (with the ``--no-fly`` files' zones), the user field, and the config and users
+    files the mock fleet reads."""
+    from gcs.config_io import with_no_fly_files
     from gcs.result_io import write_users_csv
     from mission.area import area_from_config
     from sitl_mock.user_field import generate_user_field
 
-    area = area_from_config(config.area)
+    area = with_no_fly_files(area_from_config(config.area), no_fly)
     users = generate_user_field(area, config.users, config.seed)
     out.mkdir(parents=True, exist_ok=True)
     users_csv = out / "users.csv"
@@ -231,7 +238,7 @@ def run_real(args: argparse.Namespace, out: Path, speedup: float,
     binary = sitl_binary(args.autopilot, args.sitl)
     config = demo_scenario(args)
     set_aside_old_state(out)
-    area, users, _, _ = demo_inputs(out, config)
+    area, users, _, _ = demo_inputs(out, config, getattr(args, "no_fly", None) or ())
     fleet = RealFleet(real.fleet, binary, config.fleet.drones, speedup=speedup,
                       launch_deg=_launch(config, area), log_dir=out / "sitl")
     from gcs.live_view import LiveView
@@ -276,7 +283,8 @@ def run(args: argparse.Namespace) -> int:
                            "use --autopilot ardupilot-sitl or px4-sitl with --sitl")
     config = demo_scenario(args)
     set_aside_old_state(out)
-    area, users, config_path, users_csv = demo_inputs(out, config)
+    area, users, config_path, users_csv = demo_inputs(out, config,
+                                                      getattr(args, "no_fly", None) or ())
     # A field loaded back from the CSV (as the emulator sees it), with the drawn clusters.
     fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv,
                              drones=config.fleet.drones, autopilot=args.autopilot,
