@@ -5,7 +5,9 @@ the holes ten 24-gons of 250-450 m radius at random spots at least 1.2 km apart,
 near the Table 2 centre. Makes the OperatingArea once (validation, projection, the holes
 subtracted; timed separately), then times plan_fleet (direction, bisection cuts, band lanes,
 contours, the visibility graph and every connection round the holes) over several runs and
-prints the median, and checks the coverage of the last plan on a 50 m grid.
+prints the median, checks the coverage of the last plan on a 50 m grid, and prints what the
+seed's zigzag flies on the outline's convex hull with the same fleet for comparison (with 10
+drones on ~12 km, strips ~0.6 km wide take 2 lanes of 2 R_d = 0.5 km either way).
 
     .venv/bin/python benchmarks/bench_nofly.py [--runs 5] [--drones 10] [--vertices 1000]
                                               [--holes 10] [--radius 250]
@@ -94,6 +96,12 @@ def main() -> None:
           f"{sum(d.lanes for d in plan.drones)} lane pieces, "
           f"{sum(len(d.path_m) for d in plan.drones)} waypoints, {total_km:.1f} km "
           f"(A / 2R_d = {area.area_m2 / (2 * args.radius) / 1e3:.1f} km)")
+    hull = plan_fleet(area_from_latlon(to_deg(outline), allow_convex_hull=True),
+                      drones=args.drones, coverage_radius_m=args.radius, altitude_m=100.0,
+                      speed_m_s=10.0)
+    print(f"the outline's convex hull, holes ignored, same fleet (the seed's zigzag): "
+          f"{sum(d.path_length_m for d in hull.drones) / 1e3:.1f} km "
+          f"(A / 2R_d = {hull.area.area_m2 / (2 * args.radius) / 1e3:.1f} km)")
     print(f"coverage on a 50 m grid: {np.mean(far <= args.radius + 0.5) * 100:.3f} % "
           f"(worst {far.max():.1f} m), legs inside a hole: {inside}")
     print(f"area_from_latlon median {statistics.median(area_s) * 1e3:.1f} ms "

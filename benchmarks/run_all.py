@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ("cli", "plan", "oracle", "simulator", "campaign", "fields", "mock", "loop")
+ORDER = ("cli", "plan", "nofly", "oracle", "simulator", "campaign", "fields", "mock", "loop")
 
 
 def main() -> int:

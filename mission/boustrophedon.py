@@ -40,15 +40,27 @@ COVERAGE_TOLERANCE_M = 0.5
 """Uncovered slivers thinner than twice this are rounding of the disks' polygons, not gaps."""
 _DISK_QUAD_SEGS = 32
 _MAX_PATCH_ROUNDS = 3
-_SAME_POINT_M = 0.1  # consecutive waypoints nearer than this are one
+_ALONG_LANES_RAD = math.radians(5.0)  # an edge this near the lane direction bounds a cell
+_SAME_POINT_M = 0.1
+_SLIVER_M = 0.01
+_MAX_CELL_LEVELS = 24  # the DP over cell levels is quadratic in their number
+_ROUNDING_M = 1e-3  # consecutive waypoints nearer than this are one
 
 
 def _lane_heights(v0: float, v1: float, spacing_m: float, inset_m: float) -> list[float]:
-    width = v1 - v0
+    # a millimetre of rounding (degrees and back) is not worth a lane
+    width = v1 - v0 - _ROUNDING_M
     if width <= 2.0 * inset_m + 1e-9:
         return [0.5 * (v0 + v1)]
     n = math.ceil((width - 2.0 * inset_m) / spacing_m - 1e-9) + 1
     return [float(v) for v in np.linspace(v0 + inset_m, v1 - inset_m, n)]
+
+
+def _solid(geom: BaseGeometry) -> list[Polygon]:
+    """The polygons of an intersection, without slivers thinner than :data:`_SLIVER_M` (a cut
+    along an edge that is level only to rounding leaves one, as long as the edge)."""
+    return [g for g in getattr(geom, "geoms", [geom])
+            if isinstance(g, Polygon) and g.area > _SLIVER_M * g.length]
 
 
 def _piece_vertices(piece: Polygon) -> np.ndarray:
@@ -65,8 +77,7 @@ def _band_segments(uv: BaseGeometry, heights: Sequence[float], radius_m: float
     out: list[tuple[float, float, float]] = []
     for k, v_lane in enumerate(heights):
         band = uv.intersection(box(u0 - 1.0, bounds[k], u1 + 1.0, bounds[k + 1]))
-        pieces = [g for g in getattr(band, "geoms", [band])
-                  if isinstance(g, Polygon) and g.area > 0]
+        pieces = _solid(band)
         row = []
         for piece in pieces:
             q = _piece_vertices(piece)
@@ -80,18 +91,74 @@ def _band_segments(uv: BaseGeometry, heights: Sequence[float], radius_m: float
     return out
 
 
+def _cell_levels(uv: BaseGeometry, spacing_m: float) -> list[float]:
+    """Heights where the area's chord jumps: edges along the lanes (within
+    :data:`_ALONG_LANES_RAD`) at least a lane spacing long, such as the sides of a comb's
+    teeth (at most :data:`_MAX_CELL_LEVELS`, the longest)."""
+    _, v0, _, v1 = uv.bounds
+    found: list[tuple[float, float]] = []
+    for part in getattr(uv, "geoms", [uv]):
+        for ring in (part.exterior, *part.interiors):
+            q = np.asarray(ring.coords)
+            d = np.diff(q, axis=0)
+            along = (np.abs(d[:, 1]) <= math.tan(_ALONG_LANES_RAD) * np.abs(d[:, 0])) & (
+                np.abs(d[:, 0]) >= spacing_m)
+            mid = 0.5 * (q[:-1, 1] + q[1:, 1])
+            found.extend(zip(np.abs(d[along, 0]).tolist(), mid[along].tolist(), strict=True))
+    levels = sorted(v for _, v in sorted(found, reverse=True)[:_MAX_CELL_LEVELS])
+    out: list[float] = []
+    for v in levels:
+        if v - v0 > _ROUNDING_M and v1 - v > _ROUNDING_M and (not out or v - out[-1] > 1.0):
+            out.append(float(v))
+    return out
+
+
+def _segments(uv: BaseGeometry, spacing_m: float, inset_m: float,
+              radius_m: float) -> list[tuple[float, float, float]]:
+    """The lane segments of the cheapest split of the region into cells between
+    :func:`_cell_levels` (the trapezoidal cells of a boustrophedon decomposition, Choset
+    2000, merged where one lane grid flies less), each cell with its own lane grid; cheapest
+    by lane length plus a spacing per lane piece (its turn), by dynamic programming over the
+    levels. On a comb one grid puts lanes on the teeth's edges, each flying a tooth's length;
+    a cell per tooth and per gap does not."""
+    u0, v0, u1, v1 = uv.bounds
+    edges = [v0, *_cell_levels(uv, spacing_m), v1]
+
+    def slab(i: int, j: int) -> list[tuple[float, float, float]]:
+        if i == 0 and j == len(edges) - 1:
+            cell: BaseGeometry = uv
+        else:
+            parts = _solid(uv.intersection(box(u0 - 1.0, edges[i], u1 + 1.0, edges[j])))
+            if not parts:
+                return []
+            cell = parts[0] if len(parts) == 1 else MultiPolygon(parts)
+        _, c0, _, c1 = cell.bounds
+        return _band_segments(cell, _lane_heights(c0, c1, spacing_m, inset_m), radius_m)
+
+    def cost(segs: list[tuple[float, float, float]]) -> float:
+        return sum(b - a for a, b, _ in segs) + spacing_m * len(segs)
+
+    best: list[tuple[float, list[tuple[float, float, float]]]] = [(0.0, [])]
+    for j in range(1, len(edges)):
+        options = []
+        for i in range(j):
+            segs = slab(i, j)
+            options.append((best[i][0] + cost(segs), best[i][1] + segs))
+        best.append(min(options, key=lambda o: o[0]))
+    return best[-1][1]
+
+
 def band_lanes(region_m: Polygon | MultiPolygon, direction_rad: float, spacing_m: float,
                inset_m: float, radius_m: float) -> list[tuple[Vec, Vec]]:
     """Step 1: one lane segment per connected piece of each lane's band, in the x/y frame,
-    lowest band first, each along +u."""
+    lowest band first, each along +u (per cell, when cells fly less: :func:`_segments`)."""
     if not spacing_m > 0 or not inset_m >= 0:
         raise ValueError(f"spacing_m must be > 0 and inset_m >= 0, got {spacing_m}, {inset_m}")
     uv = rotate_to_uv(region_m, direction_rad)
     shapely.prepare(uv)
-    _, v0, _, v1 = uv.bounds
     out: list[tuple[Vec, Vec]] = []
-    for u_start, u_end, v_lane in _band_segments(uv, _lane_heights(v0, v1, spacing_m, inset_m),
-                                                 radius_m):
+    for u_start, u_end, v_lane in sorted(_segments(uv, spacing_m, inset_m, radius_m),
+                                         key=lambda s: (s[2], s[0])):
         xy = from_uv(np.array([u_start, u_end]), np.array([v_lane, v_lane]), direction_rad)
         out.append(((float(xy[0, 0]), float(xy[0, 1])), (float(xy[1, 0]), float(xy[1, 1]))))
     return out
@@ -148,33 +215,35 @@ def _contours(rest: BaseGeometry, nofly: NoFly, radius_m: float) -> list[list[Ve
     return [p for p in _lines(merged) if len(p) > 1]
 
 
-def _order(pieces: list[list[Vec]], start_m: Vec, nofly: NoFly) -> list[Vec]:
-    """Step 4: chain the pieces, nearest entry first, each connection around the zones."""
+def _order(items: list[list[list[Vec]]], start_m: Vec, nofly: NoFly) -> list[Vec]:
+    """Step 4: chain the items (each one or more alternative polylines), nearest entry first,
+    each connection around the zones."""
     path: list[Vec] = []
     here = start_m
-    left = list(range(len(pieces)))
+    left = list(range(len(items)))
     while left:
-        best = None
+        best: tuple[float, int, list[Vec]] | None = None
         for k in left:
-            p = pieces[k]
-            closed = len(p) > 2 and math.dist(p[0], p[-1]) < 1e-6
-            if closed:  # a ring: enter at its nearest vertex, fly round back to it
-                d = [math.dist(here, q) for q in p[:-1]]
-                i = int(np.argmin(d))
-                cand = (d[i], k, p[i:-1] + p[:i + 1])
-            else:
-                d0, d1 = math.dist(here, p[0]), math.dist(here, p[-1])
-                cand = (d0, k, p) if d0 <= d1 else (d1, k, p[::-1])
-            if best is None or cand[0] < best[0]:
-                best = cand
+            for p in items[k]:
+                closed = len(p) > 2 and math.dist(p[0], p[-1]) < 1e-6
+                if closed:  # a ring: enter at its nearest vertex, fly round back to it
+                    d = [math.dist(here, q) for q in p[:-1]]
+                    i = int(np.argmin(d))
+                    cand = (d[i], k, p[i:-1] + p[:i + 1])
+                else:
+                    d0, d1 = math.dist(here, p[0]), math.dist(here, p[-1])
+                    cand = (d0, k, p) if d0 <= d1 else (d1, k, p[::-1])
+                if best is None or cand[0] < best[0]:
+                    best = cand
         assert best is not None
         _, k, piece = best
         left.remove(k)
-        if path:
-            path.extend(nofly.path(path[-1], piece[0]))
         for q in piece:
-            if not path or math.dist(q, path[-1]) > _SAME_POINT_M:
-                path.append(q)
+            if path and math.dist(q, path[-1]) <= _SAME_POINT_M:
+                continue
+            if path:  # between items, and a column's turn that would cross a zone
+                path.extend(nofly.path(path[-1], q))
+            path.append(q)
         here = path[-1]
     return path
 
@@ -201,4 +270,6 @@ def sweep_path(region_m: Polygon | MultiPolygon, direction_rad: float, spacing_m
             pieces.append([nofly.nearest_allowed((float(c.x), float(c.y)))])
         rest = uncovered(region_m, pieces, radius)
     start = start_near_m if start_near_m is not None else pieces[0][0]
-    return tuple(_order(pieces, start, nofly)), n_lanes
+    # Tried: lane pieces chained into columns flown as zigzags; with holes each column ends at
+    # the hole and the fleet came back for the other side (+4 to 8 % on the holes cases).
+    return tuple(_order([[p] for p in pieces], start, nofly)), n_lanes

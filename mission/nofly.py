@@ -78,7 +78,7 @@ class NoFly:
         self.union_m: BaseGeometry = union
         # Legs are tested against the zones grown by half the margin; nodes and clipped lanes
         # lie a whole margin out, so a leg along the grown outline is never blocked by rounding.
-        self._blocked = union.buffer(_BLOCK_FRACTION * margin_m, quad_segs=4)
+        self._blocked = union.buffer(_BLOCK_FRACTION * margin_m, quad_segs=8)
         shapely.prepare(self._blocked)
         self.keep_out_m: BaseGeometry = union.buffer(margin_m, quad_segs=4)
         shapely.prepare(self.keep_out_m)

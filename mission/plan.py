@@ -194,7 +194,7 @@ def plan_fleet(
             "hover one drone over it, or give a larger area or a smaller coverage radius",
         )
     if launch_deg is None:
-        launch = default_launch_m(area)
+        launch = area.nofly.nearest_allowed(default_launch_m(area))
     else:
         launch = _launch_m(area, launch_deg, launch_field)
     nofly = area.nofly
