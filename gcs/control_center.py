@@ -824,7 +824,9 @@ class ControlCenter:
         alive = self._alive()  # a drone may have been lost during the fit
         positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
         av = self.config.avoidance
-        flight = plan_deployment_flight(positions, self._union.positions_m, alt_m=self.alt_m,
+        # A spot inside a no-fly zone is moved to the nearest allowed point (issue 11).
+        targets = [self.plan.area.nofly.nearest_allowed(p) for p in self._union.positions_m]
+        flight = plan_deployment_flight(positions, targets, alt_m=self.alt_m,
                                         clearance_m=av.d_safe_m + av.margin_m,
                                         vertical_separation_m=av.vertical_separation_m)
         self._union = replace(self._union, positions_m=flight.spots_m)

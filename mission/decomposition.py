@@ -26,6 +26,7 @@ from mission.errors import InvalidArea, InvalidFleet
 
 FloatArray = npt.NDArray[np.float64]
 _DEDUPE_M = 1e-9
+_DISTINCT_RAD = math.radians(1.0)  # candidate lane directions at least this far apart
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -179,11 +180,16 @@ def sweep_cost_m(polygon_m: Polygon | MultiPolygon,
     return np.asarray(0.5 * np.abs(e @ n).sum(axis=0), dtype=float)
 
 
-def _general_sweep_direction(polygon_m: Polygon | MultiPolygon) -> SweepDirection:
-    """The edge direction with the least :func:`sweep_cost_m` (ends of lane pieces).
+def candidate_directions(polygon_m: Polygon | MultiPolygon, count: int = 3
+                         ) -> list[SweepDirection]:
+    """Lane directions worth planning for a non-convex area: the ``count`` edge directions
+    with the least :func:`sweep_cost_m` (at least :data:`_DISTINCT_RAD` apart), best first,
+    then the convex hull's minimum-width direction (seed eq. 10) if it is not among them.
 
     The cost is piecewise sinusoidal between edge directions and concave on each piece, so its
-    minimum is at an edge direction, as for the width of a convex polygon.
+    minimum is at an edge direction, as for the width of a convex polygon. It counts lane ends,
+    not what the split by proportions and the lanes' rounding up cost: the plan is made for
+    each candidate and the cheapest kept (:func:`mission.plan.plan_fleet`).
     """
     e = _all_edges(polygon_m)
     lengths = np.hypot(e[:, 0], e[:, 1])
@@ -191,10 +197,24 @@ def _general_sweep_direction(polygon_m: Polygon | MultiPolygon) -> SweepDirectio
     angles = np.unique(np.round(np.arctan2(e[keep, 1], e[keep, 0]) % math.pi, 12))
     costs = np.concatenate([sweep_cost_m(polygon_m, angles[k:k + 256])
                             for k in range(0, len(angles), 256)])
-    best = float(angles[int(np.argmin(costs))]) % math.pi
     hull = polygon_m.convex_hull
-    return SweepDirection(direction_rad=best,
-                          min_width_m=width_m(hull, best + math.pi / 2))
+    chosen: list[float] = []
+    for k in np.argsort(costs, kind="stable"):
+        a = float(angles[k]) % math.pi
+        if all(abs(math.remainder(a - b, math.pi)) >= _DISTINCT_RAD for b in chosen):
+            chosen.append(a)
+        if len(chosen) == count:
+            break
+    widest = optimal_sweep_direction(hull).direction_rad
+    if all(abs(math.remainder(widest - b, math.pi)) >= _DISTINCT_RAD for b in chosen):
+        chosen.append(widest)
+    return [SweepDirection(direction_rad=a, min_width_m=width_m(hull, a + math.pi / 2))
+            for a in chosen]
+
+
+def _general_sweep_direction(polygon_m: Polygon | MultiPolygon) -> SweepDirection:
+    """The edge direction with the least :func:`sweep_cost_m` (ends of lane pieces)."""
+    return candidate_directions(polygon_m, 1)[0]
 
 
 def optimal_sweep_direction(polygon_m: Polygon | MultiPolygon) -> SweepDirection:

@@ -8,7 +8,7 @@ proportions along the minimum-width direction (eq. 10, Table 1), lay a zigzag in
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from shapely.geometry import Point as ShapelyPoint
@@ -17,7 +17,13 @@ from shapely.geometry import Polygon
 from mission.area import OperatingArea, swapped_distance_m
 from mission.boustrophedon import sweep_path
 from mission.config import check_proportions
-from mission.decomposition import SubArea, SweepDirection, decompose, optimal_sweep_direction
+from mission.decomposition import (
+    SubArea,
+    SweepDirection,
+    candidate_directions,
+    decompose,
+    optimal_sweep_direction,
+)
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.zigzag import lane_groups, path_length_m, zigzag
 
@@ -28,6 +34,7 @@ DEFAULT_TURN_TIME_S = 4.0
 # Sydney in Japan) rather than a transit to fly.
 MAX_LAUNCH_DISTANCE_M = 100_000.0
 _TURN_EPS_RAD = 1e-6
+DIRECTION_CANDIDATES = 3  # lane directions planned for a non-convex area (plus the hull's)
 
 Point = tuple[float, float]
 
@@ -139,6 +146,40 @@ def _positive(field: str, value: float) -> None:
         raise InvalidConfig(field, f"must be a positive number, got {value!r}", "give a value > 0")
 
 
+def total_time_s(plans: Sequence[DronePlan]) -> float:
+    """The default objective: the fleet's summed estimated sweep time (length and turns)."""
+    return math.fsum(p.estimated_time_s for p in plans)
+
+
+def _drone_plans(area: OperatingArea, props: tuple[float, ...], direction: SweepDirection,
+                 launch: Point, *, spacing: float, coverage_radius_m: float, speed_m_s: float,
+                 turn_time_s: float) -> list[DronePlan]:
+    """Split, sweep and route for one lane direction."""
+    nofly = area.nofly
+    subs = _subareas_from_launch(area, props, direction, launch)
+    plans: list[DronePlan] = []
+    for k, sub in enumerate(subs):
+        if area.is_convex:  # the seed's case, exactly as before issue 11
+            assert isinstance(sub.polygon_m, Polygon)
+            zz = zigzag(sub.polygon_m, direction.direction_rad, spacing, coverage_radius_m,
+                        start_near_m=launch)
+            n_lanes = len(lane_groups(zz, direction.direction_rad))
+        else:
+            zz, n_lanes = sweep_path(sub.polygon_m, direction.direction_rad, spacing,
+                                     coverage_radius_m, nofly=nofly, start_near_m=launch)
+        route: tuple[Point, ...] = nofly.path(launch, zz[0])
+        full = (launch, *route, *zz)
+        length = path_length_m(full)
+        turns = count_turns(full)
+        plans.append(DronePlan(
+            drone=k, sub_area=sub, launch_m=launch, route_m=route, zigzag_m=zz, lanes=n_lanes,
+            path_length_m=length, turns=turns,
+            estimated_time_s=length / speed_m_s + turns * turn_time_s,
+            sweep="zigzag" if area.is_convex else "boustrophedon",
+        ))
+    return plans
+
+
 def plan_fleet(
     area: OperatingArea,
     *,
@@ -153,6 +194,7 @@ def plan_fleet(
     drones_field: str = "fleet.drones",
     proportions_field: str = "fleet.proportions",
     launch_field: str = "fleet.launch_deg",
+    objective: Callable[[Sequence[DronePlan]], float] = total_time_s,
 ) -> FleetPlan:
     """Decompose, zigzag and route: the whole of seed section 3.1 for ``drones`` drones.
 
@@ -161,6 +203,10 @@ def plan_fleet(
     R_d inside each sub-area. Drone K sweeps sub-area K, starting at the zigzag corner nearest
     its launch point, which must lie within :data:`MAX_LAUNCH_DISTANCE_M` of the area.
     ``drones_field`` / ``proportions_field`` / ``launch_field`` name the inputs in errors.
+
+    A non-convex area (or one with no-fly zones) is planned for each of
+    :func:`mission.decomposition.candidate_directions` and the plan with the least
+    ``objective`` (default :func:`total_time_s`) is kept; a convex one for theta_opt only.
     """
     if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
         raise InvalidFleet(drones_field, f"must be at least 1, got {drones!r}", "give >= 1 drone")
@@ -201,28 +247,14 @@ def plan_fleet(
     if nofly.inside(launch):
         raise InvalidFleet(launch_field, "lies inside a no-fly zone",
                            "launch from outside every zone (and its buffer)")
-    direction = optimal_sweep_direction(area.polygon_m)
-    subs = _subareas_from_launch(area, props, direction, launch)
-    plans: list[DronePlan] = []
-    for k, sub in enumerate(subs):
-        if area.is_convex:  # the seed's case, exactly as before issue 11
-            assert isinstance(sub.polygon_m, Polygon)
-            zz = zigzag(sub.polygon_m, direction.direction_rad, spacing, coverage_radius_m,
-                        start_near_m=launch)
-            n_lanes = len(lane_groups(zz, direction.direction_rad))
-        else:
-            zz, n_lanes = sweep_path(sub.polygon_m, direction.direction_rad, spacing,
-                                     coverage_radius_m, nofly=nofly, start_near_m=launch)
-        route: tuple[Point, ...] = nofly.path(launch, zz[0])
-        full = (launch, *route, *zz)
-        length = path_length_m(full)
-        turns = count_turns(full)
-        plans.append(DronePlan(
-            drone=k, sub_area=sub, launch_m=launch, route_m=route, zigzag_m=zz, lanes=n_lanes,
-            path_length_m=length, turns=turns,
-            estimated_time_s=length / speed_m_s + turns * turn_time_s,
-            sweep="zigzag" if area.is_convex else "boustrophedon",
-        ))
+    if area.is_convex:  # the seed's case, exactly as before issue 11
+        directions = [optimal_sweep_direction(area.polygon_m)]
+    else:
+        directions = candidate_directions(area.polygon_m, DIRECTION_CANDIDATES)
+    options = [(d, _drone_plans(area, props, d, launch, spacing=spacing,
+                                coverage_radius_m=coverage_radius_m, speed_m_s=speed_m_s,
+                                turn_time_s=turn_time_s)) for d in directions]
+    direction, plans = min(options, key=lambda o: objective(o[1]))
     return FleetPlan(
         area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,
         min_width_m=direction.min_width_m, lane_spacing_m=spacing,
