@@ -50,7 +50,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--sysid", metavar="S", help="the autopilot's system id (default K)")
     add_area_flag(p, default="the config's")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
-                   help="sweep the convex hull of a non-convex area instead of refusing it")
+                   help="sweep the convex hull of a non-convex area instead of the area "
+                        "itself (holes and no-fly zones are still kept out of)")
     p.add_argument("--speedup", default="1", metavar="S",
                    help="the vehicle's clock runs S times real time (default 1)")
     add_common_flags(p)

@@ -57,7 +57,8 @@ def add_parser(subparsers: Any) -> None:
                         "link carrying every system id")
     add_area_flag(p, default="the config's")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
-                   help="sweep the convex hull of a non-convex area instead of refusing it")
+                   help="sweep the convex hull of a non-convex area instead of the area "
+                        "itself (holes and no-fly zones are still kept out of)")
     p.add_argument("--users", metavar="U.csv",
                    help="users CSV (lat,lon), only to score served users in result.json")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")

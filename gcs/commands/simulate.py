@@ -54,7 +54,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     add_area_flag(p, default="the config's [area]")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
-                   help="sweep the convex hull of a non-convex area instead of refusing it")
+                   help="sweep the convex hull of a non-convex area instead of the area "
+                        "itself (holes and no-fly zones are still kept out of)")
     p.add_argument("--users", metavar="U.csv",
                    help="users as CSV with a header lat,lon (default: drawn from the config's "
                         "generator with the seed)")
