@@ -71,7 +71,7 @@ class OperatingArea:
         """A_P of seed eq. 8-9: the allowed area."""
         return float(self.polygon_m.area)
 
-    @property
+    @cached_property
     def is_convex(self) -> bool:
         """A convex area without zones: the seed's case, planned exactly as before issue 11."""
         return not self.no_fly_m and is_convex_polygon(self.polygon_m)

@@ -26,6 +26,7 @@ from mission.errors import InvalidArea, InvalidFleet
 
 FloatArray = npt.NDArray[np.float64]
 _DEDUPE_M = 1e-9
+_BISECTION_STEPS = 100
 _DISTINCT_RAD = math.radians(1.0)  # candidate lane directions at least this far apart
 
 
@@ -317,20 +318,49 @@ def rotate_from_uv(geom: shapely.Geometry, direction_rad: float) -> shapely.Geom
     return shapely.affinity.affine_transform(geom, [c, -s, s, c, 0.0, 0.0])
 
 
+def _oriented_edges(poly_uv: Polygon | MultiPolygon) -> FloatArray:
+    """Every edge (u1, v1, u2, v2) of every ring, exteriors counter-clockwise and holes
+    clockwise, so that the sum of u dv over them is the area (Green's theorem)."""
+    rows = []
+    for part in (poly_uv.geoms if isinstance(poly_uv, MultiPolygon) else [poly_uv]):
+        part = orient(part, sign=1.0)
+        for ring in (part.exterior, *part.interiors):
+            q = np.asarray(ring.coords, dtype=float)
+            rows.append(np.column_stack([q[:-1], q[1:]]))
+    return np.concatenate(rows) if rows else np.zeros((0, 4))
+
+
+def area_below_m2(edges: FloatArray, c: float) -> float:
+    """The polygon's area below the line v = c: the sum of u dv over the boundary of its part
+    below (Green's theorem), whose cut along v = c adds nothing (dv = 0) and whose edges are
+    the polygon's own clipped at c. O(edges), no polygon clipping."""
+    u1, v1, u2, v2 = edges.T
+    dv = v2 - v1
+    t = np.where(dv != 0.0, (c - v1) / np.where(dv != 0.0, dv, 1.0), 0.0)
+    uc = u1 + (u2 - u1) * t
+    a_u = np.where(v1 <= c, u1, uc)
+    b_u = np.where(v2 <= c, u2, uc)
+    a_v = np.minimum(v1, c)
+    b_v = np.minimum(v2, c)
+    return float(np.sum(0.5 * (a_u + b_u) * (b_v - a_v)))
+
+
 def _cut_levels_general(poly_uv: Polygon | MultiPolygon, targets_m2: FloatArray) -> FloatArray:
     """Heights v below which the area equals each target, for any polygon (with holes).
 
     The area below a line is continuous and non-decreasing in its height, so each cut is a
-    bisection on the height, every step one shapely intersection with a half-plane.
+    bisection on the height, every step one :func:`area_below_m2` (a sum over the edges).
     """
-    u0, v0, u1, v1 = poly_uv.bounds
-    shapely.prepare(poly_uv)
+    _, v0, _, v1 = poly_uv.bounds
+    edges = _oriented_edges(poly_uv)
     out = []
     for target in targets_m2:
         lo, hi = v0, v1
-        while hi - lo > 1e-7 * max(v1 - v0, 1.0):
+        for _ in range(_BISECTION_STEPS):
+            if hi - lo <= 1e-9 * max(v1 - v0, 1.0):
+                break
             mid = 0.5 * (lo + hi)
-            if poly_uv.intersection(box(u0 - 1.0, v0 - 1.0, u1 + 1.0, mid)).area < target:
+            if area_below_m2(edges, mid) < target:
                 lo = mid
             else:
                 hi = mid

@@ -10,7 +10,9 @@ questions, all in local metres:
    visibility-graph construction (Lozano-Perez & Wesley 1979): the shortest path around polygonal
    obstacles bends only at the obstacles' convex corners, so the graph's nodes are those corners
    (taken on the zones grown by :data:`NAV_MARGIN_M`) and its edges the unobstructed legs
-   between them; all pairs are solved once (scipy's Dijkstra), a query only links its two ends.
+   between them that are tangent at both ends (the reduced visibility graph: a taut path
+   leaves a corner's two neighbours on one side); all pairs are solved once (scipy's
+   Dijkstra), a query only links its two ends.
 3. :meth:`NoFly.nearest_allowed`: a point inside a zone moved to the nearest point
    :data:`NAV_MARGIN_M` outside it (a search spot or a deployment spot).
 
@@ -35,6 +37,7 @@ NAV_MARGIN_M = 10.0
 """How far outside a zone the planned paths keep: twice the default 5 m waypoint acceptance
 radius, so a drone cutting a corner inside its acceptance radius still stays out."""
 _BLOCK_FRACTION = 0.5  # a leg is blocked if it comes nearer than this share of the margin
+_SINE_TOL = 1e-6
 _SIMPLIFY_FRACTION = 0.25  # node polygons simplified by this share of the margin (stay outside)
 
 
@@ -46,21 +49,20 @@ def _polygons(geom: BaseGeometry) -> list[Polygon]:
     return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
 
 
-def _convex_corners(ring: Sequence[Vec], *, outer: bool) -> list[Vec]:
-    """Corners of a ring where a shortest path can bend: convex ones of an obstacle's outline
-    (all of a pocket's, ``outer=False``, where the free space is inside the ring)."""
-    pts = list(ring)[:-1]
-    if not outer:
-        return pts
+def _convex_corners(ring: Sequence[Vec], *, outer: bool) -> list[tuple[Vec, Vec, Vec]]:
+    """Corners of a ring where a shortest path can bend, each with its ring neighbours
+    (before, after): the convex ones of an obstacle's outline (all of a pocket's,
+    ``outer=False``, where the free space is inside the ring)."""
+    pts = [(float(x), float(y)) for x, y in list(ring)[:-1]]
     area2 = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(pts, pts[1:] + pts[:1], strict=True))
     sign = 1.0 if area2 > 0 else -1.0
-    out: list[Vec] = []
+    out: list[tuple[Vec, Vec, Vec]] = []
     n = len(pts)
     for i in range(n):
         a, b, c = pts[i - 1], pts[i], pts[(i + 1) % n]
         cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
-        if cross * sign > 0:
-            out.append((float(b[0]), float(b[1])))
+        if not outer or cross * sign > 0:
+            out.append((b, a, c))
     return out
 
 
@@ -83,12 +85,14 @@ class NoFly:
         self.keep_out_m: BaseGeometry = union.buffer(margin_m, quad_segs=4)
         shapely.prepare(self.keep_out_m)
         nav = self.keep_out_m.simplify(_SIMPLIFY_FRACTION * margin_m)
-        nodes: list[Vec] = []
+        nodes: list[tuple[Vec, Vec, Vec]] = []
         for poly in _polygons(nav):
             nodes += _convex_corners(list(poly.exterior.coords), outer=True)
             for hole in poly.interiors:
                 nodes += _convex_corners(list(hole.coords), outer=False)
-        self.nodes_m = np.array(nodes, dtype=float).reshape(-1, 2)
+        table = np.array(nodes, dtype=float).reshape(-1, 3, 2)
+        self.nodes_m = table[:, 0]
+        self._before, self._after = table[:, 1], table[:, 2]
         self._dist, self._pred = self._solve()
 
     # Immutable: copies (a strategy's deepcopy) share it, equal zones make equal objects.
@@ -114,6 +118,20 @@ class NoFly:
         lines = shapely.linestrings(np.stack([a, b], axis=1))
         return ~shapely.intersects(lines, self._blocked)
 
+    def _tangent(self, i: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Whether the line from node i[k] to the point q[k] leaves both of the node's ring
+        neighbours on one side: only then can a shortest path bend at the node (the reduced
+        visibility graph keeps only such legs, a quarter of all pairs or fewer)."""
+        p = self.nodes_m[i]
+        d = q - p
+        b, a = self._before[i] - p, self._after[i] - p
+        norm = np.hypot(d[:, 0], d[:, 1]) + 1e-12
+        sb = (d[:, 0] * b[:, 1] - d[:, 1] * b[:, 0]) / (norm * (np.hypot(*b.T) + 1e-12))
+        sa = (d[:, 0] * a[:, 1] - d[:, 1] * a[:, 0]) / (norm * (np.hypot(*a.T) + 1e-12))
+        # along an edge (sine ~ 0, to rounding) counts as tangent
+        return np.asarray(~(((sb > _SINE_TOL) & (sa < -_SINE_TOL))
+                            | ((sb < -_SINE_TOL) & (sa > _SINE_TOL))))
+
     def _solve(self) -> tuple[np.ndarray, np.ndarray]:
         n = len(self.nodes_m)
         if n == 0:
@@ -123,6 +141,8 @@ class NoFly:
         from scipy.sparse.csgraph import dijkstra
 
         i, j = np.triu_indices(n, k=1)
+        tangent = self._tangent(i, self.nodes_m[j]) & self._tangent(j, self.nodes_m[i])
+        i, j = i[tangent], j[tangent]
         ok = self._visible(self.nodes_m[i], self.nodes_m[j])
         i, j = i[ok], j[ok]
         w = np.hypot(*(self.nodes_m[i] - self.nodes_m[j]).T)
@@ -168,9 +188,14 @@ class NoFly:
         if self.clear(a, b) or len(self.nodes_m) == 0:
             return ()
         pa, pb = np.array(a, dtype=float), np.array(b, dtype=float)
-        n = len(self.nodes_m)
-        va = np.flatnonzero(self._visible(np.repeat(pa[None], n, 0), self.nodes_m))
-        vb = np.flatnonzero(self._visible(np.repeat(pb[None], n, 0), self.nodes_m))
+        # An end on a zone's margin outline (a lane's clipped end) may see no node
+        # tangentially: then every node it sees is a candidate.
+        va = self._visible_nodes(pa, tangent_only=True)
+        if len(va) == 0:
+            va = self._visible_nodes(pa, tangent_only=False)
+        vb = self._visible_nodes(pb, tangent_only=True)
+        if len(vb) == 0:
+            vb = self._visible_nodes(pb, tangent_only=False)
         if len(va) == 0 or len(vb) == 0:
             return ()
         da = np.hypot(*(self.nodes_m[va] - pa).T)
@@ -181,6 +206,14 @@ class NoFly:
             return ()
         i, j = int(va[k // len(vb)]), int(vb[k % len(vb)])
         return tuple(self._node_chain(i, j))
+
+    def _visible_nodes(self, p: np.ndarray, *, tangent_only: bool) -> np.ndarray:
+        """Indices of the nodes a leg from ``p`` reaches unobstructed (and tangentially)."""
+        n = len(self.nodes_m)
+        cand = (np.flatnonzero(self._tangent(np.arange(n), np.repeat(p[None], n, 0)))
+                if tangent_only else np.arange(n))
+        ok = self._visible(np.repeat(p[None], len(cand), 0), self.nodes_m[cand])
+        return cand[ok]
 
     def route(self, points: Sequence[Vec]) -> tuple[Vec, ...]:
         """A polyline with every blocked leg replaced by its shortest detour (ends kept)."""

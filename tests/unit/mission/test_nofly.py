@@ -18,7 +18,8 @@ def test_a_clear_leg_stays_straight_and_a_blocked_one_goes_round_the_corner() ->
     nf = NoFly([SQUARE])
     assert nf.path((-300.0, 200.0), (300.0, 200.0)) == ()
     via = nf.path((-300.0, 0.0), (300.0, 0.0))
-    assert len(via) == 2  # over the two corners of one side
+    assert 2 <= len(via) <= 6  # over the (rounded) corners of one side
+    assert all(y < -100.0 for _, y in via) or all(y > 100.0 for _, y in via)
     line = LineString([(-300.0, 0.0), *via, (300.0, 0.0)])
     assert line.distance(SQUARE) >= 0.5 * NAV_MARGIN_M
     # Shortest: round the square, a margin out, not much longer than the corners' path.
