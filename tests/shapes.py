@@ -94,6 +94,30 @@ def convex_polygons(draw: st.DrawFn, *, min_size_m: float = 1000.0,
 
 
 @st.composite
+def areas_with_holes(draw: st.DrawFn, *, max_points: int = 30, max_holes: int = 3
+                     ) -> tuple[Polygon, list[Polygon]]:
+    """A random simple star-shaped polygon (radius 1.5-5 km at random angles, so non-convex)
+    and up to ``max_holes`` regular-polygon holes inside it, apart from each other."""
+    n = draw(st.integers(min_value=5, max_value=max_points))
+    seed = draw(st.integers(min_value=0, max_value=2**32 - 1))
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.uniform(0.0, 2 * math.pi, n))
+    r = rng.uniform(1500.0, 5000.0, n)
+    outline = orient(Polygon(np.column_stack([r * np.cos(t), r * np.sin(t)])))
+    if not outline.is_valid:  # repeated angles: a regular polygon instead
+        outline = regular_polygon((0.0, 0.0), 4000.0, n)
+    holes: list[Polygon] = []
+    inner = outline.buffer(-100.0)
+    for _ in range(draw(st.integers(min_value=0, max_value=max_holes))):
+        hole = regular_polygon((float(rng.uniform(-3000, 3000)), float(rng.uniform(-3000, 3000))),
+                               float(rng.uniform(100.0, 600.0)), int(rng.integers(3, 9)),
+                               float(rng.uniform(0.0, 6.0)))
+        if inner.contains(hole) and all(hole.distance(h) > 100.0 for h in holes):
+            holes.append(hole)
+    return outline, holes
+
+
+@st.composite
 def proportion_lists(draw: st.DrawFn, n: int) -> tuple[float, ...]:
     """n positive shares summing to 1 (largest / smallest at most 20)."""
     weights = draw(st.lists(st.floats(min_value=0.05, max_value=1.0), min_size=n, max_size=n))

@@ -14,12 +14,24 @@ import math
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from shapely.geometry import LineString
 
 from mission.area import NoFlyZone, OperatingArea, area_from_latlon, with_no_fly
 from mission.nofly import NoFly
 from mission.plan import FleetPlan, plan_fleet
-from tests.shapes import NON_CONVEX_M, SQUARE_8KM_M, U_SHAPE_M, latlon_ring, regular_polygon
+from tests.shapes import (
+    NON_CONVEX_M,
+    SQUARE_8KM_M,
+    U_SHAPE_M,
+    areas_with_holes,
+    distance_to_paths,
+    latlon_ring,
+    proportion_lists,
+    regular_polygon,
+    sample_points,
+)
 
 R_M = 250.0
 PROPS = (0.2, 0.3, 0.5)
@@ -172,3 +184,23 @@ def test_a_takeover_covers_what_the_failed_drone_left_and_keeps_out_of_the_zones
     grid = grid[shapely.contains_xy(sub, grid[:, 0], grid[:, 1])]
     far = shapely.distance(shapely.points(grid), shapely.union_all([flown, successor]))
     assert float(np.max(far)) <= R_M + 0.5
+
+
+@settings(max_examples=12, deadline=None)
+@given(shape=areas_with_holes(), r_m=st.sampled_from([150.0, 300.0]), data=st.data())
+def test_any_polygon_with_holes_is_covered_kept_out_of_and_split_by_its_shares(
+        shape, r_m: float, data: st.DataObject) -> None:
+    outline, holes = shape
+    drones = data.draw(st.integers(min_value=1, max_value=4))
+    props = data.draw(proportion_lists(drones))
+    area = area_from_latlon(latlon_ring(outline), holes_deg=[latlon_ring(h) for h in holes])
+    plan = plan_fleet(area, drones=drones, proportions=props, coverage_radius_m=r_m,
+                      altitude_m=100.0, speed_m_s=10.0)
+    points = sample_points(area.polygon_m, n_interior=1500, n_boundary=1500)
+    far = distance_to_paths(points, _flown(plan))
+    assert float(np.max(far)) <= r_m + 0.5
+    for path in _flown(plan):
+        for zone in area.no_fly_m:
+            assert LineString(path).distance(zone) >= 0.45 * NoFly(()).margin_m
+    for d, p in zip(plan.drones, props, strict=True):
+        assert d.sub_area.area_m2 / area.area_m2 == pytest.approx(p, rel=0.01)
