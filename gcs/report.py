@@ -90,10 +90,11 @@ def save_map(out: Path, plan: FleetPlan, result: dict[str, Any],
     from matplotlib.patches import Circle
 
     fig, ax = plt.subplots(figsize=(9, 6))
-    x, y = plan.area.polygon_m.exterior.xy
-    ax.plot(x, y, color="black", lw=1.5, label="area")
     from mission.decomposition import parts_of
 
+    for n, part in enumerate(parts_of(plan.area.polygon_m)):
+        x, y = part.exterior.xy
+        ax.plot(x, y, color="black", lw=1.5, label="area" if n == 0 else None)
     for zone in plan.area.no_fly_m:
         zx, zy = zone.exterior.xy
         ax.fill(zx, zy, color="red", alpha=0.3, label=None)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import shapely
-from shapely.geometry import LinearRing, MultiPoint, Polygon, box
+from shapely.geometry import LinearRing, MultiPoint, MultiPolygon, Polygon, box
 from shapely.geometry.polygon import orient
 
 from mission.config import AreaConfig
@@ -61,7 +61,7 @@ class OperatingArea:
     """
 
     frame: LocalFrame
-    polygon_m: Polygon
+    polygon_m: Polygon | MultiPolygon  # several parts where the zones cut the outline through
     vertices_deg: tuple[tuple[float, float], ...]
     no_fly_m: tuple[Polygon, ...] = ()
     no_fly_deg: tuple[NoFlyZone, ...] = ()
@@ -74,7 +74,8 @@ class OperatingArea:
     @cached_property
     def is_convex(self) -> bool:
         """A convex area without zones: the seed's case, planned exactly as before issue 11."""
-        return not self.no_fly_m and is_convex_polygon(self.polygon_m)
+        return (not self.no_fly_m and isinstance(self.polygon_m, Polygon)
+            and is_convex_polygon(self.polygon_m))
 
     @cached_property
     def nofly(self) -> NoFly:
@@ -270,8 +271,9 @@ def with_no_fly(area: OperatingArea, zones: Sequence[NoFlyZone], *,
     """The area with ``zones`` (each grown by its buffer) added to its no-fly zones and
     subtracted from the region to sweep.
 
-    Refused when nothing is left to sweep, or when the zones cut the area in two (each part
-    would need its own fleet; fly them as two areas).
+    Refused when nothing is left to sweep. Zones that cut the area through leave it in
+    several parts (a MultiPolygon), split and swept as one; transits between the parts go
+    round the zones.
     """
     if not zones:
         return area
@@ -293,15 +295,11 @@ def with_no_fly(area: OperatingArea, zones: Sequence[NoFlyZone], *,
     allowed = area.polygon_m.difference(shapely.union_all(zones_m))
     if allowed.is_empty or allowed.area <= MIN_AREA_M2:
         raise InvalidArea(field, "the no-fly zones cover the whole area", "leave room to sweep")
-    if not isinstance(allowed, Polygon):
-        parts = [g for g in getattr(allowed, "geoms", []) if g.area > MIN_AREA_M2]
-        if len(parts) != 1:
-            raise InvalidArea(
-                field, f"the no-fly zones cut the area into {len(parts)} parts",
-                "fly each part as its own area (one --area each), or shrink the zones",
-            )
-        allowed = parts[0]
-    return OperatingArea(frame=frame, polygon_m=orient(allowed, sign=1.0),
+    parts = [orient(g, sign=1.0) for g in getattr(allowed, "geoms", [allowed])
+             if isinstance(g, Polygon) and g.area > MIN_AREA_M2]
+    kept: Polygon | MultiPolygon = parts[0] if len(parts) == 1 else MultiPolygon(
+        sorted(parts, key=lambda g: -g.area))
+    return OperatingArea(frame=frame, polygon_m=kept,
                          vertices_deg=area.vertices_deg, no_fly_m=zones_m,
                          no_fly_deg=(*area.no_fly_deg, *zones))
 

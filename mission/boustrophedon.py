@@ -4,13 +4,16 @@ The seed's zigzag (Fig. 4, :mod:`mission.zigzag`) needs a convex sub-area. Here 
 any polygon with holes, in several parts, and no path may enter a no-fly zone. The path is built
 in four steps, each keeping every point of the sub-area within R_d of the path:
 
-1. :func:`band_lanes`: lanes at the heights :func:`mission.zigzag.lane_offsets` gives (first
-   and last R_d inside, at most 2 R_d apart). Each lane owns the band of heights halfway to its
-   neighbours; the band cuts the area into connected pieces (the cells of a boustrophedon
-   decomposition, Choset 2000, one per piece of chord), and each piece gets one lane segment
-   reaching far enough that the R_d disk swept along it covers the whole piece: the end is
-   max over the piece's vertices q of u_q - sqrt(R_d^2 - (v_q - v_lane)^2) (a convex function
-   of the position, so its maximum over any polygon is at a vertex; the start likewise).
+1. :func:`band_lanes`: the area is cut into cells across the lanes at edges that run along
+   them (the sides of a comb's teeth: the trapezoidal cells of a boustrophedon decomposition,
+   Choset 2000), merged where one lane grid flies less (:func:`_segments`, a dynamic
+   programme over the cuts). Each cell gets lanes as the zigzag does (first and last R_d
+   inside, at most 2 R_d apart); each lane owns the band of heights halfway to its
+   neighbours, the band cuts the cell into connected pieces, and each piece gets one lane
+   segment reaching far enough that the R_d disk swept along it covers the whole piece: the end
+   is max over the piece's vertices q of u_q - sqrt(R_d^2 - (v_q - v_lane)^2) (a convex
+   function of the position, so its maximum over any polygon is at a vertex; the start
+   likewise).
 2. The segments are clipped to the free space (outside every zone by the margin of
    :mod:`mission.nofly`). What the clipped parts covered lies within R_d of a zone's margin
    outline (a point within R_d of a point inside the outline is within R_d of the outline).

@@ -23,6 +23,7 @@ from mission.decomposition import (
     candidate_directions,
     decompose,
     optimal_sweep_direction,
+    parts_of,
 )
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.zigzag import lane_groups, path_length_m, zigzag
@@ -98,7 +99,7 @@ def count_turns(path: Sequence[Point]) -> int:
 def default_launch_m(area: OperatingArea) -> Point:
     """The area's vertex nearest to the south-west corner of its bounding box."""
     minx, miny, _, _ = area.polygon_m.bounds
-    coords = list(area.polygon_m.exterior.coords)[:-1]
+    coords = [c for part in parts_of(area.polygon_m) for c in list(part.exterior.coords)[:-1]]
     x, y = min(coords, key=lambda p: math.hypot(p[0] - minx, p[1] - miny))
     return float(x), float(y)
 

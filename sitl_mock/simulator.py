@@ -43,6 +43,7 @@ from mission.avoidance import Track
 from mission.channel import radius_and_altitude
 from mission.config import AvoidanceConfig, ScenarioConfig
 from mission.coverage import measured_or_union, union_deployment
+from mission.decomposition import parts_of
 from mission.deployment import Spot, choose_deployment, served_users
 from mission.deployment_flight import plan_deployment_flight
 from mission.errors import InvalidConfig
@@ -271,7 +272,10 @@ def make_strategies(algorithm: str, config: ScenarioConfig, plan: FleetPlan,
     variant = SWEEP_VARIANTS.get(algorithm)  # past the paper (mission/strategies/variants.py)
     if variant is not None:
         return list(variant(config=config, plan=plan))
-    vertices = [(float(x), float(y)) for x, y in plan.area.polygon_m.exterior.coords[:-1]]
+    # the outline the baselines bounce off: the area's largest part (issue 11: zones may cut
+    # it through)
+    vertices = [(float(x), float(y))
+                for x, y in parts_of(plan.area.polygon_m)[0].exterior.coords[:-1]]
     cls = {"random": RandomSearch, "attractive": AttractiveSearch}.get(algorithm)
     if cls is None:
         raise InvalidConfig("--algorithm", f"unknown algorithm {algorithm!r}",

@@ -18,6 +18,7 @@ from gcs.exports.kml import kml_text
 from gcs.exports.plan_json import plan_json_text
 from gcs.exports.qgc_plan import FIRMWARE_ARDUPILOT, FIRMWARE_TYPES, plan_text
 from gcs.exports.wpl import wpl_text
+from mission.decomposition import parts_of
 from mission.feasibility import PlanWarning
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
@@ -49,7 +50,7 @@ def fence_deg(plan: FleetPlan) -> list[tuple[float, float]]:
     path. Convex areas only, as the planner is today.
     """
     frame = plan.area.frame
-    points = list(plan.area.polygon_m.exterior.coords)
+    points = [c for part in parts_of(plan.area.polygon_m) for c in part.exterior.coords]
     for d in plan.drones:
         points.append(d.launch_m)
         points.extend(d.path_m)

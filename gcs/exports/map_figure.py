@@ -22,8 +22,9 @@ def draw_plan(plan: FleetPlan, *, title: str = "") -> Figure:
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     colours = [f"C{i % 10}" for i in range(len(plan.drones))]
-    xs, ys = plan.area.polygon_m.exterior.xy
-    ax.plot(xs, ys, color="black", linewidth=1.5)
+    for part in parts_of(plan.area.polygon_m):
+        xs, ys = part.exterior.xy
+        ax.plot(xs, ys, color="black", linewidth=1.5)
     for zone in plan.area.no_fly_m:
         zx, zy = zone.exterior.xy
         ax.fill(zx, zy, color="red", alpha=0.35, hatch="//", edgecolor="red", linewidth=1.0)

@@ -16,7 +16,7 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from shapely.geometry import LineString
+from shapely.geometry import LineString, MultiPolygon, Polygon
 
 from mission.area import NoFlyZone, OperatingArea, area_from_latlon, with_no_fly
 from mission.nofly import NoFly
@@ -56,10 +56,17 @@ def _area(name: str) -> OperatingArea:
         return with_no_fly(area, [NoFlyZone(
             vertices_deg=tuple(latlon_ring(regular_polygon((3000, 1000), 400, 7))),
             buffer_m=100.0)])
+    if name == "a river cutting the area in two":
+        square = area_from_latlon(latlon_ring(SQUARE_8KM_M))
+        river = Polygon([(-4500, 300), (-1000, -400), (1500, 600), (4500, -200), (4500, 100),
+                         (1500, 900), (-1000, -100), (-4500, 600)])
+        return with_no_fly(square, [NoFlyZone(vertices_deg=tuple(latlon_ring(river)),
+                                              buffer_m=50.0)])
     raise KeyError(name)
 
 
-CASES = [*NON_CONVEX_M, "no-fly across a strip border", "U with a zone and holes"]
+CASES = [*NON_CONVEX_M, "no-fly across a strip border", "U with a zone and holes",
+         "a river cutting the area in two"]
 
 
 def _plan(area: OperatingArea) -> FleetPlan:
@@ -78,12 +85,14 @@ def case(request: pytest.FixtureRequest) -> tuple[str, OperatingArea, FleetPlan]
 
 
 def test_the_whole_allowed_area_is_within_r_d_of_the_paths(case) -> None:
-    _, area, plan = case
+    name, area, plan = case
     poly = area.polygon_m
+    assert isinstance(poly, MultiPolygon) == (name == "a river cutting the area in two")
     minx, miny, maxx, maxy = poly.bounds
     grid = np.mgrid[minx:maxx:GRID_M, miny:maxy:GRID_M].reshape(2, -1).T
     grid = grid[shapely.contains_xy(poly, grid[:, 0], grid[:, 1])]
-    rings = [poly.exterior, *poly.interiors]
+    rings = [r for part in getattr(poly, "geoms", [poly]) for r in (part.exterior,
+                                                                     *part.interiors)]
     edge = np.vstack([shapely.get_coordinates(shapely.line_interpolate_point(
         r, np.linspace(0.0, r.length, 1500))) for r in rings])
     points = np.vstack([grid, edge])
