@@ -20,8 +20,9 @@ in four steps, each keeping every point of the sub-area within R_d of the path:
 3. :func:`_contours`: so the outline is flown where coverage was lost, pieces of each zone's
    margin outline near the uncovered remainder join the segments; a last remainder (rounding) is
    visited point by point.
-4. :func:`_order`: the pieces are chained greedily, nearest entry first from the start, each
-   connection the shortest path around the zones (:meth:`mission.nofly.NoFly.path`).
+4. :func:`_order`: the pieces are chained greedily, nearest entry first from the start, the
+   order then shortened by 2-opt, each connection the shortest path around the zones
+   (:meth:`mission.nofly.NoFly.path`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from shapely.ops import linemerge
 
 from mission.decomposition import from_uv, rotate_to_uv
 from mission.nofly import NoFly
+from mission.zigzag import path_length_m
 
 Vec = tuple[float, float]
 COVERAGE_TOLERANCE_M = 0.5
@@ -45,6 +47,8 @@ _DISK_QUAD_SEGS = 32
 _MAX_PATCH_ROUNDS = 3
 _ALONG_LANES_RAD = math.radians(5.0)  # an edge this near the lane direction bounds a cell
 _SAME_POINT_M = 0.1
+_TWO_OPT_PASSES = 20
+_TWO_OPT_WINDOW = 8  # neighbouring lanes are what it reorders; longer runs cost, rarely pay
 _SLIVER_M = 0.01
 _MAX_CELL_LEVELS = 24  # the DP over cell levels is quadratic in their number
 _ROUNDING_M = 1e-3  # consecutive waypoints nearer than this are one
@@ -218,10 +222,10 @@ def _contours(rest: BaseGeometry, nofly: NoFly, radius_m: float) -> list[list[Ve
     return [p for p in _lines(merged) if len(p) > 1]
 
 
-def _order(items: list[list[list[Vec]]], start_m: Vec, nofly: NoFly) -> list[Vec]:
-    """Step 4: chain the items (each one or more alternative polylines), nearest entry first,
-    each connection around the zones."""
-    path: list[Vec] = []
+def _greedy(items: list[list[list[Vec]]], start_m: Vec) -> list[list[Vec]]:
+    """The items (each one or more alternative polylines) in nearest-entry-first order, each
+    oriented (a ring entered at its nearest vertex, flown round back to it)."""
+    out: list[list[Vec]] = []
     here = start_m
     left = list(range(len(items)))
     while left:
@@ -229,7 +233,7 @@ def _order(items: list[list[list[Vec]]], start_m: Vec, nofly: NoFly) -> list[Vec
         for k in left:
             for p in items[k]:
                 closed = len(p) > 2 and math.dist(p[0], p[-1]) < 1e-6
-                if closed:  # a ring: enter at its nearest vertex, fly round back to it
+                if closed:
                     d = [math.dist(here, q) for q in p[:-1]]
                     i = int(np.argmin(d))
                     cand = (d[i], k, p[i:-1] + p[:i + 1])
@@ -241,13 +245,55 @@ def _order(items: list[list[list[Vec]]], start_m: Vec, nofly: NoFly) -> list[Vec
         assert best is not None
         _, k, piece = best
         left.remove(k)
+        out.append(piece)
+        here = piece[-1]
+    return out
+
+
+def _two_opt(seq: list[list[Vec]], start_m: Vec, nofly: NoFly) -> list[list[Vec]]:
+    """2-opt on the order (Croes 1958): reverse a run of items (each flown backwards) while
+    that shortens the connections (round the zones where a straight one is blocked), runs of
+    up to :data:`_TWO_OPT_WINDOW` items; the start is fixed, the end free."""
+    seq = list(seq)
+    n = len(seq)
+    memo: dict[tuple[Vec, Vec], float] = {}
+
+    def leg(a: Vec, b: Vec) -> float:
+        key = (a, b) if a <= b else (b, a)
+        if key not in memo:
+            memo[key] = (math.dist(a, b) if nofly.clear(a, b)
+                         else path_length_m([a, *nofly.path(a, b), b]))
+        return memo[key]
+
+    for _ in range(_TWO_OPT_PASSES):
+        better = False
+        for i in range(n):
+            before = start_m if i == 0 else seq[i - 1][-1]
+            for j in range(i, min(n, i + _TWO_OPT_WINDOW)):
+                old = leg(before, seq[i][0])
+                new = leg(before, seq[j][-1])
+                if j + 1 < n:
+                    old += leg(seq[j][-1], seq[j + 1][0])
+                    new += leg(seq[i][0], seq[j + 1][0])
+                if new < old - 1e-6:
+                    seq[i:j + 1] = [p[::-1] for p in reversed(seq[i:j + 1])]
+                    better = True
+        if not better:
+            break
+    return seq
+
+
+def _order(items: list[list[list[Vec]]], start_m: Vec, nofly: NoFly) -> list[Vec]:
+    """Step 4: chain the items, nearest entry first then improved by :func:`_two_opt`, each
+    connection the shortest path round the zones."""
+    path: list[Vec] = []
+    for piece in _two_opt(_greedy(items, start_m), start_m, nofly):
         for q in piece:
             if path and math.dist(q, path[-1]) <= _SAME_POINT_M:
                 continue
-            if path:  # between items, and a column's turn that would cross a zone
+            if path:  # between items (and along a contour, which never needs it)
                 path.extend(nofly.path(path[-1], q))
             path.append(q)
-        here = path[-1]
     return path
 
 

@@ -38,6 +38,7 @@ NAV_MARGIN_M = 10.0
 radius, so a drone cutting a corner inside its acceptance radius still stays out."""
 _BLOCK_FRACTION = 0.5  # a leg is blocked if it comes nearer than this share of the margin
 _SINE_TOL = 1e-6
+_LINK_CACHE_SIZE = 20_000
 _SIMPLIFY_FRACTION = 0.25  # node polygons simplified by this share of the margin (stay outside)
 
 
@@ -94,6 +95,7 @@ class NoFly:
         self.nodes_m = table[:, 0]
         self._before, self._after = table[:, 1], table[:, 2]
         self._dist, self._pred = self._solve()
+        self._link_cache: dict[Vec, np.ndarray] = {}
 
     # Immutable: copies (a strategy's deepcopy) share it, equal zones make equal objects.
     def __deepcopy__(self, memo: dict[int, object]) -> NoFly:
@@ -188,14 +190,7 @@ class NoFly:
         if self.clear(a, b) or len(self.nodes_m) == 0:
             return ()
         pa, pb = np.array(a, dtype=float), np.array(b, dtype=float)
-        # An end on a zone's margin outline (a lane's clipped end) may see no node
-        # tangentially: then every node it sees is a candidate.
-        va = self._visible_nodes(pa, tangent_only=True)
-        if len(va) == 0:
-            va = self._visible_nodes(pa, tangent_only=False)
-        vb = self._visible_nodes(pb, tangent_only=True)
-        if len(vb) == 0:
-            vb = self._visible_nodes(pb, tangent_only=False)
+        va, vb = self._links(a), self._links(b)
         if len(va) == 0 or len(vb) == 0:
             return ()
         da = np.hypot(*(self.nodes_m[va] - pa).T)
@@ -206,6 +201,22 @@ class NoFly:
             return ()
         i, j = int(va[k // len(vb)]), int(vb[k % len(vb)])
         return tuple(self._node_chain(i, j))
+
+    def _links(self, p: Vec) -> np.ndarray:
+        """The nodes a path from ``p`` may start with (cached: the planner asks again and
+        again for the same lane ends). An end on a zone's margin outline (a lane's clipped
+        end) may see no node tangentially: then every node it sees is a candidate."""
+        key = (float(p[0]), float(p[1]))
+        found = self._link_cache.get(key)
+        if found is None:
+            q = np.array(key, dtype=float)
+            found = self._visible_nodes(q, tangent_only=True)
+            if len(found) == 0:
+                found = self._visible_nodes(q, tangent_only=False)
+            if len(self._link_cache) >= _LINK_CACHE_SIZE:
+                self._link_cache.clear()
+            self._link_cache[key] = found
+        return found
 
     def _visible_nodes(self, p: np.ndarray, *, tangent_only: bool) -> np.ndarray:
         """Indices of the nodes a leg from ``p`` reaches unobstructed (and tangentially)."""
