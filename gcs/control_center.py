@@ -356,7 +356,8 @@ class ControlCenter:
         return SweepSearch(drone=k, path_m=path_m, coverage_radius_m=self.radius_m,
                            threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
                            speed_m_s=self.speed_m_s, avoidance=self.config.avoidance,
-                           acceptance_m=self.config.fleet.acceptance_radius_m)
+                           acceptance_m=self.config.fleet.acceptance_radius_m,
+                           no_fly=self.plan.area.nofly)
 
     async def _prepare(self, k: int) -> None:
         """Upload (confirmed), take off, AUTO, start the agent; a failure loses the drone."""
@@ -992,6 +993,8 @@ class ControlCenter:
         if not pieces:
             return None
         merged = unary_union(pieces)
+        if not self.plan.area.is_convex:  # swept by a boustrophedon path: any shape will do
+            return merged.intersection(self.plan.area.polygon_m)
         return merged.convex_hull if merged.geom_type != "Polygon" else merged
 
     def _inherited_polygon(self, other: int) -> Any:
@@ -1020,7 +1023,8 @@ class ControlCenter:
             here = agent.position_m or agent.path_m[-1]
             start = rest[-1] if rest else here
             ext = takeover_path(remainder, self.plan.sweep_direction_rad,
-                                self.plan.lane_spacing_m, self.radius_m, start)
+                                self.plan.lane_spacing_m, self.radius_m, start,
+                                no_fly=self.plan.area.nofly)
             # The mission on the vehicle with the remainder's zigzag appended: every item the
             # drone may be flying keeps its index and its target, so an autopilot that goes on
             # at its current index after the upload (ArduCopter and PX4 both do) stays on its
@@ -1046,7 +1050,8 @@ class ControlCenter:
             self._save(takeovers=(*self.state.takeovers, TakeoverRecord(
                 failed=failed, successor=successor, t_s=round(t, 3),
                 remainder_m2=round(float(remainder.area), 1),
-                remainder_deg=self._outline_deg(remainder),
+                remainder_deg=self._outline_deg(remainder if remainder.geom_type == "Polygon"
+                                                else remainder.convex_hull),
                 successor_path_len=len(rec.path_deg))))
             self.notify(f"drone {successor + 1} takes over drone {failed + 1}'s unswept "
                         f"{remainder.area / 1e6:.2f} km^2 ({len(ext)} waypoints added)")
@@ -1087,7 +1092,9 @@ class ControlCenter:
         alive = self._alive()  # a drone may have been lost during the fit
         positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
         av = self.config.avoidance
-        flight = plan_deployment_flight(positions, self._union.positions_m, alt_m=self.alt_m,
+        # A spot inside a no-fly zone is moved to the nearest allowed point (issue 11).
+        targets = [self.plan.area.nofly.nearest_allowed(p) for p in self._union.positions_m]
+        flight = plan_deployment_flight(positions, targets, alt_m=self.alt_m,
                                         clearance_m=av.d_safe_m + av.margin_m,
                                         vertical_separation_m=av.vertical_separation_m)
         self._union = replace(self._union, positions_m=flight.spots_m)

@@ -51,7 +51,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--sysid", metavar="S", help="the autopilot's system id (default K)")
     add_area_flag(p, default="the config's")
     p.add_argument("--convex-hull", dest="convex_hull", action="store_true",
-                   help="sweep the convex hull of a non-convex area instead of refusing it")
+                   help="sweep the convex hull of a non-convex area instead of the area "
+                        "itself (holes and no-fly zones are still kept out of)")
     p.add_argument("--speedup", default="1", metavar="S",
                    help="the vehicle's clock runs S times real time (default 1)")
     add_signing_flag(p, keyed="both links, to the autopilot and to the control center")
@@ -128,7 +129,8 @@ async def run_agent(args: argparse.Namespace) -> int:
         strategy = SweepSearch(drone=k, path_m=path_m, coverage_radius_m=plan.coverage_radius_m,
                                threshold_users=s.threshold_users,
                                sample_period_s=s.sample_period_s, speed_m_s=speed,
-                               avoidance=av, acceptance_m=config.fleet.acceptance_radius_m)
+                               avoidance=av, acceptance_m=config.fleet.acceptance_radius_m,
+                               no_fly=plan.area.nofly)
         agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=frame, items=items,
                       path_m=path_m, alt_m=plan.altitude_m, cruise_speed_m_s=speed,
                       sample_period_s=s.sample_period_s, bus=bus,

@@ -18,6 +18,7 @@ from gcs.exports.kml import kml_text
 from gcs.exports.plan_json import plan_json_text
 from gcs.exports.qgc_plan import FIRMWARE_ARDUPILOT, FIRMWARE_TYPES, plan_text
 from gcs.exports.wpl import wpl_text
+from mission.decomposition import parts_of
 from mission.feasibility import PlanWarning
 from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
@@ -49,7 +50,7 @@ def fence_deg(plan: FleetPlan) -> list[tuple[float, float]]:
     path. Convex areas only, as the planner is today.
     """
     frame = plan.area.frame
-    points = list(plan.area.polygon_m.exterior.coords)
+    points = [c for part in parts_of(plan.area.polygon_m) for c in part.exterior.coords]
     for d in plan.drones:
         points.append(d.launch_m)
         points.extend(d.path_m)
@@ -61,6 +62,20 @@ def fence_deg(plan: FleetPlan) -> list[tuple[float, float]]:
         xs, ys = xs[::-1], ys[::-1]
     lats, lons = frame.to_geodetic(list(xs)[:-1], list(ys)[:-1])
     return [(float(lat), float(lon)) for lat, lon in zip(lats, lons, strict=True)]
+
+
+def exclusions_deg(plan: FleetPlan) -> list[list[tuple[float, float]]]:
+    """Each no-fly zone (grown by its buffer) as (lat, lon), counter-clockwise, not closed."""
+    frame = plan.area.frame
+    out = []
+    for zone in plan.area.no_fly_m:
+        ring = zone.exterior
+        xs, ys = ring.xy
+        if not ring.is_ccw:
+            xs, ys = xs[::-1], ys[::-1]
+        lats, lons = frame.to_geodetic(list(xs)[:-1], list(ys)[:-1])
+        out.append([(float(a), float(o)) for a, o in zip(lats, lons, strict=True)])
+    return out
 
 
 def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
@@ -79,13 +94,15 @@ def write_plan_outputs(plan: FleetPlan, folder: Path, *, name: str = "",
 
     put("areas.geojson", areas_text(plan))
     fence = fence_deg(plan)
+    exclusions = exclusions_deg(plan)
     for d in plan.drones:
         k = d.drone + 1
         items = drone_mission_items(plan, d.drone)
         home = launch_deg(plan, d.drone)
         put(f"drone-{k}.plan", plan_text(items, home_deg=home, cruise_speed_m_s=plan.speed_m_s,
                                          firmware_type=firmware_type, fence_deg=fence,
-                                         area_deg=plan.area.vertices_deg))
+                                         area_deg=plan.area.vertices_deg,
+                                         exclusions_deg=exclusions))
         put(f"drone-{k}.waypoints", wpl_text(items, home_deg=home))
     put("plan.kml", kml_text(plan))
     put("plan.json", plan_json_text(plan, name=name, warnings=warnings))
