@@ -309,7 +309,7 @@ class SweepSearch(StrategyBase):
         self._breakpoint = ((float(breakpoint_m[0]), float(breakpoint_m[1])), int(path_index))
         encounter = (float(encounter_m[0]), float(encounter_m[1]))
         self._arc = search_arc(encounter, heading_rad, self.radius_m, self.arc_step_m)
-        self._arc_points = [(float(x), float(y)) for x, y in self._arc.samples_m]
+        self.set_arc_points(self._arc)
         self._arc_progress_m = 0.0
         self._best = (0, encounter, 0.0)
         self._arc_samples = []
