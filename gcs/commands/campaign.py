@@ -9,8 +9,8 @@ Writes into DIR (all or nothing): ``campaign.csv`` and ``campaign.md`` (per scen
 algorithm: served users at 1x, 1.25x, 1.5x the sweep lower bound A/(n 2R_d v) and their ratio to
 the full-knowledge bound, the time to reach 99 % of it, the ratio at the end of the sweep, the
 crossover after which sweep and search stays ahead of each baseline), ``curves.csv`` (mean and
-10-90 % band per algorithm every 10 s, and the bound), ``runs.csv`` (one line per run) and
-``served-vs-time.png`` (the figure).
+10-90 % band per algorithm every 10 s, and the bound), ``runs.csv`` (one line per run),
+``served-vs-time.png`` (the figure) and ``report.html`` (the table and the figure in one page).
 """
 
 from __future__ import annotations
@@ -181,6 +181,33 @@ def table_csv(result: CampaignResult) -> str:
     w.writeheader()
     w.writerows(table_rows(result))
     return buf.getvalue()
+
+
+def report_html(result: CampaignResult, figure: Path, *, command: str) -> str:
+    """``report.html``: the table as a table and the figure inlined, one page to open or send."""
+    import base64
+    import html
+
+    from gcs.report import PAGE_CSS
+
+    png = base64.b64encode(figure.read_bytes()).decode("ascii")
+    head = "".join(f'<th scope="col">{html.escape(c)}</th>' for c in TABLE_COLUMNS)
+    rows = ["<tr>" + "".join(f"<td>{html.escape(row[c])}</td>" for c in TABLE_COLUMNS)
+            + "</tr>" for row in table_rows(result)]
+    body = ["<h1>sweep-search campaign</h1>",
+            f"<p>{html.escape(command)}</p>",
+            "<h2>Users served over time</h2>",
+            f'<p><img class="plot" src="data:image/png;base64,{png}" '
+            'alt="users served over time per algorithm, with the full-knowledge bound"></p>',
+            "<h2>Per scenario and algorithm</h2>",
+            '<div style="overflow-x:auto"><table class="spots">',
+            f"<thead><tr>{head}</tr></thead>", "<tbody>", *rows, "</tbody>", "</table></div>",
+            '<p>The same in <a href="campaign.md">campaign.md</a> and '
+            '<a href="campaign.csv">campaign.csv</a>.</p>']
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f"<title>sweep-search campaign</title>\n<style>{PAGE_CSS}</style>\n</head>\n"
+            "<body>\n" + "\n".join(body) + "\n</body>\n</html>\n")
 
 
 def curves_csv(result: CampaignResult) -> str:
@@ -367,6 +394,9 @@ def run(args: argparse.Namespace) -> int:
         (staging / "curves.csv").write_text(curves_csv(result), encoding="utf-8")
         (staging / "runs.csv").write_text(runs_csv(result), encoding="utf-8")
         figure_png(result, staging / "served-vs-time.png")
+        (staging / "report.html").write_text(
+            report_html(result, staging / "served-vs-time.png", command=_command_line()),
+            encoding="utf-8")
     own, children = peak_memory_mb()
     Console(width=max(Console().width, 120)).print(_console_table(result))
     Console().print(f"{total * len(algorithms)} runs in {wall:.1f} s wall -> {out}; peak memory "

@@ -33,6 +33,7 @@ from sitl_mock.campaign import (
 )
 from sitl_mock.simulator import simulate
 from sitl_mock.user_field import generate_user_field
+from tests.report_pages import check_page
 
 SMALL = {
     "name": "small", "time_limit_s": 700.0,
@@ -231,6 +232,12 @@ def test_cli_writes_table_curves_runs_and_figure(tmp_path: Path, small_toml: Pat
     assert len(curves_rows) == 3 * 71  # 0..700 s every 10 s
     assert "| sweep-search |" in (out / "campaign.md").read_text()
     assert (out / "served-vs-time.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = check_page((out / "report.html").read_text(encoding="utf-8"))
+    assert not page.errors, page.errors
+    (spots,) = page.tables  # the campaign table, a header and a row per algorithm
+    assert spots["thead"][0][:2] == ["scenario", "algorithm"]
+    assert [r[1] for r in spots["tbody"]] == ["sweep-search", "random", "sweep-search-short"]
+    assert "data:image/png;base64," in (out / "report.html").read_text()
 
 
 @pytest.mark.parametrize(("flags", "field"), [
