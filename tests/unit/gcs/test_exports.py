@@ -29,8 +29,9 @@ from gcs.exports import drone_mission_items, launch_deg, write_plan_outputs
 from gcs.exports.qgc_plan import FIRMWARE_ARDUPILOT, FIRMWARE_PX4, plan_text
 from gcs.exports.wpl import wpl_text
 from gcs.output_dir import staged_output
-from mission.area import area_from_geojson, area_from_latlon, rectangle_area
+from mission.area import area_from_geojson, area_from_latlon, rectangle_area, with_no_fly
 from mission.mission_items import MissionItem
+from mission.nofly_zone import NoFlyZone
 from mission.plan import FleetPlan, plan_fleet
 
 PENTAGON_DEG = [(-35.3700, 149.1560), (-35.3700, 149.1760), (-35.3590, 149.1800),
@@ -403,3 +404,31 @@ def test_a_multipolygon_not_cut_at_the_antimeridian_is_still_refused() -> None:
     b = [[[151.0, -30.0], [151.1, -30.0], [151.1, -29.9], [151.0, -30.0]]]
     with pytest.raises(InvalidArea, match="MultiPolygon with 2 parts"):
         area_from_geojson({"type": "MultiPolygon", "coordinates": [a, b]})
+
+
+def test_exclusion_fences_read_back_through_mavsdk(tmp_path: Path,
+                                                   ardupilot_importer: MissionRaw) -> None:
+    """Issue 11: a no-fly zone is an exclusion fence of the .plan, and MAVSDK's own importer
+    reads it as one (after the inclusion fence, each vertex carrying the vertex count)."""
+    zone = NoFlyZone(vertices_deg=((-35.3640, 149.1640), (-35.3640, 149.1680),
+                                   (-35.3610, 149.1680), (-35.3610, 149.1640)))
+    area = with_no_fly(area_from_latlon(PENTAGON_DEG), [zone])
+    plan = plan_fleet(area, drones=2, proportions=(0.5, 0.5), launch_deg=(-35.3690, 149.1600),
+                      coverage_radius_m=150.0, altitude_m=60.0, speed_m_s=12.0)
+    write_plan_outputs(plan, tmp_path, name="zone")
+    doc = json.loads((tmp_path / "drone-1.plan").read_text())
+    polygons = doc["geoFence"]["polygons"]
+    assert [p["inclusion"] for p in polygons] == [True, False]
+    data = ardupilot_importer.import_qgroundcontrol_mission(str(tmp_path / "drone-1.plan"))
+    fence = data.geofence_items
+    inclusion, exclusion = polygons[0]["polygon"], polygons[1]["polygon"]
+    assert len(fence) == len(inclusion) + len(exclusion)
+    theirs = fence[len(inclusion):]
+    for item, (lat, lon) in zip(theirs, exclusion, strict=True):
+        assert item.command == mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+        assert item.param1 == len(exclusion)
+        assert abs(item.x * 1e-7 - lat) <= LATLON_TOL_DEG
+        assert abs(item.y * 1e-7 - lon) <= LATLON_TOL_DEG
+    # the exclusion ring holds the zone (grown by nothing here): the fence QGC shows is the zone
+    ring = Polygon([(lon, lat) for lat, lon in exclusion])
+    assert ring.buffer(1e-7).contains(Polygon([(lon, lat) for lat, lon in zone.vertices_deg]))
