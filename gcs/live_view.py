@@ -19,6 +19,9 @@ from rich.text import Text
 
 REFRESH_S = 0.5
 EVENT_LINES = 6
+PROGRESS_LINE_S = 10.0
+"""Wall seconds between progress lines when the output is not a terminal (a log, a pipe, CI):
+the table cannot redraw there, so a line says the same."""
 
 
 class LiveView:
@@ -58,19 +61,37 @@ class LiveView:
         summary = Text(f"t = {t:.0f} s   clusters found: {found}   served users: {served}")
         return Group(table, summary, *(Text(e, style="dim") for e in self.events))
 
+    def progress_line(self) -> str:
+        """The table in one line: mission time, each drone's phase and swept share, clusters
+        found and users served."""
+        c = self.center
+        if c is None:
+            return ""
+        drones = ", ".join(f"drone {s.drone + 1} {s.phase} {s.swept_pct:.0f} %"
+                           for s in c.statuses())
+        return (f"t = {c.mission_time_s():.0f} s: {drones}; clusters found: "
+                f"{len(c.bus.detected)}; served users: {c.served}")
+
     async def _refresh(self) -> None:
         while True:
             if self._live is not None:
                 self._live.update(self.render())
             await asyncio.sleep(REFRESH_S)
 
-    def start(self, center: Any) -> None:
+    async def _print_progress(self, period_s: float) -> None:
+        while True:
+            await asyncio.sleep(period_s)
+            self.console.print(self.progress_line(), highlight=False, soft_wrap=True)
+
+    def start(self, center: Any, *, progress_every_s: float = PROGRESS_LINE_S) -> None:
         self.center = center
         if self.interactive:
             self._live = Live(self.render(), console=self.console, refresh_per_second=4,
                               transient=False)
             self._live.start()
             self._task = asyncio.create_task(self._refresh())
+        else:
+            self._task = asyncio.create_task(self._print_progress(progress_every_s))
 
     async def stop(self) -> None:
         if self._task is not None:
