@@ -305,11 +305,7 @@ class CommandExecutor:
             if adopt and v.telemetry.mode == "AUTO" and self.current_index is not None and (
                     self.current_index() == cmd.from_index):
                 log.debug("%s: resumed in AUTO at path waypoint %d", v.name, cmd.from_index)
-                await self._speed(self.cruise_speed_m_s)
-                self.mode = "AUTO"
-                self._auto_since_s = v.now_s()
-                self.auto_index = cmd.from_index
-                self.goto_target = None
+                await self._flying_auto(cmd.from_index)
                 return
             seq = nav_index_of_waypoint(self.items, cmd.from_index) if cmd.from_index < sum(
                 1 for it in self.items if it.command == NAV_WAYPOINT) else len(self.items) - 1
@@ -319,11 +315,7 @@ class CommandExecutor:
             if self.on_current_set is not None:
                 self.on_current_set(seq)
             await self._set_mode("AUTO")
-            await self._speed(self.cruise_speed_m_s)
-            self.mode = "AUTO"
-            self._auto_since_s = v.now_s()
-            self.auto_index = cmd.from_index
-            self.goto_target = None
+            await self._flying_auto(cmd.from_index)
             return
         if isinstance(cmd, Land):
             if self.mode != "LAND":
@@ -347,6 +339,14 @@ class CommandExecutor:
         ap = self.vehicle.autopilot
         if ap is not None and ap.mode_change_resets_speed:
             self.speed_m_s = None
+
+    async def _flying_auto(self, from_index: int) -> None:
+        """The vehicle flies its mission in AUTO from path waypoint ``from_index``."""
+        await self._speed(self.cruise_speed_m_s)
+        self.mode = "AUTO"
+        self._auto_since_s = self.vehicle.now_s()
+        self.auto_index = from_index
+        self.goto_target = None
 
     async def _speed(self, speed_m_s: float) -> None:
         if self.speed_m_s is not None and abs(self.speed_m_s - speed_m_s) < SPEED_TOLERANCE_M_S:

@@ -25,14 +25,8 @@ from typing import Any
 import numpy as np
 from pymavlink import mavutil
 
-from gcs.commands.demo import start_mock_fleet
 from mission.strategies.sweep_search import path_progress_m
-from tests.integration.loop_harness import (
-    LoopRun,
-    loop_config,
-    run_cli,
-    write_inputs,
-)
+from tests.integration.loop_harness import LoopRun, run_cli, start_cli_loop
 
 KILL_MOMENTS = ("take-off", "restart", "sweep", "search", "deployment")
 """"restart": while the restarted control center connects and prepares (no agent yet); the
@@ -108,17 +102,8 @@ def kill_campaign(tmp: Path, *, kills: int, seed: int, speedup: float,
     """The mock run killed ``kills`` times (see the module docstring); the final run's exit
     code and outputs."""
     rng = random.Random(seed)
-    config = loop_config()
-    area, users, clusters, users_csv, config_path = write_inputs(tmp, config)
-    config_path.write_text(config_path.read_text() + "\n[mavlink]\nlink_lost_after_s = 10.0\n"
-                           "command_timeout_s = 3.0\n", encoding="utf-8")
-    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv, drones=3,
-                             autopilot="px4", speedup=speedup, log_path=tmp / "sitl.log")
-    out = tmp / "out"
-    args = ["run", *(a for c in fleet.connections for a in ("--connect", c)),
-            "--config", str(config_path), "--users", str(users_csv), "--out", str(out),
-            "--speedup", f"{speedup:g}", "--connect-timeout", "30",
-            "--time-limit", f"{time_limit_s:g}"]
+    loop = start_cli_loop(tmp, speedup=speedup, time_limit_s=time_limit_s)
+    out, args = loop.out, loop.args
     moments = schedule(kills, rng)
     restarts: list[Restart] = []
     deploying_wall_s: float | None = None
@@ -165,12 +150,10 @@ def kill_campaign(tmp: Path, *, kills: int, seed: int, speedup: float,
         if proc is not None and proc.poll() is None:
             proc.kill()
             proc.wait()
-        fleet.stop()
+        loop.fleet.stop()
         log.close()
-    result = json.loads((out / "result.json").read_text())
-    run = LoopRun(out=out, result=result, users=users, clusters_m=clusters, area=area,
-                  config=config)
-    return Campaign(run=run, rc=rc, restarts=restarts, deploying_wall_s=deploying_wall_s,
+    return Campaign(run=loop.loop_run(), rc=rc, restarts=restarts,
+                    deploying_wall_s=deploying_wall_s,
                     wall_s=time.monotonic() - started)
 
 

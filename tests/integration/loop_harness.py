@@ -230,6 +230,46 @@ def run_cli(args: list[str], log: Any) -> subprocess.Popen[bytes]:
                             stderr=subprocess.STDOUT, env=env)
 
 
+@dataclass
+class CliLoop:
+    """The mock fleet for a ``sweepsearch run`` process (one that can be killed and started
+    again on the same ``--out``): the field, the fleet and the run's arguments."""
+
+    config: ScenarioConfig
+    area: Any
+    users: UserField
+    clusters_m: np.ndarray
+    fleet: Any
+    out: Path
+    args: list[str]
+
+    def loop_run(self) -> LoopRun:
+        """The run as its ``result.json`` says it ended."""
+        import json
+
+        result = json.loads((self.out / "result.json").read_text())
+        return LoopRun(out=self.out, result=result, users=self.users, clusters_m=self.clusters_m,
+                       area=self.area, config=self.config)
+
+
+def start_cli_loop(tmp: Path, *, speedup: float, time_limit_s: float) -> CliLoop:
+    """The demo field and the mock fleet (PX4, 3 drones); ``args`` runs the control center on
+    it with the tests' link supervision, written into the scenario so every process has it."""
+    config = loop_config()
+    area, users, clusters, users_csv, config_path = write_inputs(tmp, config)
+    config_path.write_text(config_path.read_text() + "\n[mavlink]\nlink_lost_after_s = 10.0\n"
+                           "command_timeout_s = 3.0\n", encoding="utf-8")
+    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv, drones=3,
+                             autopilot="px4", speedup=speedup, log_path=tmp / "sitl.log")
+    out = tmp / "out"
+    args = ["run", *(a for c in fleet.connections for a in ("--connect", c)),
+            "--config", str(config_path), "--users", str(users_csv), "--out", str(out),
+            "--speedup", f"{speedup:g}", "--connect-timeout", "30",
+            "--time-limit", f"{time_limit_s:g}"]
+    return CliLoop(config=config, area=area, users=users, clusters_m=clusters, fleet=fleet,
+                   out=out, args=args)
+
+
 def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str, *,
              poll_s: float = 0.05) -> None:
     deadline = time.monotonic() + timeout_s

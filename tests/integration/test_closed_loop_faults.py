@@ -42,6 +42,7 @@ from tests.integration.loop_harness import (
     loop_config,
     run_cli,
     run_loop,
+    start_cli_loop,
     wait_for,
     write_inputs,
 )
@@ -180,17 +181,8 @@ def _detected(out: Path) -> int:
 
 
 async def test_control_center_killed_and_restarted_resumes_with_the_same_clusters(tmp_path):
-    config = loop_config()
-    area, users, clusters, users_csv, config_path = write_inputs(tmp_path, config)
-    # the same scenario, with the test's link supervision, for both processes
-    config_path.write_text(config_path.read_text() + "\n[mavlink]\nlink_lost_after_s = 10.0\n"
-                           "command_timeout_s = 3.0\n", encoding="utf-8")
-    fleet = start_mock_fleet(config_path=config_path, users_csv=users_csv, drones=3,
-                             autopilot="px4", speedup=SPEEDUP, log_path=tmp_path / "sitl.log")
-    out = tmp_path / "out"
-    args = ["run", *(a for c in fleet.connections for a in ("--connect", c)),
-            "--config", str(config_path), "--users", str(users_csv), "--out", str(out),
-            "--speedup", f"{SPEEDUP:g}", "--connect-timeout", "30", "--time-limit", "1500"]
+    loop = start_cli_loop(tmp_path, speedup=SPEEDUP, time_limit_s=1500.0)
+    out, args, area = loop.out, loop.args, loop.area
     log = open(tmp_path / "run.log", "ab")  # noqa: SIM115
     try:
         first = run_cli(args, log)
@@ -202,13 +194,12 @@ async def test_control_center_killed_and_restarted_resumes_with_the_same_cluster
         second = run_cli(args, log)
         rc = await asyncio.to_thread(second.wait, 180)
     finally:
-        fleet.stop()
+        loop.fleet.stop()
         log.close()
     assert rc == 0, (tmp_path / "run.log").read_text()[-2000:]
-    result = json.loads((out / "result.json").read_text())
+    run = loop.loop_run()
+    result = run.result
     assert result["restarts"] == 1 and result["outcome"] == "deployed"
-    run = LoopRun(out=out, result=result, users=users, clusters_m=clusters, area=area,
-                  config=config)
     # nothing detected before the crash was lost, and each cluster is there once
     final = detected_local(run)
     for s in saved["detected"]:
