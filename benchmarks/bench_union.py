@@ -6,9 +6,10 @@
 Every field is flown as a user flies it: R_d 500 m, every drone launched from the area's
 centroid, time limit 3 T_lb (T_lb = A / (n 2 R_d v)). Per field the full-knowledge bound (the best
 placement of n disks knowing every user, :func:`mission.deployment.best_placement`) and two runs
-of the fast simulator that differ only in the final deployment: ``ranked`` (the paper: the spots
-by their own counts) and ``union`` (:func:`mission.coverage.union_deployment`: the density fitted
-to every sample, max-coverage on it). Prints per kind of field the served / bound ratio at
+of the fast simulator that differ only in the deployment: ``ranked`` (the paper: the spots by
+their own counts) and ``union`` (:func:`mission.coverage.union_deployment`: the density fitted
+to every sample, max-coverage on it; at every moment before the sweep's end too,
+:mod:`mission.deployment_so_far`). Prints per kind of field the served / bound ratio at
 1.0, 1.25, 1.5 T_lb and at the end (median, 5th percentile, worst), the time to 99 % of the bound
 over T_lb (median; 'never' counted as infinite), and for the union deployment how far its
 estimated served count is from the true one.
@@ -170,7 +171,8 @@ def run_fields(kinds: list[str], seeds: int, base: ScenarioConfig) -> None:
             bound = served_users(users, best_placement(users, n, radius), radius)
             for method in ("ranked", "union"):
                 res = simulate(f.config, f.area, f.users, seed=seed, plan=plan,
-                               time_limit_s=3 * t_lb, deployment_method=method)
+                               time_limit_s=3 * t_lb, deployment_method=method,
+                               found_so_far=method)
                 rows.setdefault(kind, {}).setdefault(method, []).append(
                     outcome(res, bound, t_lb))
     took = time.monotonic() - start

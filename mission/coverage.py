@@ -177,6 +177,7 @@ def fit_density(
     *,
     support: BaseGeometry | None = None,
     cell_m: float | None = None,
+    grid: DensityEstimate | None = None,
     max_iterations: int = FIT_MAX_ITERATIONS,
     tolerance: float = FIT_TOLERANCE,
 ) -> DensityEstimate:
@@ -186,7 +187,9 @@ def fit_density(
     ``counts`` (M,) the users within ``radius_m`` of each. ``support``: where users can be
     (the operating area); cells whose centre is farther than half a cell diagonal from it, or
     farther than R_d from every sample (nothing measured them), hold no users. ``cell_m``
-    overrides :func:`grid_cell_m`.
+    overrides :func:`grid_cell_m`. ``grid``: an earlier estimate whose grid (origin, shape,
+    cell) is kept and whose users start the iteration (a refit after more samples came in,
+    :class:`mission.deployment_so_far.DeploymentSoFar`); its radius must be ``radius_m``.
     """
     pts = np.asarray(positions_m, dtype=float).reshape(-1, 2)
     c = np.asarray(counts, dtype=float).reshape(-1)
@@ -198,27 +201,22 @@ def fit_density(
         return DensityEstimate(origin_m=(0.0, 0.0), cell_m=radius_m, radius_m=radius_m,
                                users=np.zeros((2, 2)), samples=0, iterations=0,
                                rms_residual=0.0)
-    lo = pts.min(axis=0) - radius_m
-    hi = pts.max(axis=0) + radius_m
-    if support is not None and not support.is_empty:
-        b = support.bounds
-        lo = np.maximum(lo, np.array(b[:2]) - radius_m / CELLS_PER_RADIUS)
-        hi = np.minimum(hi, np.array(b[2:]) + radius_m / CELLS_PER_RADIUS)
-        hi = np.maximum(hi, lo)
-    cell = cell_m if cell_m is not None else grid_cell_m(
-        radius_m, _sample_spacing(pts), float((hi - lo).max()))
-    shape = (max(math.ceil((hi[0] - lo[0]) / cell) + 2, 2),
-             max(math.ceil((hi[1] - lo[1]) / cell) + 2, 2))
-    origin = (float(lo[0] - cell / 2), float(lo[1] - cell / 2))
-    grid = _Grid(origin, shape, cell, radius_m)
-    interp = grid.interpolation(pts)
+    if grid is not None:
+        if grid.radius_m != radius_m:
+            raise ValueError(f"the grid's radius is {grid.radius_m}, not {radius_m}")
+        origin, cell = grid.origin_m, grid.cell_m
+        shape = (int(grid.users.shape[0]), int(grid.users.shape[1]))
+    else:
+        origin, shape, cell = _grid_over(pts, radius_m, support, cell_m)
+    g = _Grid(origin, shape, cell, radius_m)
+    interp = g.interpolation(pts)
     gram = (interp.T @ interp).tocsr()
     rhs = np.asarray(interp.T @ c).reshape(shape)
 
     # Cells some sample measured (within R_d of the cell centres it interpolates) and inside
     # the support: the only ones that may hold users.
     touched = np.asarray(interp.sum(axis=0)).reshape(shape) > 0
-    mask = grid.convolve(touched.astype(float)) > 0.5
+    mask = g.convolve(touched.astype(float)) > 0.5
     if support is not None and not support.is_empty:
         centres = _centres(origin, shape, cell)
         near = support.buffer(cell * math.sqrt(0.5))
@@ -227,17 +225,19 @@ def fit_density(
 
     def normal(w: FloatArray) -> FloatArray:
         # K^T S^T S K w, with the disk K its own adjoint.
-        return grid.convolve(np.asarray(gram @ grid.convolve(w).ravel()).reshape(shape)) * mask
+        return g.convolve(np.asarray(gram @ g.convolve(w).ravel()).reshape(shape)) * mask
 
-    krhs = grid.convolve(rhs) * mask
-    lipschitz = _largest_eigenvalue(normal, mask)
+    krhs = g.convolve(rhs) * mask
+    # A refit's operator differs from its grid's last one by a few samples: fewer power steps.
+    lipschitz = _largest_eigenvalue(normal, mask, 30 if grid is None else 10)
     if lipschitz <= 0:
         return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m,
                                users=np.zeros(shape), samples=len(pts), iterations=0,
                                rms_residual=float(np.sqrt(np.mean(c * c))))
+    start = np.zeros(shape) if grid is None else grid.users * mask
     w, iterations = _projected_fista(normal, krhs, mask, 1.0 / lipschitz, max_iterations,
-                                     tolerance)
-    residual = np.asarray(interp @ grid.convolve(w).ravel()) - c
+                                     tolerance, start)
+    residual = np.asarray(interp @ g.convolve(w).ravel()) - c
     rms = float(np.sqrt(np.mean(residual * residual)))
     return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m, users=w,
                            samples=len(pts), iterations=iterations, rms_residual=rms)
@@ -245,11 +245,11 @@ def fit_density(
 
 def _projected_fista(normal: Callable[[FloatArray], FloatArray], krhs: FloatArray,
                      mask: npt.NDArray[np.bool_], step: float, max_iterations: int,
-                     tolerance: float) -> tuple[FloatArray, int]:
+                     tolerance: float, start: FloatArray) -> tuple[FloatArray, int]:
     """min 1/2 w^T N w - krhs^T w over w >= 0 (0 off ``mask``): FISTA with the gradient
     restart of O'Donoghue and Candes (momentum dropped when it points uphill). Stops when an
-    iteration moves w by less than ``tolerance`` of its norm."""
-    w = np.zeros(krhs.shape)
+    iteration moves w by less than ``tolerance`` of its norm. ``start``: the first w."""
+    w = start
     y = w
     theta = 1.0
     iterations = 0
@@ -267,6 +267,31 @@ def _projected_fista(normal: Callable[[FloatArray], FloatArray], krhs: FloatArra
         if _norm(delta) <= tolerance * max(_norm(w), 1e-9):
             break
     return w, iterations
+
+
+def empty_estimate(support: BaseGeometry, radius_m: float, cell_m: float) -> DensityEstimate:
+    """No users yet, on a grid over the whole ``support``: the grid a run's refits keep."""
+    x0, y0, x1, y1 = support.bounds
+    origin, shape, cell = _grid_over(np.array([[x0, y0], [x1, y1]]), radius_m, support, cell_m)
+    return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m,
+                           users=np.zeros(shape), samples=0, iterations=0, rms_residual=0.0)
+
+
+def _grid_over(pts: FloatArray, radius_m: float, support: BaseGeometry | None,
+               cell_m: float | None) -> tuple[Vec, tuple[int, int], float]:
+    """Origin, shape and cell of a grid over the samples' reach, clipped to the support's."""
+    lo = pts.min(axis=0) - radius_m
+    hi = pts.max(axis=0) + radius_m
+    if support is not None and not support.is_empty:
+        b = support.bounds
+        lo = np.maximum(lo, np.array(b[:2]) - radius_m / CELLS_PER_RADIUS)
+        hi = np.minimum(hi, np.array(b[2:]) + radius_m / CELLS_PER_RADIUS)
+        hi = np.maximum(hi, lo)
+    cell = cell_m if cell_m is not None else grid_cell_m(
+        radius_m, _sample_spacing(pts), float((hi - lo).max()))
+    shape = (max(math.ceil((hi[0] - lo[0]) / cell) + 2, 2),
+             max(math.ceil((hi[1] - lo[1]) / cell) + 2, 2))
+    return (float(lo[0] - cell / 2), float(lo[1] - cell / 2)), shape, cell
 
 
 def _centres(origin: Vec, shape: tuple[int, int], cell: float) -> FloatArray:

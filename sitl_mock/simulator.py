@@ -22,7 +22,9 @@ ranked by their own counts instead, :func:`mission.deployment.choose_deployment`
 does). The timeline records, every
 ``timeline_period_s`` (10 s), the deployment found so far and the users it serves in the true
 user field (:func:`mission.deployment.served_users`): before the sweep ends the best <= N spots
-reported then (ranked), from the sweep's end the deployment chosen there.
+reported then (ranked), or with ``found_so_far="union"`` the union-coverage choice on every
+sample so far (:mod:`mission.deployment_so_far`); from the sweep's end the deployment chosen
+there.
 
 Deterministic given the user field and the seed.
 """
@@ -46,6 +48,7 @@ from mission.coverage import measured_or_union, union_deployment
 from mission.decomposition import parts_of
 from mission.deployment import Spot, choose_deployment, served_users
 from mission.deployment_flight import plan_deployment_flight
+from mission.deployment_so_far import DeploymentSoFar
 from mission.errors import InvalidConfig
 from mission.launch import launch_slots
 from mission.plan import FleetPlan, plan_fleet
@@ -376,6 +379,7 @@ def simulate(
     quiet_stretches: bool = True,
     start_m: Sequence[Vec] | None = None,
     deployment_method: str = "union",
+    found_so_far: str = "ranked",
     return_after_s: float | None = None,
 ) -> SimulationResult:
     """Run one scenario to ``time_limit_s`` (default ``config.time_limit_s``).
@@ -393,6 +397,11 @@ def simulate(
 
     ``deployment_method``: ``union`` (default) or ``ranked``, see :data:`DEPLOYMENTS`.
 
+    ``found_so_far``: the timeline's deployment before the sweep's end: ``ranked`` (default,
+    the paper's: the best spots reported so far) or ``union`` (what the control center would
+    choose now from every sample so far, :class:`mission.deployment_so_far.DeploymentSoFar`;
+    a few refits of the density per run, so ~2-5x the run's CPU).
+
     ``return_after_s`` (default the config's ``fleet.return_after_s``): once deployed, hover
     that long, then fly home in layers and land in turn (:mod:`mission.recovery`); the run
     ends when every drone is down. None: it ends once deployed.
@@ -401,6 +410,9 @@ def simulate(
         return_after_s = config.fleet.return_after_s
     if deployment_method not in DEPLOYMENTS:
         raise InvalidConfig("deployment", f"unknown method {deployment_method!r}",
+                            f"use one of {', '.join(DEPLOYMENTS)}")
+    if found_so_far not in DEPLOYMENTS:
+        raise InvalidConfig("found_so_far", f"unknown method {found_so_far!r}",
                             f"use one of {', '.join(DEPLOYMENTS)}")
     seed = config.seed if seed is None else seed
     limit = config.time_limit_s if time_limit_s is None else time_limit_s
@@ -446,6 +458,11 @@ def simulate(
     deployed_all = False
     final: tuple[Vec, ...] = ()
     estimated: float | None = None
+    # The deployment found so far, by union coverage on the samples so far (issue 10).
+    so_far = DeploymentSoFar(drones=n, radius_m=radius, area=plan.area.polygon_m,
+                             threshold_users=config.search.threshold_users) if (
+        found_so_far == "union") else None
+    fed = [0] * n  # samples handed to so_far, per drone
 
     steps = int(math.floor(limit / period + 1e-9))
     # Per drone: x, y, speed at every sample so far; a quiet stretch fills them ahead.
@@ -605,9 +622,19 @@ def simulate(
         if t >= next_timeline - 1e-9 or sweep_done_s == t:
             # From the sweep's end on, the deployment chosen there (key -2).
             key = spots_version if sweep_done_s is None else -2
-            if deployment_version != key:
-                new = final if sweep_done_s is not None else tuple(
-                    c.position_m for c in deployment_from(detected, candidates, n, radius))
+            if so_far is not None and sweep_done_s is None:
+                for i in range(n):
+                    so_far.add(i, np.column_stack([xs[i][fed[i]: k + 1], ys[i][fed[i]: k + 1]]),
+                               cs[i][fed[i]: k + 1])
+                    fed[i] = k + 1
+                key = -3  # re-chosen as the samples come in
+            if deployment_version != key or key == -3:
+                if sweep_done_s is not None:
+                    new = final
+                else:
+                    ranked = deployment_from(detected, candidates, n, radius)
+                    new = tuple(c.position_m for c in ranked) if so_far is None else (
+                        so_far.current(t, [(c.position_m, c.users) for c in ranked]))
                 if new != deployment:
                     deployment = new
                     served = served_users(users.users_m, np.asarray(deployment).reshape(-1, 2),

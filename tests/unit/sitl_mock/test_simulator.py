@@ -162,3 +162,30 @@ def test_bad_time_limit_and_unknown_algorithm_are_refused():
         simulate(config, area, users, time_limit_s=0.0, plan=plan)
     with pytest.raises(InvalidConfig, match="algorithm"):
         simulate(config, area, users, algorithm="greedy", plan=plan)
+
+
+def test_the_union_deployment_found_so_far_counts_a_cluster_before_its_search_is_reported():
+    config, area, plan = scenario("table2-5clusters")
+    users = generate_user_field(area, config.users, 1)
+    limit = 2500.0
+    runs = {how: simulate(config, area, users, seed=1, time_limit_s=limit, plan=plan,
+                          found_so_far=how) for how in ("ranked", "union")}
+    for res in runs.values():  # every served count is the true recount of its positions
+        for p in res.timeline[::25]:
+            assert p.served == served_users(users.users_m,
+                                            np.asarray(p.deployment_m).reshape(-1, 2),
+                                            plan.coverage_radius_m)
+    first_report = next(p.t_s for p in runs["ranked"].timeline if p.deployment_m)
+    assert runs["union"].served_at(first_report - 10.0) > 1000  # a cluster's users, found
+    grid = np.arange(0.0, limit, 10.0)
+    ranked = np.array([runs["ranked"].served_at(t) for t in grid])
+    union = np.array([runs["union"].served_at(t) for t in grid])
+    assert union.sum() > ranked.sum()
+
+
+def test_an_unknown_found_so_far_method_is_refused():
+    config, area, plan = scenario("table2-5clusters")
+    users = generate_user_field(area, config.users, 1)
+    with pytest.raises(InvalidConfig, match="found_so_far"):
+        simulate(config, area, users, seed=1, time_limit_s=100.0, plan=plan,
+                 found_so_far="best")
