@@ -7,6 +7,7 @@ proportions along the minimum-width direction (eq. 10, Table 1), lay a zigzag in
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -148,8 +149,54 @@ def _positive(field: str, value: float) -> None:
 
 
 def total_time_s(plans: Sequence[DronePlan]) -> float:
-    """The default objective: the fleet's summed estimated sweep time (length and turns)."""
+    """The fleet's summed estimated sweep time (length and turns)."""
     return math.fsum(p.estimated_time_s for p in plans)
+
+
+def sweep_end_s(plans: Sequence[DronePlan]) -> float:
+    """The default objective: when the fleet's sweep ends, the transit from the launch point
+    included (the latest estimated finish; the summed time breaks ties)."""
+    return max(p.estimated_time_s for p in plans) + 1e-6 * total_time_s(plans)
+
+
+MAX_EXTRA_TIME = 0.02
+"""A plan is chosen by its objective among those whose summed flight time is within this share
+of the least (the sweep may end earlier by handing a long transit to more drones, not at any
+price in flight)."""
+MAX_PERMUTED_DRONES = 5
+"""Unequal shares are tried in every order across the area up to this many drones (120
+orders); more drones try the given order, its reverse and the shares sorted both ways."""
+
+
+def share_orders(props: Sequence[float]) -> list[tuple[int, ...]]:
+    """Orders of the drones across the area (drone ``order[q]`` sweeps the q-th sub-area from
+    the launch side) worth planning: one for equal shares, where every order is the same."""
+    n = len(props)
+    given = tuple(range(n))
+    if len(set(props)) <= 1:
+        return [given]
+    if n <= MAX_PERMUTED_DRONES:
+        orders = list(itertools.permutations(given))
+    else:
+        by_share = tuple(sorted(given, key=lambda d: -props[d]))
+        orders = [given, given[::-1], by_share, by_share[::-1]]
+    seen: set[tuple[float, ...]] = set()
+    out = []
+    for order in orders:  # orders that lay out the same shares plan alike
+        key = tuple(props[d] for d in order)
+        if key not in seen:
+            seen.add(key)
+            out.append(order)
+    return out
+
+
+def _ordered_plans(area: OperatingArea, props: tuple[float, ...], order: tuple[int, ...],
+                   direction: SweepDirection, launch: Point, **kw: float) -> list[DronePlan]:
+    """:func:`_drone_plans` with drone ``order[q]`` on the q-th sub-area, by drone."""
+    laid = _drone_plans(area, tuple(props[d] for d in order), direction, launch, **kw)
+    plans = [replace(p, drone=order[q], sub_area=replace(p.sub_area, index=order[q]))
+             for q, p in enumerate(laid)]
+    return sorted(plans, key=lambda p: p.drone)
 
 
 def _drone_plans(area: OperatingArea, props: tuple[float, ...], direction: SweepDirection,
@@ -195,7 +242,7 @@ def plan_fleet(
     drones_field: str = "fleet.drones",
     proportions_field: str = "fleet.proportions",
     launch_field: str = "fleet.launch_deg",
-    objective: Callable[[Sequence[DronePlan]], float] = total_time_s,
+    objective: Callable[[Sequence[DronePlan]], float] = sweep_end_s,
 ) -> FleetPlan:
     """Decompose, zigzag and route: the whole of seed section 3.1 for ``drones`` drones.
 
@@ -205,9 +252,13 @@ def plan_fleet(
     its launch point, which must lie within :data:`MAX_LAUNCH_DISTANCE_M` of the area.
     ``drones_field`` / ``proportions_field`` / ``launch_field`` name the inputs in errors.
 
-    A non-convex area (or one with no-fly zones) is planned for each of
-    :func:`mission.decomposition.candidate_directions` and the plan with the least
-    ``objective`` (default :func:`total_time_s`) is kept; a convex one for theta_opt only.
+    The plan is made for theta_opt (seed eq. 10; a non-convex area: the direction with the
+    fewest lane ends) and each of :func:`mission.decomposition.candidate_directions`, and for
+    unequal shares for each order of the drones across the area (:func:`share_orders`); the
+    plan with the least ``objective`` among those that fly at most :data:`MAX_EXTRA_TIME` more
+    than the shortest is kept. The default, :func:`sweep_end_s`, is when the
+    sweep ends with every drone's transit from the launch point (issue 10): from a launch
+    point inside a long strip, lanes along it would send each drone to a far end first.
     """
     if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
         raise InvalidFleet(drones_field, f"must be at least 1, got {drones!r}", "give >= 1 drone")
@@ -248,13 +299,18 @@ def plan_fleet(
     if nofly.inside(launch):
         raise InvalidFleet(launch_field, "lies inside a no-fly zone",
                            "launch from outside every zone (and its buffer)")
-    if area.is_convex:  # the seed's case, exactly as before issue 11
-        directions = [optimal_sweep_direction(area.polygon_m)]
-    else:
-        directions = candidate_directions(area.polygon_m, DIRECTION_CANDIDATES)
-    options = [(d, _drone_plans(area, props, d, launch, spacing=spacing,
-                                coverage_radius_m=coverage_radius_m, speed_m_s=speed_m_s,
-                                turn_time_s=turn_time_s)) for d in directions]
+    directions = candidate_directions(area.polygon_m, DIRECTION_CANDIDATES)
+    if area.is_convex:  # theta_opt first: it wins a tie
+        best = optimal_sweep_direction(area.polygon_m)
+        directions = [best, *(d for d in directions if abs(math.remainder(
+            d.direction_rad - best.direction_rad, math.pi)) > 1e-6)]
+    options = [(d, _ordered_plans(area, props, order, d, launch, spacing=spacing,
+                                  coverage_radius_m=coverage_radius_m, speed_m_s=speed_m_s,
+                                  turn_time_s=turn_time_s))
+               for d in directions for order in share_orders(props)]
+    # Never a sweep that ends earlier by flying much more than the shortest plan.
+    shortest = min(total_time_s(o[1]) for o in options)
+    options = [o for o in options if total_time_s(o[1]) <= (1 + MAX_EXTRA_TIME) * shortest]
     direction, plans = min(options, key=lambda o: objective(o[1]))
     return FleetPlan(
         area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,

@@ -42,6 +42,7 @@ import numpy.typing as npt
 
 from mission.area import OperatingArea
 from mission.avoidance import Track
+from mission.balance import Handover, SweepProgress, plan_handover
 from mission.channel import radius_and_altitude
 from mission.config import AvoidanceConfig, ScenarioConfig
 from mission.coverage import measured_or_union, union_deployment
@@ -131,6 +132,7 @@ class SimulationResult:
     plan: FleetPlan
     deferred_encounters: int = 0  # left to another drone's search of the same cluster
     separation_holds: int = 0  # holds the control center gave (mission.separation)
+    handovers: tuple[tuple[float, Handover], ...] = ()  # balanced sweeps: (when, what)
     tracks_alt_m: FloatArray | None = None  # (M, N) altitude at each sample
     sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
     estimated_served: float | None = None  # the final deployment's users, on the estimate
@@ -293,6 +295,21 @@ def fleet_plan(config: ScenarioConfig, area: OperatingArea) -> FleetPlan:
                       launch_deg=config.fleet.launch_deg, coverage_radius_m=radius_m,
                       lane_spacing_m=config.search.lane_spacing_m, altitude_m=altitude_m,
                       speed_m_s=config.fleet.speed_m_s)
+
+
+BALANCE_RECHECK_S = 60.0
+"""A drone that found no lanes to take looks again this much later (the others' searches
+change what is left)."""
+
+
+def _progress(drone: int, strategy: StrategyBase, vehicle: _Vehicle, first_lane: int
+              ) -> SweepProgress:
+    """Where a drone stands on its path for :func:`mission.balance.plan_handover`: searching,
+    the waypoint its sweep resumes with."""
+    bp = getattr(strategy, "breakpoint", None)
+    index = bp[1] if strategy.phase in ("arc", "return") and bp is not None else vehicle.index
+    return SweepProgress(drone=drone, path_m=tuple(vehicle.path), next_index=index,
+                         position_m=vehicle.state.position_m, first_lane_index=first_lane)
 
 
 def deployment_from(reports: Sequence[Spot], candidates: Sequence[Spot], n: int,
@@ -463,6 +480,10 @@ def simulate(
                              threshold_users=config.search.threshold_users) if (
         found_so_far == "union") else None
     fed = [0] * n  # samples handed to so_far, per drone
+    balance = sweep and config.search.balance
+    next_balance = [0.0] * n  # when a drone whose path is flown looks for lanes to take
+    first_lane = [len(d.route_m) for d in plan.drones]  # its path's first sweep waypoint
+    handovers: list[tuple[float, Handover]] = []
 
     steps = int(math.floor(limit / period + 1e-9))
     # Per drone: x, y, speed at every sample so far; a quiet stretch fills them ahead.
@@ -588,6 +609,30 @@ def simulate(
             veh.state = KinematicState(x_m=x, y_m=y, alt_m=st.alt_m, vx_m_s=st.vx_m_s,
                                        vy_m_s=st.vy_m_s, vz_m_s=0.0)
 
+        # Balanced sweeps (mission.balance): a drone whose path is flown takes the last lanes
+        # of the drone with the most left, if that ends the sweep earlier.
+        if balance and sweep_done_s is None:
+            for i in active:
+                if strategies[i].phase != "done" or t < next_balance[i]:
+                    continue
+                next_balance[i] = t + BALANCE_RECHECK_S
+                handover = plan_handover(
+                    _progress(i, strategies[i], vehicles[i], first_lane[i]),
+                    [_progress(j, strategies[j], vehicles[j], first_lane[j]) for j in range(n)
+                     if j != i and strategies[j].phase in ("sweep", "arc", "return")],
+                    speed_m_s=f.speed_m_s, no_fly=plan.area.nofly)
+                if handover is None:
+                    continue
+                d = handover.donor
+                strategies[d].cut_path(handover.donor_path_m)
+                vehicles[d].path = strategies[d].path_m
+                strategies[i].sweep_more(handover.helper_path_m)
+                vehicles[i].path = strategies[i].path_m
+                vehicles[i].index = 0
+                first_lane[i] = handover.lanes_from
+                next_balance[i] = 0.0
+                handovers.append((t, handover))
+
         # Control center: end of sweep -> rank, assign, deploy.
         if sweep and active and sweep_done_s is None and all(
             s.phase == "done" for s in strategies
@@ -702,6 +747,7 @@ def simulate(
         skipped_encounters=sum(getattr(s, "skipped", 0) for s in strategies),
         deferred_encounters=sum(getattr(s, "deferred", 0) for s in strategies),
         separation_holds=held,
+        handovers=tuple(handovers),
         plan=plan,
         sample_users=np.column_stack([np.asarray(cs[i][: k + 1], dtype=np.int64)
                                       for i in range(n)]),

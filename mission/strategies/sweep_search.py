@@ -290,6 +290,19 @@ class SweepSearch(StrategyBase):
         drone hovers where it is until the control center deploys it."""
         self._state = "done"
 
+    def cut_path(self, path_m: Sequence[Vec]) -> None:
+        """Balanced sweeps (:mod:`mission.balance`): the rest of the path beyond its new last
+        waypoint (the cut) is another drone's now; the waypoints before are unchanged."""
+        self.path_m = tuple((float(x), float(y)) for x, y in path_m)
+
+    def sweep_more(self, path_m: Sequence[Vec]) -> None:
+        """Balanced sweeps: a drone whose path is flown sweeps ``path_m`` (the way to another
+        drone's last lanes, then those lanes), from its first waypoint, as its own."""
+        self.path_m = tuple((float(x), float(y)) for x, y in path_m)
+        self._state = "sweep"
+        self._prev_users = None
+        self._transit_jump_users = None
+
     def resume_sweep(self, sensed_m: Vec, path_index: int) -> None:
         """Continue a sweep after a restart (the rule in the module's docstring).
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -13,7 +14,15 @@ from shapely.geometry import Point
 from mission.area import OperatingArea, area_from_geojson, area_from_latlon, rectangle_area
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.frame import LocalFrame
-from mission.plan import DEFAULT_TURN_TIME_S, MAX_LAUNCH_DISTANCE_M, count_turns, plan_fleet
+from mission.plan import (
+    DEFAULT_TURN_TIME_S,
+    MAX_EXTRA_TIME,
+    MAX_LAUNCH_DISTANCE_M,
+    count_turns,
+    plan_fleet,
+    sweep_end_s,
+    total_time_s,
+)
 from mission.zigzag import path_length_m
 from tests.shapes import (
     ANTIMERIDIAN_GEOJSON,
@@ -96,17 +105,31 @@ def test_proportions_shape_the_sub_areas() -> None:
     assert areas == pytest.approx([0.5, 0.3, 0.2], rel=1e-6)
 
 
-@pytest.mark.parametrize("launch_xy_m", [(-5200.0, 0.0), (5200.0, 0.0), (0.0, -5200.0)])
-def test_drone_one_gets_the_sub_area_nearest_the_launch(launch_xy_m: tuple[float, float]) -> None:
+@pytest.mark.parametrize("launch_xy_m", [(-5200.0, 0.0), (5200.0, 0.0), (0.0, -5200.0),
+                                         (0.0, 0.0)])
+def test_unequal_shares_are_laid_out_so_the_sweep_ends_earliest(
+        launch_xy_m: tuple[float, float]) -> None:
     area = _table2_area()
     launch_deg = area.frame.point_to_geodetic(*launch_xy_m)
-    plan = plan_fleet(area, drones=3, proportions=(0.5, 0.3, 0.2), launch_deg=launch_deg,
-                      **TABLE2)
+    props = (0.5, 0.3, 0.2)
+    plan = plan_fleet(area, drones=3, proportions=props, launch_deg=launch_deg, **TABLE2)
+    assert [d.sub_area.area_m2 / 1e8 for d in plan.drones] == pytest.approx(list(props))
+    assert [d.sub_area.index for d in plan.drones] == [0, 1, 2]
+    # Every order of the shares across the area on theta_opt's lanes (the first plan tried)
+    # ends no earlier, or flies more than MAX_EXTRA_TIME more than the shortest.
+    end = sweep_end_s(plan.drones)
+    others = [plan_fleet(area, drones=3, proportions=tuple(props[d] for d in order),
+                         launch_deg=launch_deg, objective=lambda ps: 0.0, **TABLE2).drones
+              for order in itertools.permutations(range(3))]
+    shortest = min(total_time_s(o) for o in [*others, plan.drones])
+    for other in others:
+        if total_time_s(other) <= (1 + MAX_EXTRA_TIME) * shortest:
+            assert end <= sweep_end_s(other) + 1e-6
+    # The largest share is flown by the drone whose strip is nearest the launch point or
+    # its neighbour: never from the far side.
     here = Point(*launch_xy_m)
     gaps = [d.sub_area.polygon_m.distance(here) for d in plan.drones]
-    assert gaps == sorted(gaps)
-    assert [d.sub_area.area_m2 / 1e8 for d in plan.drones] == pytest.approx([0.5, 0.3, 0.2])
-    assert [d.sub_area.index for d in plan.drones] == [0, 1, 2]
+    assert gaps[0] <= sorted(gaps)[1]
 
 
 def test_one_drone_sweeps_everything() -> None:
