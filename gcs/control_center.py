@@ -60,6 +60,7 @@ from gcs.run_state import (
 from gcs.separation_monitor import SeparationMonitor
 from gcs.user_count_watch import UserCountWatch
 from gcs.vehicle import Vehicle
+from mission.balance import BALANCE_RECHECK_S, Handover, SweepProgress, plan_handover
 from mission.config import ScenarioConfig
 from mission.coverage import UnionDeployment, measured_or_union, union_deployment
 from mission.deployment import best_placement, choose_deployment, served_users
@@ -218,6 +219,9 @@ class ControlCenter:
         self._pending: list[int] = []  # failed drones whose remainder awaits a successor
         self._takeover_busy: set[int] = set()
         self._handing: set[int] = set()  # failed drones whose remainder is being uploaded
+        self._next_balance_s: dict[int, float] = {}  # balanced sweeps: when to look again
+        self._first_lane: dict[int, int] = {}  # a helper's path: its first handed waypoint
+        self.handovers: list[dict[str, Any]] = list(state.extra.get("handovers", []))
         # drone given up for its silence -> (its last heartbeat, wall time): it may come back
         self._silent: dict[int, tuple[float, float]] = {}
         self._back: dict[int, tuple[float, int]] = {}  # heard again -> (wall, time_boot_ms)
@@ -909,6 +913,74 @@ class ControlCenter:
         finally:
             self._takeover_busy.discard(succ)
 
+    def _process_balance(self, t_s: float) -> None:
+        """Balanced sweeps (:mod:`mission.balance`, as the simulator does): a drone whose
+        path is flown takes over the rest of a slower drone's path beyond a cut."""
+        if self._pending or self._takeover_busy:
+            return
+        local = {k: a for k, a in self.agents.items()
+                 if not getattr(a, "remote", False) and a.position_m is not None}
+        for h, agent in local.items():
+            if agent.phase != "done" or t_s < self._next_balance_s.get(h, 0.0):
+                continue
+            self._next_balance_s[h] = t_s + BALANCE_RECHECK_S
+            others = [self._progress(k, a) for k, a in local.items()
+                      if k != h and a.phase == "sweep"]
+            handover = plan_handover(self._progress(h, agent), others,
+                                     speed_m_s=self.speed_m_s, no_fly=self.plan.area.nofly)
+            if handover is None:
+                continue
+            self._takeover_busy |= {handover.donor, h}
+            self._tasks.append(asyncio.create_task(self._handover(handover)))
+            return
+
+    def _progress(self, k: int, agent: Any) -> SweepProgress:
+        assert agent.position_m is not None
+        return SweepProgress(drone=k, path_m=tuple(agent.path_m),
+                             next_index=min(agent.path_index, len(agent.path_m)),
+                             position_m=agent.position_m,
+                             first_lane_index=self._first_lane.get(
+                                 k, len(self.plan.drones[k].route_m)))
+
+    async def _handover(self, handover: Handover) -> None:
+        """Cut the donor's mission at the handover's cut, then upload the rest to the helper."""
+        d, h = handover.donor, handover.helper
+        try:
+            donor, helper = self.agents.get(d), self.agents.get(h)
+            if donor is None or helper is None or donor.phase != "sweep":
+                return
+            start = min(donor.path_index, len(donor.path_m))
+            if start >= len(handover.donor_path_m):  # it flew past the cut meanwhile
+                return
+            for k, agent, path_m, start_index in (
+                    (d, donor, handover.donor_path_m, start),
+                    (h, helper, handover.helper_path_m, 0)):
+                rec = self.state.drone(k)
+                path_deg = tuple(tuple(map(float, self.frame.point_to_geodetic(x, y)))
+                                 for x, y in path_m)
+                new_rec = replace(rec, path_deg=path_deg, with_takeoff=False
+                                  if k == h else rec.with_takeoff)
+                strategy = self._strategy(k, self._path_m(new_rec))
+                if isinstance(agent.strategy, SweepSearch):
+                    strategy.continue_from(agent.strategy)
+                await agent.replace_mission(self._items_for(new_rec), self._path_m(new_rec),
+                                            strategy, start_index=start_index)
+                self._drone(k, path_deg=path_deg, path_index=start_index,
+                            with_takeoff=new_rec.with_takeoff)
+            self._first_lane[h] = handover.lanes_from
+            t = self.mission_time_s()
+            self.handovers.append({"t": round(t, 1), "donor": d + 1, "helper": h + 1,
+                                   "donor_finish_s": round(handover.donor_finish_s, 1),
+                                   "balanced_finish_s": round(handover.balanced_finish_s, 1)})
+            self._save(extra={**self.state.extra, "handovers": list(self.handovers)})
+            self.notify(f"drone {h + 1} takes over the end of drone {d + 1}'s path: its sweep "
+                        f"ends in ~{handover.balanced_finish_s:.0f} s instead of "
+                        f"~{handover.donor_finish_s:.0f} s")
+        except SweepSearchError as exc:
+            self.notify(f"drone {h + 1}: handover from drone {d + 1} failed ({exc})")
+        finally:
+            self._takeover_busy -= {d, h}
+
     def _awaiting_return(self) -> bool:
         """No drone flies: whether one given up for its silence may still come back (waited for
         :data:`RETURN_WAIT_S` of its clock or :data:`RETURN_WAIT_WALL_S` of the wall)."""
@@ -1240,6 +1312,7 @@ class ControlCenter:
                            "remainder_m2": t.remainder_m2, "undone": t.undone}
                           for t in self.state.takeovers],
             "returns": self.returns,
+            "handovers": self.handovers,
             "failed": [{"drone": r.drone + 1, "error": r.error} for r in self.state.drones
                        if r.phase in ("failed", "lost")],
             "restarts": self.state.restarts,
@@ -1310,6 +1383,8 @@ class ControlCenter:
                     await self._process_takeovers()
                 if self._cuts:
                     self._process_cuts()
+                if self.config.search.balance and not self.deploying:
+                    self._process_balance(t)
                 if not self.agents and not self._takeover_busy:
                     if self._awaiting_return():
                         continue  # nothing to supervise meanwhile: no agent, no clock

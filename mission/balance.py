@@ -35,6 +35,9 @@ Vec = tuple[float, float]
 
 MIN_GAIN_S = 60.0
 """A handover must bring the donor's finish this much earlier (a minute of flight)."""
+BALANCE_RECHECK_S = 60.0
+"""A drone that found no path to take over looks again this much later (the others' searches
+change what is left)."""
 CUT_STEP_M = 50.0
 """Where the cut may fall along a donor's path."""
 

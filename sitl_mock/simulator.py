@@ -42,7 +42,7 @@ import numpy.typing as npt
 
 from mission.area import OperatingArea
 from mission.avoidance import Track
-from mission.balance import Handover, SweepProgress, plan_handover
+from mission.balance import BALANCE_RECHECK_S, Handover, SweepProgress, plan_handover
 from mission.channel import radius_and_altitude
 from mission.config import AvoidanceConfig, ScenarioConfig
 from mission.coverage import measured_or_union, union_deployment
@@ -295,11 +295,6 @@ def fleet_plan(config: ScenarioConfig, area: OperatingArea) -> FleetPlan:
                       launch_deg=config.fleet.launch_deg, coverage_radius_m=radius_m,
                       lane_spacing_m=config.search.lane_spacing_m, altitude_m=altitude_m,
                       speed_m_s=config.fleet.speed_m_s)
-
-
-BALANCE_RECHECK_S = 60.0
-"""A drone that found no lanes to take looks again this much later (the others' searches
-change what is left)."""
 
 
 def _progress(drone: int, strategy: StrategyBase, vehicle: _Vehicle, first_lane: int
@@ -619,7 +614,7 @@ def simulate(
                 handover = plan_handover(
                     _progress(i, strategies[i], vehicles[i], first_lane[i]),
                     [_progress(j, strategies[j], vehicles[j], first_lane[j]) for j in range(n)
-                     if j != i and strategies[j].phase in ("sweep", "arc", "return")],
+                     if j != i and strategies[j].phase == "sweep"],
                     speed_m_s=f.speed_m_s, no_fly=plan.area.nofly)
                 if handover is None:
                     continue
