@@ -31,7 +31,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import shapely
 from shapely.affinity import rotate
 from shapely.geometry import box
 
@@ -41,6 +40,7 @@ from mission.config import ScenarioConfig
 from mission.coverage import fit_density, union_deployment
 from mission.deployment import best_placement, served_users
 from mission.frame import LocalFrame
+from sitl_mock.field_generator import ellipse_clusters, launch_at_centroid
 from sitl_mock.simulator import SimulationResult, fleet_plan, simulate
 from sitl_mock.user_field import UserField, generate_user_field
 
@@ -49,51 +49,12 @@ KINDS = ("table2", "unequal", "elongated", "edge", "strip")
 MARKS = (1.0, 1.25, 1.5)
 
 
-def _with_launch_at_centroid(config: ScenarioConfig, area: OperatingArea) -> ScenarioConfig:
-    c = area.polygon_m.centroid
-    lat, lon = area.frame.point_to_geodetic(c.x, c.y)
-    return replace(config, fleet=replace(config.fleet, launch_deg=(float(lat), float(lon))))
-
-
 def _strip_area() -> OperatingArea:
     frame = LocalFrame(lat0_deg=-33.75, lon0_deg=150.70)
     poly = rotate(box(-10_000, -1_500, 10_000, 1_500), 35.0, origin=(0, 0))
     xy = np.asarray(poly.exterior.coords)[:-1]
     lat, lon = frame.to_geodetic(xy[:, 0], xy[:, 1])
     return area_from_latlon(list(zip(lat.tolist(), lon.tolist(), strict=True)))
-
-
-def _clusters(area: OperatingArea, k: int, rng: np.random.Generator, *, semi_axes_m: tuple[
-        float, float], density: float, background: float, edge: bool = False) -> UserField:
-    """k clusters, each uniform in an ellipse (random orientation), disjoint; ``edge``: each
-    one's outline touches the area's border (it lies inside, within 50 m of the border)."""
-    a, b = semi_axes_m
-    poly = area.polygon_m
-    inner = poly.buffer(-a)
-    band = inner.difference(poly.buffer(-a - 50.0)) if edge else inner
-    minx, miny, maxx, maxy = band.bounds
-    centres: list[tuple[float, float]] = []
-    while len(centres) < k:
-        p = (float(rng.uniform(minx, maxx)), float(rng.uniform(miny, maxy)))
-        if shapely.contains_xy(band, *p) and all(math.dist(p, q) >= 2 * a + 10 for q in centres):
-            centres.append(p)
-    parts = []
-    for cx, cy in centres:
-        m = int(rng.poisson(density * math.pi * a * b))
-        r = np.sqrt(rng.uniform(0, 1, m))
-        t = rng.uniform(0, 2 * math.pi, m)
-        phi = rng.uniform(0, math.pi)
-        ex, ey = a * r * np.cos(t), b * r * np.sin(t)
-        parts.append(np.column_stack([cx + ex * math.cos(phi) - ey * math.sin(phi),
-                                      cy + ex * math.sin(phi) + ey * math.cos(phi)]))
-    n_bg = int(rng.poisson(background * poly.area))
-    bx0, by0, bx1, by1 = poly.bounds
-    m_bg = 4 * n_bg + 16
-    bg = np.column_stack([rng.uniform(bx0, bx1, m_bg), rng.uniform(by0, by1, m_bg)])
-    bg = bg[shapely.contains_xy(poly, bg[:, 0], bg[:, 1])][:n_bg]
-    parts.append(bg)
-    return UserField(users_m=np.concatenate(parts), frame=area.frame,
-                     clusters_m=np.asarray(centres), cluster_radius_m=a)
 
 
 @dataclass(frozen=True)
@@ -121,16 +82,19 @@ def make_field(kind: str, seed: int, base: ScenarioConfig) -> Field:
     elif kind in ("elongated", "edge"):
         area = square
         axes = (250 * math.sqrt(3), 250 / math.sqrt(3)) if kind == "elongated" else (250, 250)
-        users = _clusters(area, 3, rng, semi_axes_m=axes, density=u.cluster_density_per_m2,
-                          background=u.background_density_per_m2, edge=kind == "edge")
+        users = ellipse_clusters(area, 3, rng, semi_axes_m=axes,
+                                 density_per_m2=u.cluster_density_per_m2,
+                                 background_per_m2=u.background_density_per_m2,
+                                 edge=kind == "edge")
     elif kind == "strip":
         area = _strip_area()
         config = replace(base, fleet=replace(base.fleet, drones=4, proportions=None))
-        users = _clusters(area, 3, rng, semi_axes_m=(250, 250), density=u.cluster_density_per_m2,
-                          background=u.background_density_per_m2)
+        users = ellipse_clusters(area, 3, rng, semi_axes_m=(250, 250),
+                                 density_per_m2=u.cluster_density_per_m2,
+                                 background_per_m2=u.background_density_per_m2)
     else:
         raise ValueError(kind)
-    return Field(kind, seed, _with_launch_at_centroid(config, area), area, users)
+    return Field(kind, seed, launch_at_centroid(config, area), area, users)
 
 
 @dataclass(frozen=True)

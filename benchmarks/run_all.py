@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ("cli", "plan", "nofly", "oracle", "simulator", "campaign", "fields", "mock", "loop")
+ORDER = ("cli", "plan", "nofly", "oracle", "simulator", "campaign", "fields", "search_fields",
+         "mock", "loop")
 
 
 def main() -> int:
