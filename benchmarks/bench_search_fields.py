@@ -455,7 +455,7 @@ def detail(o: FieldOutcome) -> list[str]:
              f"bound {o.bound}, clusters {o.clusters} of {o.clusters_requested}", "",
              "| algorithm | " + " | ".join(f"{m:g} T_lb" for m in MARKS)
              + " | end | t99 / T_lb | sweep done s | ended s | closest m | recount mismatches |",
-             "|---|" + "---|" * (len(MARKS) + 7)]
+             "|---|" + "---|" * (len(MARKS) + 6)]
     for r in o.runs:
         done = "-" if r.sweep_done_s is None else f"{r.sweep_done_s:.0f}"
         lines.append(f"| {r.algorithm} | {' | '.join(f'{x:.4f}' for x in r.ratio_at)} "
