@@ -75,6 +75,10 @@ BASE_CONFIG = ROOT / "configs" / "table2-5clusters.toml"
 MARKS = LOWER_BOUND_MULTIPLES  # 1.0, 1.25, 1.5 T_lb
 LIMIT_LB = 3.0
 MAX_LIMIT_LB = 8.0
+FOUND_SO_FAR = {"sweep-search": "union"}
+"""How each algorithm's deployment found so far is chosen (``simulate(found_so_far=...)``):
+sweep and search's control center refits the samples (:mod:`mission.deployment_so_far`); the
+baselines keep the paper's, their best reported spots."""
 """Sweep and search is given this many T_lb to deploy (unequal shares and a launch at a vertex
 take it past 3 T_lb); a run still flying then is reported unfinished."""
 COVERAGE_GRID_M = 50.0
@@ -152,13 +156,20 @@ def recount(result: SimulationResult, users_m: np.ndarray, radius_m: float) -> i
 
 
 def _sweep_end_index(result: SimulationResult, drone: int) -> int:
-    """The last track sample of the drone's own sweep (its first phase past sweeping)."""
+    """The last track sample of the drone's sweep: its first phase past sweeping, or with
+    balanced sweeps (a drone done with its path takes over another's) the last phase past
+    sweeping before it deploys."""
     last = len(result.tracks_t_s) - 1
     changes = result.phase_changes[drone] if drone < len(result.phase_changes) else ()
+    end: int | None = None
     for t_s, phase in changes:
-        if phase not in SWEEPING_PHASES:
-            return min(last, int(round(t_s / result.sample_period_s)))
-    return last
+        if phase in SWEEPING_PHASES:
+            end = None
+        elif end is None:
+            end = min(last, int(round(t_s / result.sample_period_s)))
+            if phase != "done":
+                break  # deploying, or past the sweep for good
+    return last if end is None else end
 
 
 def _grid_in(poly: Any) -> np.ndarray:
@@ -171,26 +182,42 @@ def _grid_in(poly: Any) -> np.ndarray:
 
 def sweep_coverage(result: SimulationResult, plan: FleetPlan
                    ) -> tuple[list[float], list[float], float]:
-    """Per drone: the share of its sub-area's grid within R_d of its sweep track, and the
+    """Per drone: the share of its sub-area's grid within R_d of its sweep track (with the
+    tracks of the drones that took over the end of its path, balanced sweeps), and the
     farthest grid point's distance; then the share of the whole area's grid within R_d of
     any drone's sweep track."""
     radius = plan.coverage_radius_m + COVERAGE_TOLERANCE_M
+    tracks = [result.tracks_m[: _sweep_end_index(result, i) + 1, i]
+              for i in range(len(plan.drones))]
+    helpers: dict[int, set[int]] = {}
+    for _, h in result.handovers:
+        helpers.setdefault(h.donor, set()).add(h.helper)
     shares, worst = [], []
-    tracks = []
     for i, d in enumerate(plan.drones):
-        track = result.tracks_m[: _sweep_end_index(result, i) + 1, i]
-        tracks.append(track)
         grid = _grid_in(d.sub_area.polygon_m)
         if len(grid) == 0:
             shares.append(1.0)
             worst.append(0.0)
             continue
-        dist, _ = cKDTree(track).query(grid)
+        flown = np.concatenate([tracks[j] for j in sorted({i, *_helped_by(i, helpers)})])
+        dist, _ = cKDTree(flown).query(grid)
         shares.append(float(np.mean(dist <= radius)))
         worst.append(float(dist.max()))
     grid = _grid_in(plan.area.polygon_m)
     dist, _ = cKDTree(np.concatenate(tracks)).query(grid)
     return shares, worst, float(np.mean(dist <= radius)) if len(grid) else 1.0
+
+
+def _helped_by(drone: int, helpers: dict[int, set[int]]) -> set[int]:
+    """Every drone that flew part of ``drone``'s path: its helpers, theirs, and so on."""
+    out: set[int] = set()
+    todo = [drone]
+    while todo:
+        for h in helpers.get(todo.pop(), ()):
+            if h not in out and h != drone:
+                out.add(h)
+                todo.append(h)
+    return out
 
 
 def _outcome(result: SimulationResult, field: GeneratedField, bound: int, t_lb_s: float,
@@ -223,8 +250,10 @@ def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
     bound = served_users(users, best_placement(users, n, radius), radius)
 
     def fly(algorithm: str, limit_s: float) -> SimulationResult:
+        # Sweep and search scored by the deployment the control center would choose at each
+        # moment from every sample so far; the baselines by their own spots (the paper's).
         return simulate(f.config, f.area, f.users, algorithm=algorithm, seed=seed, plan=plan,
-                        time_limit_s=limit_s)
+                        time_limit_s=limit_s, found_so_far=FOUND_SO_FAR.get(algorithm, "ranked"))
 
     results = {"sweep-search": fly("sweep-search", MAX_LIMIT_LB * t_lb)}
     ss = results["sweep-search"]

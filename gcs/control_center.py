@@ -928,6 +928,13 @@ class ControlCenter:
                       if k != h and a.phase == "sweep"]
             handover = plan_handover(self._progress(h, agent), others,
                                      speed_m_s=self.speed_m_s, no_fly=self.plan.area.nofly)
+            log.debug("balance: drone %d done at %.0f s at %s, sweeping %s: %s", h + 1, t_s,
+                     tuple(round(v) for v in agent.position_m),
+                     [(o.drone + 1, o.next_index, len(o.path_m),
+                       tuple(round(v) for v in o.position_m)) for o in others],
+                     "no handover" if handover is None else
+                     f"drone {handover.donor + 1} {handover.donor_finish_s:.0f} -> "
+                     f"{handover.balanced_finish_s:.0f} s")
             if handover is None:
                 continue
             self._takeover_busy |= {handover.donor, h}

@@ -76,7 +76,7 @@ class SearchConfig:
     lane_spacing_m: float | None = None  # 2 * R_d when None
     arc_step_m: float = 5.0  # sample spacing along the search arc
     users_gap_warn_s: float = 30.0  # a drone this long without a user count: warned of
-    balance: bool = False  # balanced sweeps: a finished drone takes a slower one's last lanes
+    balance: bool = True  # balanced sweeps: a drone done takes over the end of a slower one's path
 
 
 @dataclass(frozen=True, kw_only=True)

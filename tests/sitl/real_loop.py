@@ -243,14 +243,16 @@ def check_deployed(run: LoopRun, *, drones_deployed: int) -> None:
     if returned:  # each spot reached by a drone, then all home
         reached = sum(any(float(np.min(np.hypot(tr[:, 1] - x, tr[:, 2] - y)))
                           < HOVER_TOLERANCE_M for tr in tracks.values()) for x, y in spots)
-        assert reached == drones_deployed, f"{reached} of {drones_deployed} spots reached"
+        # The deployment may hold fewer spots than drones (a spot that would add no user is
+        # not placed, mission.coverage.MIN_GAIN_USERS), never fewer than the clusters.
+        assert len(run.clusters_m) <= len(spots) <= drones_deployed, r["final_deployment"]
+        assert reached == len(spots), f"{reached} of {len(spots)} spots reached"
         check_landed_home(run)
     else:
-        hovering = 0
-        for tr in tracks.values():
-            gap = float(np.min(np.hypot(spots[:, 0] - tr[-1, 1], spots[:, 1] - tr[-1, 2])))
-            hovering += gap < HOVER_TOLERANCE_M
-        assert hovering == drones_deployed, f"{hovering} of {drones_deployed} at their spots"
+        assert len(run.clusters_m) <= len(spots) <= drones_deployed, r["final_deployment"]
+        held = sum(any(math.hypot(tr[-1, 1] - x, tr[-1, 2] - y) < HOVER_TOLERANCE_M
+                       for tr in tracks.values()) for x, y in spots)
+        assert held == len(spots), f"{held} of {len(spots)} spots held at the end"
     d_safe = run.config.avoidance.d_safe_m
     closest = closest_approach_m(run)
     print(f"closest two drones at the same altitude: {closest:.1f} m; the control center's "

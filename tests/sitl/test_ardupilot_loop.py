@@ -101,3 +101,23 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
     # 2 ms): returned home either way
     error = result["failed"][0]["error"]
     assert "RTL" in error or "returning to launch" in error, result["failed"]
+
+
+def test_real_ardupilot_hands_the_end_of_a_slow_drones_path_to_a_finished_one(
+        ardupilot_binary, real_fleet, tmp_path):
+    """Balanced sweeps (issue 10): drone 1 has 70 % of the area (five lanes, the others one
+    each); a drone done with its lane takes over the end of drone 1's path (its mission cut,
+    the rest uploaded to the helper while both fly). Everything is still swept, every cluster
+    found once."""
+    config = real_config(drones=3, proportions=(0.7, 0.15, 0.15))
+    config = replace(config, search=replace(config.search, balance=True))
+    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
+                      speedup=SPEEDUP, seed=3)
+    try:
+        run = loop.fly()
+    finally:
+        loop.close()
+    handovers = run.result["handovers"]
+    assert handovers and all(h["donor"] == 1 for h in handovers), handovers
+    check_deployed(run, drones_deployed=3)
+    check_agrees_with_simulator(run)

@@ -100,3 +100,22 @@ def test_battery_failsafe_returns_and_is_taken_over_and_a_restart_resumes(
     check_resumed(loop, saved, result, failed=3)
     error = result["failed"][0]["error"].lower()
     assert any(w in error for w in ("battery", "rtl", "failsafe")), result["failed"]
+
+
+def test_real_px4_hands_the_end_of_a_slow_drones_path_to_a_finished_one(
+        px4_launcher, real_fleet, tmp_path):
+    """Balanced sweeps (issue 10), as on ArduCopter: drone 1 has 70 % of the area; a drone
+    done with its lane takes over the end of drone 1's path, both missions replaced in flight
+    (PX4 goes on at its current index after an upload in Mission mode)."""
+    config = real_config(drones=3, proportions=(0.7, 0.15, 0.15))
+    config = replace(config, search=replace(config.search, balance=True))
+    loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
+                      seed=3)
+    try:
+        run = loop.fly()
+    finally:
+        loop.close()
+    handovers = run.result["handovers"]
+    assert handovers and all(h["donor"] == 1 for h in handovers), handovers
+    check_deployed(run, drones_deployed=3)
+    check_agrees_with_simulator(run)
