@@ -66,6 +66,22 @@ def real_config(*, drones: int, proportions: Sequence[float] | None = None,
     return replace(config, fleet=fleet, time_limit_s=time_limit_s)
 
 
+def balanced_config() -> ScenarioConfig:
+    """Balanced sweeps (issue 10): three drones, drone 1 with 70 % of the area (five lanes, the
+    others one each), so a drone done with its lane takes over the end of drone 1's path."""
+    config = real_config(drones=3, proportions=(0.7, 0.15, 0.15))
+    return replace(config, search=replace(config.search, balance=True))
+
+
+def check_handed_over(run: LoopRun) -> None:
+    """Drone 1's path handed over in flight, and still: deployed, every cluster once, 100 %
+    coverage, agreeing with the simulator."""
+    handovers = run.result["handovers"]
+    assert handovers and all(h["donor"] == 1 for h in handovers), handovers
+    check_deployed(run, drones_deployed=3)
+    check_agrees_with_simulator(run)
+
+
 def generated_field(config: ScenarioConfig, seed: int) -> tuple[Any, UserField, np.ndarray]:
     """Clusters on every strip border and near the far edge, from the config's own plan."""
     area = area_from_config(config.area)

@@ -14,9 +14,11 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
+    balanced_config,
     check_agrees_with_simulator,
     check_all_signed,
     check_deployed,
+    check_handed_over,
     check_resumed,
     crash_and_restart,
     real_config,
@@ -109,15 +111,10 @@ def test_real_ardupilot_hands_the_end_of_a_slow_drones_path_to_a_finished_one(
     each); a drone done with its lane takes over the end of drone 1's path (its mission cut,
     the rest uploaded to the helper while both fly). Everything is still swept, every cluster
     found once."""
-    config = real_config(drones=3, proportions=(0.7, 0.15, 0.15))
-    config = replace(config, search=replace(config.search, balance=True))
-    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
+    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, balanced_config(),
                       speedup=SPEEDUP, seed=3)
     try:
         run = loop.fly()
     finally:
         loop.close()
-    handovers = run.result["handovers"]
-    assert handovers and all(h["donor"] == 1 for h in handovers), handovers
-    check_deployed(run, drones_deployed=3)
-    check_agrees_with_simulator(run)
+    check_handed_over(run)
