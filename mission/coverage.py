@@ -479,9 +479,11 @@ def union_deployment(
     return choose_union_deployment(est, n, allowed=area), est
 
 
-MEASURED_MARGIN = 0.10
-"""How much more the estimate must promise before it overrules measured spots: its served
-count ran 2-8 % high on the issue-10 fields (``benchmarks/bench_union.py``)."""
+MEASURED_MARGIN = 0.0
+"""How much more the estimate must promise before it overrules measured spots. 0.10 (its served
+count ran 2-8 % high on bench_union's fields) kept arcs' off-centre spots over elongated and
+close clusters: on 26 generated fields (``benchmarks/bench_search_fields.py`` seeds) 16 ended
+below 0.99 of the bound with 0.10, 7 with 0."""
 
 
 def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]],
