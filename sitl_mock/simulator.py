@@ -297,13 +297,9 @@ def fleet_plan(config: ScenarioConfig, area: OperatingArea) -> FleetPlan:
                       speed_m_s=config.fleet.speed_m_s)
 
 
-def _progress(drone: int, strategy: StrategyBase, vehicle: _Vehicle, first_lane: int
-              ) -> SweepProgress:
-    """Where a drone stands on its path for :func:`mission.balance.plan_handover`: searching,
-    the waypoint its sweep resumes with."""
-    bp = getattr(strategy, "breakpoint", None)
-    index = bp[1] if strategy.phase in ("arc", "return") and bp is not None else vehicle.index
-    return SweepProgress(drone=drone, path_m=tuple(vehicle.path), next_index=index,
+def _progress(drone: int, vehicle: _Vehicle, first_lane: int) -> SweepProgress:
+    """Where a drone stands on its path, for :func:`mission.balance.plan_handover`."""
+    return SweepProgress(drone=drone, path_m=tuple(vehicle.path), next_index=vehicle.index,
                          position_m=vehicle.state.position_m, first_lane_index=first_lane)
 
 
@@ -604,16 +600,17 @@ def simulate(
             veh.state = KinematicState(x_m=x, y_m=y, alt_m=st.alt_m, vx_m_s=st.vx_m_s,
                                        vy_m_s=st.vy_m_s, vz_m_s=0.0)
 
-        # Balanced sweeps (mission.balance): a drone whose path is flown takes the last lanes
-        # of the drone with the most left, if that ends the sweep earlier.
+        # Balanced sweeps (mission.balance): a drone whose path is flown takes over the end of
+        # a sweeping drone's path, if that ends the sweep earlier (as the control center does:
+        # only a drone that sweeps, not one in a search, is cut).
         if balance and sweep_done_s is None:
             for i in active:
                 if strategies[i].phase != "done" or t < next_balance[i]:
                     continue
                 next_balance[i] = t + BALANCE_RECHECK_S
                 handover = plan_handover(
-                    _progress(i, strategies[i], vehicles[i], first_lane[i]),
-                    [_progress(j, strategies[j], vehicles[j], first_lane[j]) for j in range(n)
+                    _progress(i, vehicles[i], first_lane[i]),
+                    [_progress(j, vehicles[j], first_lane[j]) for j in range(n)
                      if j != i and strategies[j].phase == "sweep"],
                     speed_m_s=f.speed_m_s, no_fly=plan.area.nofly)
                 if handover is None:
