@@ -73,9 +73,17 @@ def balanced_config() -> ScenarioConfig:
     return replace(config, search=replace(config.search, balance=True))
 
 
-def check_handed_over(run: LoopRun) -> None:
-    """Drone 1's path handed over in flight, and still: deployed, every cluster once, 100 %
-    coverage, agreeing with the simulator."""
+def fly_balanced(tmp: Path, real_fleet: Callable[..., RealFleet], autopilot: str, binary: Path,
+                 *, speedup: float) -> None:
+    """The :func:`balanced_config` loop on real autopilots, then its checks: drone 1's path
+    handed over in flight, and still deployed, every cluster once, 100 % coverage, agreeing
+    with the simulator."""
+    loop = start_loop(tmp, real_fleet, autopilot, binary, balanced_config(), speedup=speedup,
+                      seed=3)
+    try:
+        run = loop.fly()
+    finally:
+        loop.close()
     handovers = run.result["handovers"]
     assert handovers and all(h["donor"] == 1 for h in handovers), handovers
     check_deployed(run, drones_deployed=3)

@@ -14,13 +14,12 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
-    balanced_config,
     check_agrees_with_simulator,
     check_all_signed,
     check_deployed,
-    check_handed_over,
     check_resumed,
     crash_and_restart,
+    fly_balanced,
     real_config,
     saved_state,
     start_loop,
@@ -111,10 +110,4 @@ def test_real_ardupilot_hands_the_end_of_a_slow_drones_path_to_a_finished_one(
     each); a drone done with its lane takes over the end of drone 1's path (its mission cut,
     the rest uploaded to the helper while both fly). Everything is still swept, every cluster
     found once."""
-    loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, balanced_config(),
-                      speedup=SPEEDUP, seed=3)
-    try:
-        run = loop.fly()
-    finally:
-        loop.close()
-    check_handed_over(run)
+    fly_balanced(tmp_path, real_fleet, "ardupilot", ardupilot_binary, speedup=SPEEDUP)

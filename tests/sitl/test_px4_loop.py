@@ -16,12 +16,11 @@ import pytest
 
 from tests.integration.loop_harness import clusters_found_once, coverage_fraction
 from tests.sitl.real_loop import (
-    balanced_config,
     check_agrees_with_simulator,
     check_deployed,
-    check_handed_over,
     check_resumed,
     crash_and_restart,
+    fly_balanced,
     real_config,
     saved_state,
     start_loop,
@@ -109,10 +108,4 @@ def test_real_px4_hands_the_end_of_a_slow_drones_path_to_a_finished_one(
     """Balanced sweeps (issue 10), as on ArduCopter: drone 1 has 70 % of the area; a drone
     done with its lane takes over the end of drone 1's path, both missions replaced in flight
     (PX4 goes on at its current index after an upload in Mission mode)."""
-    loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, balanced_config(),
-                      speedup=SPEEDUP, seed=3)
-    try:
-        run = loop.fly()
-    finally:
-        loop.close()
-    check_handed_over(run)
+    fly_balanced(tmp_path, real_fleet, "px4", px4_launcher, speedup=SPEEDUP)
