@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import json
 import logging
 import math
@@ -71,6 +72,7 @@ from mission.mission_items import MissionItem, sweep_mission
 from mission.plan import FleetPlan
 from mission.recovery import ReturnSlot, landing_turns, recovery_slots
 from mission.separation import SeparationOrder
+from mission.spot_refinement import deployment_refinements
 from mission.strategies import SweepSearch
 from mission.takeover import choose_successor, takeover_path, undo_on_return, unswept_remainder
 
@@ -559,6 +561,11 @@ class ControlCenter:
             self._drone(k, phase=phase, path_index=agent.path_index, breakpoint_deg=bp_deg,
                         breakpoint_index=bp_index, position_deg=pos_deg,
                         search_deg=search_deg, search_heading_rad=heading)
+        spot = getattr(strategy, "deployed_spot_m", None)
+        if phase == "deployed" and rec.phase != "deployed" and spot is not None:
+            # the refined spot: a resumed run sends the drone there, not back to the first one
+            self._deploy_targets[k] = spot
+            self._drone(k, deploy_deg=tuple(map(float, self.frame.point_to_geodetic(*spot))))
 
     # ------------------------------------------------------------------ supervision
     def _check_lost(self) -> None:
@@ -1177,9 +1184,12 @@ class ControlCenter:
                                         clearance_m=av.d_safe_m + av.margin_m,
                                         vertical_separation_m=av.vertical_separation_m)
         self._union = replace(self._union, positions_m=flight.spots_m)
-        for k, order in zip(alive, flight.orders, strict=True):
+        refinements = deployment_refinements(
+            [None if o is None else o.spot_m for o in flight.orders], self.radius_m,
+            self.plan.area) if self.config.search.refine_deployment else [None] * len(alive)
+        for k, order, refinement in zip(alive, flight.orders, refinements, strict=True):
             if order is not None:
-                self.agents[k].strategy.deploy(order.spot_m, order.transit_alt_m)
+                self.agents[k].strategy.deploy(order.spot_m, order.transit_alt_m, refinement)
                 self._deploy_targets[k] = order.spot_m
                 lat, lon = self.frame.point_to_geodetic(*order.spot_m)
                 self._drone(k, deploy_deg=(float(lat), float(lon)),
@@ -1246,11 +1256,29 @@ class ControlCenter:
 
     # ------------------------------------------------------------------ timeline / results
     def _deployment_now(self) -> tuple[Vec, ...]:
-        if self._union is not None:  # chosen at the sweep's end
-            return self._union.positions_m
+        if self._union is not None:  # chosen at the sweep's end, as the drones refine it
+            return tuple(self._spot_of(k) for k in self._deploy_targets)
         n = len(self._alive()) or self.n
         chosen = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
         return tuple(c.position_m for c in chosen)
+
+    def _spot_of(self, k: int) -> Vec:
+        """Where deploying drone ``k`` will hover: the best point its refinement found so far
+        (an in-process agent's), else the spot it was sent to."""
+        agent = self.agents.get(k)
+        spot = getattr(agent.strategy, "deployed_spot_m", None) if agent is not None else None
+        return self._deploy_targets[k] if spot is None else spot
+
+    def _measured_served(self, deployment: Sequence[Vec]) -> int | None:
+        """The users the deployment serves as its drones counted them, when every drone has
+        refined its spot and no two disks overlap (so no user is counted twice)."""
+        counts = [getattr(self.agents[k].strategy, "deployed_users", None)
+                  if k in self.agents else None for k in self._deploy_targets]
+        apart = all(math.dist(a, b) >= 2 * self.radius_m
+                    for a, b in itertools.combinations(deployment, 2))
+        if not counts or any(c is None for c in counts) or not apart:
+            return None
+        return int(sum(c for c in counts if c is not None))
 
     def _score(self, deployment: Sequence[Vec]) -> int:
         if not deployment:
@@ -1258,14 +1286,18 @@ class ControlCenter:
         if self.users is not None:
             return served_users(self.users.users_m, np.asarray(deployment).reshape(-1, 2),
                                 self.radius_m)
-        if self._union is not None and deployment == self._union.positions_m:
-            return int(round(self._union.estimated_served))
+        if self._union is not None:
+            measured = self._measured_served(deployment)
+            if measured is not None:
+                return measured
+            if deployment == self._union.positions_m:
+                return int(round(self._union.estimated_served))
         chosen = choose_deployment(self.bus.all_spots(), len(deployment),
                                    min_separation_m=self.radius_m)
         return int(sum(c.users for c in chosen))
 
     def _timeline_point(self, t_s: float) -> None:
-        if self._deployment_version != self.bus.version:
+        if self._deployment_version != self.bus.version or self._union is not None:
             new = self._deployment_now()
             if new != self._deployment:
                 self._deployment = new

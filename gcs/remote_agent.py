@@ -328,7 +328,10 @@ class _ProxyStrategy:
         if self.on_hold is not None:
             self.on_hold()
 
-    def deploy(self, position_m: Vec, transit_alt_m: float | None = None) -> None:
+    def deploy(self, position_m: Vec, transit_alt_m: float | None = None,
+               refinement: object = None) -> None:
+        """Sent as ``DEPLOY{d}``; a remote agent hovers at the spot itself (the refinement,
+        :mod:`mission.spot_refinement`, is flown by in-process agents only)."""
         self.deploy_to = (float(position_m[0]), float(position_m[1]))
         self.deploy_alt_m = transit_alt_m
         if self.on_deploy is not None:

@@ -77,6 +77,7 @@ class SearchConfig:
     arc_step_m: float = 5.0  # sample spacing along the search arc
     users_gap_warn_s: float = 30.0  # a drone this long without a user count: warned of
     balance: bool = True  # balanced sweeps: a drone done takes over the end of a slower one's path
+    refine_deployment: bool = True  # each drone climbs the user count at its spot (spot_refinement)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -61,6 +61,7 @@ from mission.separation import (
     changed_orders,
     separation_orders,
 )
+from mission.spot_refinement import deployment_refinements
 from mission.strategies import (
     ALGORITHMS,
     AttractiveSearch,
@@ -650,9 +651,12 @@ def simulate(
                                             clearance_m=av.d_safe_m + av.margin_m,
                                             vertical_separation_m=vsep)
             final = flight.spots_m
+            refinements = deployment_refinements(
+                [None if o is None else o.spot_m for o in flight.orders], radius,
+                plan.area) if config.search.refine_deployment else [None] * n
             for i, order in enumerate(flight.orders):
                 if order is not None:
-                    strategies[i].deploy(order.spot_m, order.transit_alt_m)
+                    strategies[i].deploy(order.spot_m, order.transit_alt_m, refinements[i])
             log.debug("sweep done at %.1f s: deploying to %d spots", t, len(targets))
 
         # Timeline.
@@ -665,7 +669,9 @@ def simulate(
                                cs[i][fed[i]: k + 1])
                     fed[i] = k + 1
                 key = -3  # re-chosen as the samples come in
-            if deployment_version != key or key == -3:
+            if sweep_done_s is not None:  # the drones' spots, as their refinements climb
+                final = tuple(p for p in (s.deployed_spot_m for s in strategies) if p is not None)
+            if deployment_version != key or key == -3 or sweep_done_s is not None:
                 if sweep_done_s is not None:
                     new = final
                 else:

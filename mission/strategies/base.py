@@ -19,6 +19,7 @@ from mission.avoidance import Track, avoidance_offsets, avoidance_velocity
 from mission.config import AvoidanceConfig
 from mission.deployment import Spot
 from mission.nofly import EMPTY, NoFly
+from mission.spot_refinement import SpotRefinement
 from mission.strategies.observation import Command, Decision, GoTo, Land, Observation, Vec
 
 TRIGGER_MARGIN_SHARE = 0.5
@@ -27,6 +28,9 @@ OVER_HOME_SPEED_M_S = 0.5
 """A returning drone slower than this within the acceptance radius of home waits over it."""
 DETOUR_LEAD_S = 5.0
 """The detour target lies this many seconds of flight ahead along the avoidance velocity."""
+SETTLE_SAMPLES = 2
+"""A spot's count is the second user count taken within the acceptance radius of it: the first
+may have been counted while the drone was still closing in (the count lags the position)."""
 
 
 class StrategyBase:
@@ -43,6 +47,9 @@ class StrategyBase:
         self._deploy_to: Vec | None = None
         self._deploy_alt_m: float | None = None
         self._deployed = False
+        self._on_spot = False  # reached the spot once (it then flies at the mission altitude)
+        self._refinement: SpotRefinement | None = None
+        self._settle = 0  # user counts taken at the refinement's current target
         self._hold: tuple[Vec, float] | None = None  # the control center's separation hold
         self._home: tuple[Vec, float] | None = None  # recovery: home and the altitude to wait at
         self._landing = False
@@ -102,13 +109,32 @@ class StrategyBase:
     def avoiding(self) -> bool:
         return self._detour_v is not None
 
-    def deploy(self, position_m: Vec, transit_alt_m: float | None = None) -> None:
+    def deploy(self, position_m: Vec, transit_alt_m: float | None = None,
+               refinement: SpotRefinement | None = None) -> None:
         """Fly to the deployment spot, at ``transit_alt_m`` above home when given (its layer,
-        :mod:`mission.deployment_flight`), and hover there at the mission's altitude."""
+        :mod:`mission.deployment_flight`), and hover there at the mission's altitude; with a
+        ``refinement`` (of this spot, :mod:`mission.spot_refinement`), climb the user count
+        from there first and hover at the best point it found."""
         self._deploy_to = self.no_fly.nearest_allowed((float(position_m[0]),
                                                        float(position_m[1])))
         self._deploy_alt_m = transit_alt_m
-        self._deployed = False
+        self._deployed = self._on_spot = False
+        self._refinement = refinement
+        self._settle = 0
+
+    @property
+    def deployed_spot_m(self) -> Vec | None:
+        """Where this drone will hover once deployed: its spot, or the best point its
+        refinement has found so far."""
+        if self._refinement is not None:
+            return self._refinement.best_m
+        return self._deploy_to
+
+    @property
+    def deployed_users(self) -> int | None:
+        """The users this drone counted at :attr:`deployed_spot_m`, once its refinement
+        measured it (None without a refinement)."""
+        return None if self._refinement is None else self._refinement.best_users
 
     def hold(self, position_m: Vec, alt_m: float) -> None:
         """Climb to ``alt_m`` above home until :meth:`release` (the control center keeping two
@@ -142,11 +168,8 @@ class StrategyBase:
             command: Command = GoTo(position_m=(hx, hy), speed_m_s=self.speed_m_s, alt_m=alt)
             reports: tuple[Spot, ...] = ()
         elif self._deploy_to is not None:
-            target = self._deploy_to
-            if math.dist(obs.position_m, target) <= self.acceptance_m:
-                self._deployed = True
-            command = GoTo(position_m=target, speed_m_s=self.speed_m_s,
-                           alt_m=None if self._deployed else self._deploy_alt_m)
+            command = GoTo(position_m=self._deployment_target(obs), speed_m_s=self.speed_m_s,
+                           alt_m=None if self._on_spot else self._deploy_alt_m)
             reports = ()
         else:
             command, reports = self.decide(obs)
@@ -160,6 +183,25 @@ class StrategyBase:
         if obs.neighbours or self._detour_v is not None:
             command = self._avoid(obs, command)
         return Decision(command=command, reports=reports, candidates=self.take_candidates())
+
+    def _deployment_target(self, obs: Observation) -> Vec:
+        """Where the deployment flies next: the spot, then the refinement's probes, then the
+        best of them; deployed once there."""
+        assert self._deploy_to is not None
+        ref = self._refinement
+        target = self._deploy_to if ref is None or not self._on_spot else ref.target_m
+        if math.dist(obs.position_m, target) > self.acceptance_m:
+            return target
+        self._on_spot = True
+        if ref is None or ref.done:
+            self._deployed = True
+            return target
+        if obs.users is not None:
+            self._settle += 1
+            if self._settle >= SETTLE_SAMPLES:
+                self._settle = 0
+                ref.measured(obs.users)
+        return ref.target_m
 
     def _around(self, obs: Observation, command: Command) -> Command:
         """A GoTo whose straight leg would cross a no-fly zone flies to the first corner of
