@@ -1257,6 +1257,8 @@ class ControlCenter:
     # ------------------------------------------------------------------ timeline / results
     def _deployment_now(self) -> tuple[Vec, ...]:
         if self._union is not None:  # chosen at the sweep's end, as the drones refine it
+            if not self._deploy_targets:
+                return self._union.positions_m
             return tuple(self._spot_of(k) for k in self._deploy_targets)
         n = len(self._alive()) or self.n
         chosen = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
