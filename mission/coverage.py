@@ -9,8 +9,9 @@ overlapping disks over one cluster then count the same users twice. Here:
    cell's users sit at its centre; the count a sample predicts is the estimate's users within R_d
    of the cell centres around it, interpolated bilinearly to where it was taken. The fit is a
    non-negative least-squares problem, solved by accelerated projected gradient (FISTA with
-   adaptive restart) whose operator is one FFT convolution with the disk and a sparse 4-entry
-   interpolation per sample, so its cost hardly depends on the number of samples.
+   adaptive restart) whose operator is one FFT convolution with the disk and the normal
+   equations of the 4-entry interpolation per sample (:class:`NormalEquations`, accumulated
+   sample by sample on the grid), so its cost hardly depends on the number of samples.
 2. :func:`choose_union_deployment` places up to n disks on the estimate by greedy maximum
    coverage (each disk where it adds the most users not yet served: the (1 - 1/e) guarantee of
    greedy max-coverage), then local search (each disk in turn re-placed against the users the
@@ -27,7 +28,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
     from scipy import sparse
 
 FloatArray = npt.NDArray[np.float64]
+_Scalar = TypeVar("_Scalar", bound=np.generic)
 Vec = tuple[float, float]
 
 CELLS_PER_RADIUS = 8
@@ -118,34 +120,55 @@ class _Grid:
 
         self.fft_shape = tuple(sp_fft.next_fast_len(s + 2 * self.k, real=True) for s in shape)
         self.kernel_fft = sp_fft.rfft2(self.kernel.astype(np.float32), s=self.fft_shape)
+        try:
+            # The transforms scipy.fft.rfft2 / irfft2 run, without their argument checks: a
+            # quarter of a convolution on the grids here (a refit runs a few hundred of them).
+            from scipy.fft._pocketfft import pypocketfft
+        except ImportError:  # a scipy without it: its public functions, the same numbers
+            pypocketfft = None
+        self._pocketfft = pypocketfft
 
     def convolve(self, w: FloatArray) -> FloatArray:
         """Users within R_d of every cell centre (the disk is symmetric: its own adjoint).
 
         In single precision (twice as fast; errors ~1e-6 of the largest count)."""
-        from scipy import fft as sp_fft
+        nx, ny = self.shape
+        if self._pocketfft is None:
+            from scipy import fft as sp_fft
 
-        full = sp_fft.irfft2(sp_fft.rfft2(w.astype(np.float32), s=self.fft_shape)
-                             * self.kernel_fft, s=self.fft_shape)
-        return np.asarray(full[self.k: self.k + self.shape[0], self.k: self.k + self.shape[1]],
-                          dtype=float)
+            full = sp_fft.irfft2(sp_fft.rfft2(w.astype(np.float32), s=self.fft_shape)
+                                 * self.kernel_fft, s=self.fft_shape)
+        else:
+            padded = np.zeros(self.fft_shape, dtype=np.float32)
+            padded[:nx, :ny] = w
+            # as scipy.fft calls them: both axes, forward unscaled, inverse scaled by 1 / size
+            spectrum = self._pocketfft.r2c(padded, (0, 1), True, 0, None, 1)
+            spectrum *= self.kernel_fft
+            full = self._pocketfft.c2r(spectrum, (0, 1), self.fft_shape[1], False, 2, None, 1)
+        return np.asarray(full[self.k: self.k + nx, self.k: self.k + ny], dtype=float)
 
-    def interpolation(self, points: FloatArray) -> sparse.csr_matrix:
-        """(samples, cells) bilinear weights of the four cell centres around each point."""
-        from scipy import sparse
-
+    def corner_weights(self, points: FloatArray) -> tuple[npt.NDArray[np.int64], FloatArray]:
+        """(samples, 4) flat indices of the four cell centres around each point, ascending,
+        and their bilinear weights (the rows of :meth:`interpolation`)."""
         nx, ny = self.shape
         u = (points - self.origin) / self.cell_m
         i0 = np.clip(np.floor(u[:, 0]).astype(np.int64), 0, nx - 2)
         j0 = np.clip(np.floor(u[:, 1]).astype(np.int64), 0, ny - 2)
         tx = np.clip(u[:, 0] - i0, 0.0, 1.0)
         ty = np.clip(u[:, 1] - j0, 0.0, 1.0)
+        cols = np.stack([i0 * ny + j0, i0 * ny + j0 + 1, (i0 + 1) * ny + j0,
+                         (i0 + 1) * ny + j0 + 1], axis=1)
+        weights = np.stack([(1 - tx) * (1 - ty), (1 - tx) * ty, tx * (1 - ty), tx * ty], axis=1)
+        return cols, weights
+
+    def interpolation(self, points: FloatArray) -> sparse.csr_matrix:
+        """(samples, cells) bilinear weights of the four cell centres around each point."""
+        from scipy import sparse
+
+        cols, weights = self.corner_weights(points)
         rows = np.repeat(np.arange(len(points)), 4)
-        cols = np.stack([i0 * ny + j0, (i0 + 1) * ny + j0, i0 * ny + j0 + 1,
-                         (i0 + 1) * ny + j0 + 1], axis=1).ravel()
-        vals = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty],
-                        axis=1).ravel()
-        return sparse.csr_matrix((vals, (rows, cols)), shape=(len(points), nx * ny))
+        return sparse.csr_matrix((weights.ravel(), (rows, cols.ravel())),
+                                 shape=(len(points), self.shape[0] * self.shape[1]))
 
 
 def grid_cell_m(radius_m: float, sample_spacing_m: float, extent_m: float) -> float:
@@ -208,39 +231,156 @@ def fit_density(
         shape = (int(grid.users.shape[0]), int(grid.users.shape[1]))
     else:
         origin, shape, cell = _grid_over(pts, radius_m, support, cell_m)
-    g = _Grid(origin, shape, cell, radius_m)
-    interp = g.interpolation(pts)
-    gram = (interp.T @ interp).tocsr()
-    rhs = np.asarray(interp.T @ c).reshape(shape)
+    equations = NormalEquations(origin, shape, cell, radius_m, support=support)
+    equations.add(pts, c)
+    start = None if grid is None else grid.users
+    # A refit's operator differs from its grid's last one by a few samples: fewer power steps.
+    return solve_density(equations, start=start, power_steps=30 if grid is None else 10,
+                         max_iterations=max_iterations, tolerance=tolerance)
+
+
+# Where each of a sample's four interpolation cells sits relative to each other one, as an
+# index into the 3 x 3 neighbourhood a gram row holds: (di + 1) * 3 + (dj + 1). The cells are
+# in ascending flat index, (i0, j0), (i0, j0 + 1), (i0 + 1, j0), (i0 + 1, j0 + 1), as are the
+# neighbourhood's offsets, so a row's entries come out in ascending column.
+_CORNERS = ((0, 0), (0, 1), (1, 0), (1, 1))
+_PAIR_OFFSET = np.array([[(qi - pi + 1) * 3 + (qj - pj + 1) for qi, qj in _CORNERS]
+                         for pi, pj in _CORNERS], dtype=np.int64)
+
+
+class NormalEquations:
+    """The fit's least-squares normal equations on one fixed grid, accumulated as samples come in.
+
+    With S the (samples, cells) bilinear interpolation (:meth:`_Grid.interpolation`), it holds
+    S^T S (each cell's weights against its 3 x 3 neighbours), S^T counts and which cells some
+    sample weighs, so a refit costs the same however many samples came before
+    (:class:`mission.deployment_so_far.DeploymentSoFar`). Every sum is accumulated sample by
+    sample in arrival order, the order scipy's sparse products sum in: the equations are the
+    same, to the bit, as building S from every sample at once. The samples' weights are kept
+    for the fitted model's residual. ``support``: as :func:`fit_density`'s.
+    """
+
+    def __init__(self, origin_m: Vec, shape: tuple[int, int], cell_m: float, radius_m: float,
+                 *, support: BaseGeometry | None = None) -> None:
+        self.origin_m = origin_m
+        self.shape = shape
+        self.cell_m = cell_m
+        self.radius_m = radius_m
+        self.grid = _Grid(origin_m, shape, cell_m, radius_m)
+        cells = shape[0] * shape[1]
+        self._gram = np.zeros((cells, 9))
+        self._rhs = np.zeros(cells)
+        self._touched = np.zeros(cells, dtype=bool)
+        # Cells whose centre is within half a cell diagonal of the support: fixed with the grid.
+        self.inside: npt.NDArray[np.bool_] | None = None
+        if support is not None and not support.is_empty:
+            centres = _centres(origin_m, shape, cell_m)
+            near = support.buffer(cell_m * math.sqrt(0.5))
+            self.inside = shapely.contains_xy(near, centres[..., 0], centres[..., 1])
+        self.samples = 0
+        self._cols: npt.NDArray[np.int64] = np.zeros((0, 4), dtype=np.int64)
+        self._weights: FloatArray = np.zeros((0, 4))
+        self._counts: FloatArray = np.zeros(0)
+
+    def add(self, positions_m: npt.ArrayLike, counts: npt.ArrayLike) -> None:
+        """(M, 2) positions, the users counted at each."""
+        pts = np.asarray(positions_m, dtype=float).reshape(-1, 2)
+        c = np.asarray(counts, dtype=float).reshape(-1)
+        if len(pts) != len(c):
+            raise ValueError(f"{len(pts)} positions but {len(c)} counts")
+        if len(pts) == 0:
+            return
+        cols, weights = self.grid.corner_weights(pts)
+        # np.add.at adds in index order, one sample after another (as the sparse products).
+        np.add.at(self._rhs, cols.ravel(), (weights * c[:, None]).ravel())
+        np.add.at(self._gram.ravel(), (cols[:, :, None] * 9 + _PAIR_OFFSET).ravel(),
+                  (weights[:, :, None] * weights[:, None, :]).ravel())
+        self._touched[cols[weights > 0]] = True
+        self._cols = _grown(self._cols, cols, self.samples)
+        self._weights = _grown(self._weights, weights, self.samples)
+        self._counts = _grown(self._counts, c, self.samples)
+        self.samples += len(pts)
+
+    @property
+    def rhs(self) -> FloatArray:
+        """S^T counts, per cell."""
+        return self._rhs.reshape(self.shape)
+
+    @property
+    def touched(self) -> npt.NDArray[np.bool_]:
+        """Cells some sample weighs."""
+        return self._touched.reshape(self.shape)
+
+    def gram(self) -> sparse.csr_matrix:
+        """S^T S as scipy builds it: each row's nonzero entries in ascending column."""
+        from scipy import sparse
+
+        nx, ny = self.shape
+        cells = nx * ny
+        offsets = np.array([di * ny + dj for di in (-1, 0, 1) for dj in (-1, 0, 1)])
+        nonzero = self._gram != 0
+        cols = (np.arange(cells)[:, None] + offsets)[nonzero]
+        indptr = np.concatenate([[0], np.cumsum(nonzero.sum(axis=1))])
+        return sparse.csr_matrix((self._gram[nonzero], cols, indptr), shape=(cells, cells))
+
+    def residual(self, model: FloatArray) -> FloatArray:
+        """Each sample's predicted count from ``model`` (per cell) minus its count."""
+        cols = self._cols[: self.samples]
+        weights = self._weights[: self.samples]
+        flat = model.ravel()
+        predicted = weights[:, 0] * flat[cols[:, 0]]
+        for e in range(1, 4):  # corner by corner, as a sparse row sums
+            predicted += weights[:, e] * flat[cols[:, e]]
+        return predicted - self._counts[: self.samples]
+
+
+def _grown(buffer: npt.NDArray[_Scalar], rows: npt.NDArray[_Scalar],
+           used: int) -> npt.NDArray[_Scalar]:
+    """``buffer`` with ``rows`` written after its first ``used`` rows, doubled when full."""
+    need = used + len(rows)
+    if need > len(buffer):
+        bigger = np.zeros((max(need, 2 * len(buffer)), *buffer.shape[1:]), dtype=buffer.dtype)
+        bigger[:used] = buffer[:used]
+        buffer = bigger
+    buffer[used: need] = rows
+    return buffer
+
+
+def solve_density(equations: NormalEquations, *, start: FloatArray | None = None,
+                  power_steps: int = 30, max_iterations: int = FIT_MAX_ITERATIONS,
+                  tolerance: float = FIT_TOLERANCE) -> DensityEstimate:
+    """The non-negative users per cell that best reproduce ``equations``' samples (the fit of
+    :func:`fit_density`), starting from ``start`` (users per cell; zero when None) and its
+    operator's largest eigenvalue estimated in ``power_steps`` power iterations."""
+    shape, g = equations.shape, equations.grid
+    origin, cell, radius_m = equations.origin_m, equations.cell_m, equations.radius_m
+    gram = equations.gram()
+    rhs = equations.rhs
 
     # Cells some sample measured (within R_d of the cell centres it interpolates) and inside
     # the support: the only ones that may hold users.
-    touched = np.asarray(interp.sum(axis=0)).reshape(shape) > 0
-    mask = g.convolve(touched.astype(float)) > 0.5
-    if support is not None and not support.is_empty:
-        centres = _centres(origin, shape, cell)
-        near = support.buffer(cell * math.sqrt(0.5))
-        inside = shapely.contains_xy(near, centres[..., 0], centres[..., 1])
-        mask &= inside
+    mask = g.convolve(equations.touched.astype(float)) > 0.5
+    if equations.inside is not None:
+        mask &= equations.inside
 
     def normal(w: FloatArray) -> FloatArray:
         # K^T S^T S K w, with the disk K its own adjoint.
         return g.convolve(np.asarray(gram @ g.convolve(w).ravel()).reshape(shape)) * mask
 
     krhs = g.convolve(rhs) * mask
-    # A refit's operator differs from its grid's last one by a few samples: fewer power steps.
-    lipschitz = _largest_eigenvalue(normal, mask, 30 if grid is None else 10)
+    lipschitz = _largest_eigenvalue(normal, mask, power_steps)
     if lipschitz <= 0:
+        residual = equations.residual(np.zeros(shape))
         return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m,
-                               users=np.zeros(shape), samples=len(pts), iterations=0,
-                               rms_residual=float(np.sqrt(np.mean(c * c))))
-    start = np.zeros(shape) if grid is None else grid.users * mask
+                               users=np.zeros(shape), samples=equations.samples, iterations=0,
+                               rms_residual=float(np.sqrt(np.mean(residual * residual))))
+    start = np.zeros(shape) if start is None else start * mask
     w, iterations = _projected_fista(normal, krhs, mask, 1.0 / lipschitz, max_iterations,
                                      tolerance, start)
-    residual = np.asarray(interp @ g.convolve(w).ravel()) - c
+    residual = equations.residual(g.convolve(w))
     rms = float(np.sqrt(np.mean(residual * residual)))
     return DensityEstimate(origin_m=origin, cell_m=cell, radius_m=radius_m, users=w,
-                           samples=len(pts), iterations=iterations, rms_residual=rms)
+                           samples=equations.samples, iterations=iterations, rms_residual=rms)
 
 
 def _projected_fista(normal: Callable[[FloatArray], FloatArray], krhs: FloatArray,
@@ -322,29 +462,49 @@ def _largest_eigenvalue(op: object, mask: npt.NDArray[np.bool_], iterations: int
     return 1.1 * lam
 
 
-def _covered_cells(est: DensityEstimate, positions: FloatArray) -> npt.NDArray[np.bool_]:
-    """Cells whose centre is within R_d (inclusive) of at least one position."""
+def _disk(est: DensityEstimate, px: float, py: float
+          ) -> tuple[slice, slice, npt.NDArray[np.bool_]] | None:
+    """The cells whose centre is within R_d (inclusive) of (px, py): the window of the grid
+    around it and which of the window's cells (None: no cell)."""
     nx, ny = est.users.shape
     r = est.radius_m
-    out = np.zeros((nx, ny), dtype=bool)
     ox, oy = est.origin_m
     h = est.cell_m
     r2 = r * r * (1 + 1e-12)
+    i_lo = max(math.ceil((px - r - ox) / h), 0)
+    i_hi = min(math.floor((px + r - ox) / h), nx - 1)
+    j_lo = max(math.ceil((py - r - oy) / h), 0)
+    j_hi = min(math.floor((py + r - oy) / h), ny - 1)
+    if i_lo > i_hi or j_lo > j_hi:
+        return None
+    xs = ox + h * np.arange(i_lo, i_hi + 1) - px
+    ys = oy + h * np.arange(j_lo, j_hi + 1) - py
+    return (slice(i_lo, i_hi + 1), slice(j_lo, j_hi + 1),
+            xs[:, None] ** 2 + ys[None, :] ** 2 <= r2)
+
+
+def _covered_cells(est: DensityEstimate, positions: FloatArray) -> npt.NDArray[np.bool_]:
+    """Cells whose centre is within R_d (inclusive) of at least one position."""
+    out = np.zeros(est.users.shape, dtype=bool)
     for px, py in positions:
-        i_lo = max(math.ceil((px - r - ox) / h), 0)
-        i_hi = min(math.floor((px + r - ox) / h), nx - 1)
-        j_lo = max(math.ceil((py - r - oy) / h), 0)
-        j_hi = min(math.floor((py + r - oy) / h), ny - 1)
-        if i_lo > i_hi or j_lo > j_hi:
-            continue
-        xs = ox + h * np.arange(i_lo, i_hi + 1) - px
-        ys = oy + h * np.arange(j_lo, j_hi + 1) - py
-        out[i_lo: i_hi + 1, j_lo: j_hi + 1] |= xs[:, None] ** 2 + ys[None, :] ** 2 <= r2
+        disk = _disk(est, px, py)
+        if disk is not None:
+            out[disk[0], disk[1]] |= disk[2]
     return out
 
 
 def _gain_at(est: DensityEstimate, free: FloatArray, p: FloatArray) -> float:
-    return float(free[_covered_cells(est, p[None, :])].sum())
+    """``free``'s users within R_d of ``p``. On the disk's window only: the same cells in the
+    same order as masking the whole grid, so the same sum."""
+    disk = _disk(est, p[0], p[1])
+    return 0.0 if disk is None else float(free[disk[0], disk[1]][disk[2]].sum())
+
+
+def _take_out(est: DensityEstimate, free: FloatArray, p: FloatArray) -> None:
+    """Zero ``free`` within R_d of ``p`` (in place)."""
+    disk = _disk(est, p[0], p[1])
+    if disk is not None:
+        free[disk[0], disk[1]][disk[2]] = 0.0
 
 
 def _refine_spot(est: DensityEstimate, free: FloatArray, start: FloatArray, gain: float,
@@ -399,24 +559,37 @@ def choose_union_deployment(
         if not ok.any():
             return UnionDeployment(positions_m=(), estimated_served=0.0, gains=())
 
-    def best_cell(free: FloatArray) -> tuple[FloatArray, float]:
-        cover = np.where(ok, grid.convolve(free), -np.inf)
-        i, j = np.unravel_index(int(np.argmax(cover)), shape)
-        return centres[i, j].copy(), float(cover[i, j])
+    # The users left free are w less those within R_d of a set of spots, whatever the order
+    # they were taken out in: the best cell against a set already tried is looked up (local
+    # search tries the same sets again, about half of its convolutions).
+    best: dict[tuple[Vec, ...], tuple[FloatArray, float]] = {}
+
+    def best_cell(free: FloatArray, taken: Sequence[FloatArray]) -> tuple[FloatArray, float]:
+        """The best cell against ``free``: w less the users within R_d of ``taken``."""
+        key = tuple(sorted({(float(x), float(y)) for x, y in taken}))
+        if key not in best:
+            cover = np.where(ok, grid.convolve(free), -np.inf)
+            i, j = np.unravel_index(int(np.argmax(cover)), shape)
+            best[key] = centres[i, j].copy(), float(cover[i, j])
+        p, gain = best[key]
+        return p.copy(), gain
 
     spots: list[FloatArray] = []
     free = w.copy()
     for _ in range(n):
-        p, gain = best_cell(free)
+        p, gain = best_cell(free, spots)
         if gain < min_gain_users:
             break
         spots.append(p)
-        free[_covered_cells(estimate, p[None, :])] = 0.0
+        _take_out(estimate, free, p)
     if not spots:
         return UnionDeployment(positions_m=(), estimated_served=0.0, gains=())
 
+    def others(group: Sequence[int]) -> list[FloatArray]:
+        return [s for m, s in enumerate(spots) if m not in group]
+
     def others_free(group: Sequence[int]) -> FloatArray:
-        rest = np.array([s for m, s in enumerate(spots) if m not in group]).reshape(-1, 2)
+        rest = np.array(others(group)).reshape(-1, 2)
         f = w.copy()
         if len(rest):
             f[_covered_cells(estimate, rest)] = 0.0
@@ -431,13 +604,15 @@ def choose_union_deployment(
         moved = False
         for group in groups:
             f = others_free(group)
+            taken = others(group)
             here = float(f[_covered_cells(estimate, np.array([spots[k] for k in group]))].sum())
             new, gain = [], 0.0
             for _k in group:
-                p, g = best_cell(f)
+                p, g = best_cell(f, taken)
                 new.append(p)
                 gain += g
-                f[_covered_cells(estimate, p[None, :])] = 0.0
+                _take_out(estimate, f, p)
+                taken.append(p)
             if gain > here + eps:
                 for k, p in zip(group, new, strict=True):
                     spots[k] = p

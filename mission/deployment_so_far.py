@@ -12,7 +12,9 @@ counts say something: a refit is due once samples above eps_th came in since the
 (elsewhere the fleet saw background only, which moves no spot) and either a drone has left
 the users it was seeing (its passage over them is whole) or ``refit_period_s`` has passed; and
 whenever the reported spots changed. Each refit starts from the last estimate on one grid over
-the whole area, so it takes a few tens of iterations.
+the whole area, so it takes a few tens of iterations; the fit's normal equations on that grid
+are accumulated as the samples come in (:class:`mission.coverage.NormalEquations`), so a refit
+does not go over every sample again.
 
 Pure: no I/O; the simulator's timeline uses it.
 """
@@ -27,10 +29,11 @@ from shapely.geometry.base import BaseGeometry
 
 from mission.coverage import (
     DensityEstimate,
+    NormalEquations,
     choose_union_deployment,
     empty_estimate,
-    fit_density,
     measured_or_union,
+    solve_density,
 )
 
 Vec = tuple[float, float]
@@ -58,8 +61,10 @@ class DeploymentSoFar:
         self.refit_period_s = refit_period_s
         cell = radius_m / ANYTIME_CELLS_PER_RADIUS if cell_m is None else cell_m
         self._estimate: DensityEstimate = empty_estimate(area, radius_m, cell)
-        self._positions: list[npt.NDArray[np.float64]] = []
-        self._counts: list[npt.NDArray[np.float64]] = []
+        e = self._estimate
+        self._equations = NormalEquations(e.origin_m, (int(e.users.shape[0]),
+                                                       int(e.users.shape[1])),
+                                          e.cell_m, radius_m, support=area)
         self._news = False  # a sample above eps_th since the last refit
         self._seeing = [False] * drones  # each drone's last sample above eps_th
         self._left = False  # a drone left the users it saw since the last refit
@@ -78,8 +83,7 @@ class DeploymentSoFar:
         c = np.asarray(counts, dtype=float).reshape(-1)
         if len(pts) == 0:
             return
-        self._positions.append(pts)
-        self._counts.append(c)
+        self._equations.add(pts, c)
         above = c > self.threshold_users
         if above.any():
             self._news = True
@@ -102,13 +106,12 @@ class DeploymentSoFar:
         self._measured = measured
         self._last_fit_s = t_s
         self._news = self._left = False
-        if not self._positions:
+        if self._equations.samples == 0:
             self._chosen = tuple(p for p, _ in measured)
             return
-        pts = np.concatenate(self._positions)
-        counts = np.concatenate(self._counts)
-        self._estimate = fit_density(pts, counts, self.radius_m, support=self.area,
-                                     grid=self._estimate, max_iterations=REFIT_MAX_ITERATIONS)
+        # fit_density(every sample so far, grid=self._estimate), without going over them
+        self._estimate = solve_density(self._equations, start=self._estimate.users,
+                                       power_steps=10, max_iterations=REFIT_MAX_ITERATIONS)
         self.refits += 1
         union = choose_union_deployment(self._estimate, self.drones, allowed=self.area)
         chosen, _, _ = measured_or_union(union, measured, self._estimate, self.radius_m)
