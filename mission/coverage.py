@@ -120,31 +120,16 @@ class _Grid:
 
         self.fft_shape = tuple(sp_fft.next_fast_len(s + 2 * self.k, real=True) for s in shape)
         self.kernel_fft = sp_fft.rfft2(self.kernel.astype(np.float32), s=self.fft_shape)
-        try:
-            # The transforms scipy.fft.rfft2 / irfft2 run, without their argument checks: a
-            # quarter of a convolution on the grids here (a refit runs a few hundred of them).
-            from scipy.fft._pocketfft import pypocketfft
-        except ImportError:  # a scipy without it: its public functions, the same numbers
-            pypocketfft = None
-        self._pocketfft = pypocketfft
 
     def convolve(self, w: FloatArray) -> FloatArray:
         """Users within R_d of every cell centre (the disk is symmetric: its own adjoint).
 
         In single precision (twice as fast; errors ~1e-6 of the largest count)."""
-        nx, ny = self.shape
-        if self._pocketfft is None:
-            from scipy import fft as sp_fft
+        from scipy import fft as sp_fft
 
-            full = sp_fft.irfft2(sp_fft.rfft2(w.astype(np.float32), s=self.fft_shape)
-                                 * self.kernel_fft, s=self.fft_shape)
-        else:
-            padded = np.zeros(self.fft_shape, dtype=np.float32)
-            padded[:nx, :ny] = w
-            # as scipy.fft calls them: both axes, forward unscaled, inverse scaled by 1 / size
-            spectrum = self._pocketfft.r2c(padded, (0, 1), True, 0, None, 1)
-            spectrum *= self.kernel_fft
-            full = self._pocketfft.c2r(spectrum, (0, 1), self.fft_shape[1], False, 2, None, 1)
+        nx, ny = self.shape
+        full = sp_fft.irfft2(sp_fft.rfft2(w.astype(np.float32), s=self.fft_shape)
+                             * self.kernel_fft, s=self.fft_shape)
         return np.asarray(full[self.k: self.k + nx, self.k: self.k + ny], dtype=float)
 
     def corner_weights(self, points: FloatArray) -> tuple[npt.NDArray[np.int64], FloatArray]:
