@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from shapely.geometry import LineString, Point
 
 from mission.deployment import assign_drones
+from mission.separation import layer_alt_m
 
 Vec = tuple[float, float]
 
@@ -49,7 +50,8 @@ def plan_deployment_flight(positions_m: Sequence[Vec], spots_m: Sequence[Vec], *
     targets = [spots[t] if t >= 0 else None for t in assigned]
     layers = transit_layers(positions_m, targets, clearance_m=clearance_m)
     orders = tuple(None if target is None else DeploymentOrder(
-        spot_m=target, transit_alt_m=alt_m + layer * vertical_separation_m, layer=layer)
+        spot_m=target, transit_alt_m=layer_alt_m(alt_m, layer, vertical_separation_m),
+        layer=layer)
         for target, layer in zip(targets, layers, strict=True))
     return DeploymentFlight(spots_m=tuple(spots), orders=orders)
 

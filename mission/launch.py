@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from mission.mission_items import NAV_TAKEOFF, NAV_WAYPOINT, MissionItem
+from mission.separation import layer_alt_m
 
 Vec = tuple[float, float]
 
@@ -71,7 +72,7 @@ def launch_slots(homes_m: Sequence[Vec], *, alt_m: float, d_safe_m: float,
         for rank, i in enumerate(group):
             layer = len(group) - 1 - rank
             slots[i] = LaunchSlot(after=group[rank - 1] if rank else None,
-                                  climb_out_alt_m=alt_m + layer * vertical_separation_m)
+                                  climb_out_alt_m=layer_alt_m(alt_m, layer, vertical_separation_m))
     return [s for s in slots if s is not None]
 
 

@@ -18,6 +18,7 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 from mission.launch import launch_sites
+from mission.separation import layer_alt_m
 
 Vec = tuple[float, float]
 
@@ -60,7 +61,8 @@ def recovery_slots(positions_m: Sequence[Vec], homes_m: Sequence[Vec], *, alt_m:
             break
         base = new
     site_of = {i: s for s, site in enumerate(sites) for i in site}
-    return [ReturnSlot(return_alt_m=alt_m + (base[site_of[i]] + rank[i]) * vertical_separation_m,
+    return [ReturnSlot(return_alt_m=layer_alt_m(alt_m, base[site_of[i]] + rank[i],
+                                               vertical_separation_m),
                        land_after=land_after[i]) for i in range(n)]
 
 

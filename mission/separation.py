@@ -18,6 +18,18 @@ from dataclasses import dataclass
 
 from mission.avoidance import Track, closest_approach
 
+ALTITUDE_HOLD_M = 1.0
+"""How far a real autopilot's altitude wanders from its target: altitude layers are planned this
+much more than the vertical separation apart, so two drones in adjacent layers are judged
+apart. Layers exactly 15 m apart were measured 14.99 m apart on ArduCopter SITL (two drones
+homebound over a shared launch point)."""
+
+
+def layer_alt_m(alt_m: float, layer: int, vertical_separation_m: float) -> float:
+    """The altitude above home of altitude layer ``layer`` (0: ``alt_m``)."""
+    return alt_m + layer * (vertical_separation_m + ALTITUDE_HOLD_M)
+
+
 Vec = tuple[float, float]
 
 
@@ -139,7 +151,7 @@ def separation_orders(states: Sequence[DroneState], orders: Mapping[int, Separat
         other = by_drone[a if k == b else b]
         base = alt_m if other.alt_m is None else other.alt_m
         out[k] = SeparationOrder(drone=k, other=other.drone, position_m=by_drone[k].position_m,
-                                 alt_m=max(base, alt_m) + vertical_separation_m)
+                                 alt_m=layer_alt_m(max(base, alt_m), 1, vertical_separation_m))
     return out
 
 

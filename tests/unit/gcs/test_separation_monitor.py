@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from gcs.agent import DroneTrack
 from gcs.separation_monitor import SeparationMonitor
-from mission.separation import DroneState, pair_separations
+from mission.separation import ALTITUDE_HOLD_M, DroneState, pair_separations
 
 HOMES = {0: (0.0, 0.0), 1: (10.0, 0.0), 2: (20.0, 0.0)}
 
@@ -73,9 +73,9 @@ def test_a_predicted_loss_gets_a_hold_for_the_moving_drone_released_once_clear()
                           act=lambda k, order: acts.append((k, order)))
     phases = {0: "deployed", 1: "deploying"}
     m.update(1.0, {0: track(500.0, 0.0), 1: track(580.0, 2.0, -10.0)}, HOMES, phases)
-    assert len(acts) == 1 and acts[0][0] == 1  # drone 2 moves: it climbs 15 m above drone 1
-    assert acts[0][1].position_m == (580.0, 2.0) and acts[0][1].alt_m == 55.0
-    assert "drone 2 holds and climbs to 55 m, clear of drone 1" in events[-1]
+    assert len(acts) == 1 and acts[0][0] == 1  # drone 2 moves: it climbs a layer above drone 1
+    assert acts[0][1].position_m == (580.0, 2.0) and acts[0][1].alt_m == 55.0 + ALTITUDE_HOLD_M
+    assert f"drone 2 holds and climbs to {55 + ALTITUDE_HOLD_M:.0f} m, clear of drone 1" in events[-1]
     # flying on above drone 1: still closing, the hold stays
     m.update(2.0, {0: track(500.0, 0.0, t=2.0), 1: track(540.0, 2.0, -10.0, alt=55.0, t=2.0)},
              HOMES, phases)

@@ -10,6 +10,7 @@ import pytest
 from shapely.geometry import LineString, Point
 
 from mission.deployment_flight import plan_deployment_flight, spread_spots, transit_layers
+from mission.separation import ALTITUDE_HOLD_M
 
 CLEARANCE_M = 35.0
 
@@ -61,7 +62,7 @@ def test_every_pair_near_each_other_is_a_layer_apart(seed: int) -> None:
     layer = [0 if o is None else o.layer for o in flight.orders]
     for o in flight.orders:
         if o is not None:
-            assert o.transit_alt_m == pytest.approx(100.0 + 15.0 * o.layer)
+            assert o.transit_alt_m == pytest.approx(100.0 + (15.0 + ALTITUDE_HOLD_M) * o.layer)
     for i, j in itertools.permutations(range(n), 2):
         ends = [Point(positions[i])] + ([] if targets[i] is None else [Point(targets[i])])
         j_passes_i = targets[j] is not None and any(route[j].distance(e) < CLEARANCE_M

@@ -4,20 +4,22 @@ from __future__ import annotations
 
 from mission.launch import launch_slots, with_climb_out
 from mission.mission_items import NAV_TAKEOFF, NAV_WAYPOINT, sweep_mission
+from mission.separation import ALTITUDE_HOLD_M
 
 
 def test_drones_set_down_together_leave_in_order_the_first_highest():
     homes = [(i * 5.0, 0.0) for i in range(4)]
     slots = launch_slots(homes, alt_m=100.0, d_safe_m=30.0, vertical_separation_m=15.0)
     assert [s.after for s in slots] == [None, 0, 1, 2]
-    assert [s.climb_out_alt_m for s in slots] == [145.0, 130.0, 115.0, 100.0]
+    assert [s.climb_out_alt_m for s in slots] == [100.0 + k * (15.0 + ALTITUDE_HOLD_M)
+                                                 for k in (3, 2, 1, 0)]
 
 
 def test_drones_far_apart_climb_at_once_to_the_sweep_altitude():
     homes = [(0.0, 0.0), (500.0, 0.0), (505.0, 0.0), (2000.0, 0.0)]
     slots = launch_slots(homes, alt_m=80.0, d_safe_m=30.0, vertical_separation_m=15.0)
     assert [s.after for s in slots] == [None, None, 1, None]
-    assert [s.climb_out_alt_m for s in slots] == [80.0, 80.0 + 15.0, 80.0, 80.0]
+    assert [s.climb_out_alt_m for s in slots] == [80.0, 80.0 + 15.0 + ALTITUDE_HOLD_M, 80.0, 80.0]
 
 
 def test_a_chain_of_close_homes_is_one_site():
@@ -62,7 +64,8 @@ def test_a_drone_passing_over_anothers_first_leg_leaves_first_and_flies_above_it
                          paths_m=paths, clearance_m=35.0)
     assert slots[1].climb_out_alt_m > slots[0].climb_out_alt_m
     assert slots[1].after is None  # first to leave
-    assert sorted(s.climb_out_alt_m for s in slots) == [100.0, 115.0, 130.0]
+    assert sorted(s.climb_out_alt_m for s in slots) == [100.0 + k * (15.0 + ALTITUDE_HOLD_M)
+                                                       for k in (0, 1, 2)]
     # without the paths: drone order, drone 0 highest
     plain = launch_slots(homes, alt_m=100.0, d_safe_m=30.0, vertical_separation_m=15.0)
     assert plain[0].climb_out_alt_m > plain[1].climb_out_alt_m

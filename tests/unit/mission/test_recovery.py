@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from mission.recovery import landing_turns, recovery_slots
+from mission.separation import ALTITUDE_HOLD_M
 
 ARGS = {"alt_m": 100.0, "d_safe_m": 30.0, "clearance_m": 35.0, "vertical_separation_m": 15.0}
 
@@ -11,7 +12,8 @@ def test_one_site_returns_in_layers_nearest_lowest_and_lands_in_that_order():
     homes = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (15.0, 0.0)]
     positions = [(2000.0, 0.0), (500.0, 500.0), (1000.0, -800.0), (-300.0, 0.0)]
     slots = recovery_slots(positions, homes, **ARGS)
-    assert [s.return_alt_m for s in slots] == [145.0, 115.0, 130.0, 100.0]
+    assert [s.return_alt_m for s in slots] == [100.0 + k * (15.0 + ALTITUDE_HOLD_M)
+                                               for k in (3, 1, 2, 0)]
     assert [s.land_after for s in slots] == [2, 3, 1, None]
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from mission.config import AvoidanceConfig
-from mission.separation import DroneState, separation_orders
+from mission.separation import ALTITUDE_HOLD_M, DroneState, separation_orders
 from mission.strategies import GoTo, SweepSearch
 from mission.strategies.observation import Observation
 
@@ -23,7 +23,7 @@ def test_a_loss_predicted_within_the_horizon_holds_the_moving_drone_a_layer_up()
     orders = separation_orders(states, {}, **ARGS)
     assert list(orders) == [1]
     assert orders[1].other == 0 and orders[1].position_m == (60.0, 5.0)
-    assert orders[1].alt_m == 115.0
+    assert orders[1].alt_m == 115.0 + ALTITUDE_HOLD_M
     # the same look again: the hold stays, not a new one
     assert separation_orders(states, orders, **ARGS) == orders
 
