@@ -641,10 +641,12 @@ def union_deployment(
 
 MEASURED_MARGIN = 0.10
 """How much more the estimate must promise before it overrules measured spots: its served
-count ran 2-8 % high on the issue-10 fields (``benchmarks/bench_union.py``). Without a margin
-the 300 generated fields of ``benchmarks/bench_search_fields.py`` end at >= 0.99 of the bound
-on 85.7 % of them instead of 75.3 %, but Table 2 (two clusters) loses 0.19 % and three of the
-demo's random fields (tests/unit/sitl_mock/test_random_fields.py) fall below 0.99."""
+count ran 2-8 % high on the issue-10 fields (``benchmarks/bench_union.py``). With the spots
+refined (:mod:`mission.spot_refinement`), the 300 generated fields of
+``benchmarks/bench_search_fields.py`` end at >= 0.99 of the bound on 96.0 % of them without a
+margin instead of 92.7 %, but Table 2 with two clusters loses 0.17 % at 1.5 T_lb (0.9990 to
+0.9973): the estimate can put a disk on a cluster's mirror image about its lane, too far for a
+refinement to climb back."""
 
 
 def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]],

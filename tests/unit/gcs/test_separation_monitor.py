@@ -75,7 +75,8 @@ def test_a_predicted_loss_gets_a_hold_for_the_moving_drone_released_once_clear()
     m.update(1.0, {0: track(500.0, 0.0), 1: track(580.0, 2.0, -10.0)}, HOMES, phases)
     assert len(acts) == 1 and acts[0][0] == 1  # drone 2 moves: it climbs a layer above drone 1
     assert acts[0][1].position_m == (580.0, 2.0) and acts[0][1].alt_m == 55.0 + ALTITUDE_HOLD_M
-    assert f"drone 2 holds and climbs to {55 + ALTITUDE_HOLD_M:.0f} m, clear of drone 1" in events[-1]
+    climb = f"drone 2 holds and climbs to {55 + ALTITUDE_HOLD_M:.0f} m, clear of drone 1"
+    assert climb in events[-1]
     # flying on above drone 1: still closing, the hold stays
     m.update(2.0, {0: track(500.0, 0.0, t=2.0), 1: track(540.0, 2.0, -10.0, alt=55.0, t=2.0)},
              HOMES, phases)
