@@ -1184,9 +1184,8 @@ class ControlCenter:
                                         clearance_m=av.d_safe_m + av.margin_m,
                                         vertical_separation_m=av.vertical_separation_m)
         self._union = replace(self._union, positions_m=flight.spots_m)
-        refinements = deployment_refinements(
-            [None if o is None else o.spot_m for o in flight.orders], self.radius_m,
-            self.plan.area) if self.config.search.refine_deployment else [None] * len(alive)
+        refinements = deployment_refinements(flight.orders, self.radius_m, self.plan.area) if (
+            self.config.search.refine_deployment) else [None] * len(alive)
         for k, order, refinement in zip(alive, flight.orders, refinements, strict=True):
             if order is not None:
                 self.agents[k].strategy.deploy(order.spot_m, order.transit_alt_m, refinement)

@@ -219,10 +219,15 @@ def fit_density(
     equations = NormalEquations(origin, shape, cell, radius_m, support=support)
     equations.add(pts, c)
     start = None if grid is None else grid.users
-    # A refit's operator differs from its grid's last one by a few samples: fewer power steps.
-    return solve_density(equations, start=start, power_steps=30 if grid is None else 10,
+    return solve_density(equations, start=start,
+                         power_steps=POWER_STEPS if grid is None else REFIT_POWER_STEPS,
                          max_iterations=max_iterations, tolerance=tolerance)
 
+
+POWER_STEPS = 30
+"""Power iterations for the fit operator's largest eigenvalue (the FISTA step)."""
+REFIT_POWER_STEPS = 10
+"""A refit's operator differs from its grid's last one by a few samples: fewer power steps."""
 
 # Where each of a sample's four interpolation cells sits relative to each other one, as an
 # index into the 3 x 3 neighbourhood a gram row holds: (di + 1) * 3 + (dj + 1). The cells are
@@ -332,7 +337,7 @@ def _grown(buffer: npt.NDArray[_Scalar], rows: npt.NDArray[_Scalar],
 
 
 def solve_density(equations: NormalEquations, *, start: FloatArray | None = None,
-                  power_steps: int = 30, max_iterations: int = FIT_MAX_ITERATIONS,
+                  power_steps: int = POWER_STEPS, max_iterations: int = FIT_MAX_ITERATIONS,
                   tolerance: float = FIT_TOLERANCE) -> DensityEstimate:
     """The non-negative users per cell that best reproduce ``equations``' samples (the fit of
     :func:`fit_density`), starting from ``start`` (users per cell; zero when None) and its

@@ -28,6 +28,7 @@ import numpy.typing as npt
 from shapely.geometry.base import BaseGeometry
 
 from mission.coverage import (
+    REFIT_POWER_STEPS,
     DensityEstimate,
     NormalEquations,
     choose_union_deployment,
@@ -111,7 +112,8 @@ class DeploymentSoFar:
             return
         # fit_density(every sample so far, grid=self._estimate), without going over them
         self._estimate = solve_density(self._equations, start=self._estimate.users,
-                                       power_steps=10, max_iterations=REFIT_MAX_ITERATIONS)
+                                       power_steps=REFIT_POWER_STEPS,
+                                       max_iterations=REFIT_MAX_ITERATIONS)
         self.refits += 1
         union = choose_union_deployment(self._estimate, self.drones, allowed=self.area)
         chosen, _, _ = measured_or_union(union, measured, self._estimate, self.radius_m)

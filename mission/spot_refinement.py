@@ -25,6 +25,7 @@ from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from mission.area import OperatingArea
+from mission.deployment_flight import DeploymentOrder
 
 Vec = tuple[float, float]
 
@@ -145,16 +146,18 @@ def _key(p: Vec) -> tuple[float, float]:
     return (round(p[0], 2), round(p[1], 2))
 
 
-def deployment_refinements(spots_m: Sequence[Vec | None], radius_m: float,
+def deployment_refinements(orders: Sequence[DeploymentOrder | None], radius_m: float,
                            area: OperatingArea) -> tuple[SpotRefinement | None, ...]:
-    """One refinement per drone of the spot it was sent to (None: no spot, none), in cells
+    """One refinement per drone of the spot its order sends it to (no order, none), in cells
     built over all the spots, inside the area and clear of its no-fly zones' margins."""
     allowed = area.polygon_m
     if area.no_fly_m:
         allowed = allowed.difference(area.nofly.keep_out_m)
-    given = [(k, p) for k, p in enumerate(spots_m) if p is not None]
+    # from where the drone will hover: StrategyBase.deploy moves a spot out of a zone
+    given = [(k, area.nofly.nearest_allowed(o.spot_m)) for k, o in enumerate(orders)
+             if o is not None]
     cells = refinement_cells([p for _, p in given], radius_m, allowed)
-    out: list[SpotRefinement | None] = [None] * len(spots_m)
+    out: list[SpotRefinement | None] = [None] * len(orders)
     for (k, p), cell in zip(given, cells, strict=True):
         out[k] = SpotRefinement(p, cell, radius_m)
     return tuple(out)

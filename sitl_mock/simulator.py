@@ -465,7 +465,6 @@ def simulate(
     next_timeline = 0.0
     sweep_done_s: float | None = None
     deployed_all = False
-    final: tuple[Vec, ...] = ()
     estimated: float | None = None
     # The deployment found so far, by union coverage on the samples so far (issue 10).
     so_far = DeploymentSoFar(drones=n, radius_m=radius, area=plan.area.polygon_m,
@@ -650,10 +649,8 @@ def simulate(
             flight = plan_deployment_flight(pos, targets, alt_m=alt,
                                             clearance_m=av.d_safe_m + av.margin_m,
                                             vertical_separation_m=vsep)
-            final = flight.spots_m
-            refinements = deployment_refinements(
-                [None if o is None else o.spot_m for o in flight.orders], radius,
-                plan.area) if config.search.refine_deployment else [None] * n
+            refinements = deployment_refinements(flight.orders, radius, plan.area) if (
+                config.search.refine_deployment) else [None] * n
             for i, order in enumerate(flight.orders):
                 if order is not None:
                     strategies[i].deploy(order.spot_m, order.transit_alt_m, refinements[i])
@@ -661,19 +658,17 @@ def simulate(
 
         # Timeline.
         if t >= next_timeline - 1e-9 or sweep_done_s == t:
-            # From the sweep's end on, the deployment chosen there (key -2).
-            key = spots_version if sweep_done_s is None else -2
+            key = spots_version
             if so_far is not None and sweep_done_s is None:
                 for i in range(n):
                     so_far.add(i, np.column_stack([xs[i][fed[i]: k + 1], ys[i][fed[i]: k + 1]]),
                                cs[i][fed[i]: k + 1])
                     fed[i] = k + 1
                 key = -3  # re-chosen as the samples come in
-            if sweep_done_s is not None:  # the drones' spots, as their refinements climb
-                final = tuple(p for p in (s.deployed_spot_m for s in strategies) if p is not None)
             if deployment_version != key or key == -3 or sweep_done_s is not None:
-                if sweep_done_s is not None:
-                    new = final
+                if sweep_done_s is not None:  # the drones' spots, as their refinements climb
+                    new = tuple(p for p in (s.deployed_spot_m for s in strategies)
+                                if p is not None)
                 else:
                     ranked = deployment_from(detected, candidates, n, radius)
                     new = tuple(c.position_m for c in ranked) if so_far is None else (
