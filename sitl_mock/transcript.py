@@ -62,6 +62,7 @@ HOME = (-35.3632, 149.1652, 584.0)  # lat, lon, alt AMSL: ArduPilot's autotest h
 GCS_SYSID, GCS_COMPID = 255, 190
 PAYLOAD_COMPID = 25
 ALT_M = 10.0
+COMMAND_TRIES = 3  # MAVSDK's MavlinkCommandSender::DEFAULT_RETRIES
 # messages the mock knows how to send: where a stream comparison looks
 WATCHED = ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "GPS_RAW_INT", "ATTITUDE",
            "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "VFR_HUD",
@@ -133,15 +134,16 @@ class Session:
         return [m for m in self.collect(timeout_s) if pred(m)]
 
     # commands
-    def command_long(self, command: int, *p: float) -> Any:
+    def command_long(self, command: int, *p: float, confirmation: int = 0) -> Any:
         q = list(p) + [0.0] * (7 - len(p))
-        self.port.send(mav.MAVLink_command_long_message(1, 1, command, 0, *q))
+        self.port.send(mav.MAVLink_command_long_message(1, 1, command, confirmation, *q))
 
     def command(self, command: int, *p: float, wait_s: float = 3.0) -> int | None:
         """COMMAND_LONG, the final COMMAND_ACK result (IN_PROGRESS answers are waited past);
-        sent once more if unanswered, as clients do."""
-        for _ in range(2):
-            self.command_long(command, *p)
+        sent again while unanswered, ``confirmation`` counting the resends, up to
+        ``COMMAND_TRIES`` times as MAVSDK does (a loaded PX4 dropped an ack twice in a row)."""
+        for attempt in range(COMMAND_TRIES):
+            self.command_long(command, *p, confirmation=attempt)
             result = self._final_ack(command, wait_s)
             if result is not None:
                 return result
@@ -149,7 +151,7 @@ class Session:
 
     def command_int(self, command: int, frame: int, p: list[float], x: int, y: int, z: float,
                     wait_s: float = 3.0) -> int | None:
-        for _ in range(2):
+        for _ in range(COMMAND_TRIES):  # COMMAND_INT has no confirmation field
             self.port.send(mav.MAVLink_command_int_message(1, 1, frame, command, 0, 0, *p, x, y,
                                                            z))
             result = self._final_ack(command, wait_s)
