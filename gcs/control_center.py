@@ -1164,9 +1164,10 @@ class ControlCenter:
         ranked = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
         chosen, value, how = measured_or_union(
             dep, [(s.position_m, s.users) for s in ranked], est, self.radius_m)
-        if how == "measured":
-            log.info("the measured spots serve %d users, as many as the estimate promises: "
-                     "deploying to them", round(value))
+        if how != "union":
+            log.info("the measured spots%s serve %d users, as many as the estimate promises: "
+                     "deploying to them", " with union spots swapped in" if how == "mixed" else "",
+                     round(value))
             return UnionDeployment(positions_m=chosen, estimated_served=value, gains=())
         return dep
 

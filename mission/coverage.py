@@ -645,36 +645,71 @@ def union_deployment(
 
 
 MEASURED_MARGIN = 0.10
-"""How much more the estimate must promise before it overrules measured spots: its served
-count ran 2-8 % high on the issue-10 fields (``benchmarks/bench_union.py``). With the spots
-refined (:mod:`mission.spot_refinement`), the 300 generated fields of
-``benchmarks/bench_search_fields.py`` end at >= 0.99 of the bound on 96.0 % of them without a
-margin instead of 92.7 %, but Table 2 with two clusters loses 0.17 % at 1.5 T_lb (0.9990 to
-0.9973): the estimate can put a disk on a cluster's mirror image about its lane, too far for a
-refinement to climb back."""
+"""How much more the whole union choice must promise than the measured spots count before it
+replaces them: its served count ran 2-8 % high on the issue-10 fields
+(``benchmarks/bench_union.py``), and it can put a disk on a cluster's mirror image about its
+lane, too far for a refinement (:mod:`mission.spot_refinement`) to climb back. Without it,
+Table 2 with two clusters lost 0.17 % at 1.5 T_lb (0.9990 to 0.9973)."""
+UNION_SPOT_MIN_SHARE = 0.05
+"""A single union spot is swapped in for a measured one (:func:`measured_or_union`) only if it
+gains more than this share of the largest measured count: the fit spreads a few per cent of a
+big cluster into the disks around it (about 3 % of a 3900-user cluster on Table 2 with two
+clusters), users no drone would find there."""
+
+
+def _hybrid_value(spots: Sequence[tuple[Vec, int | None]], est: DensityEstimate,
+                  radius_m: float) -> tuple[float, float]:
+    """Users served by ``spots`` (position, users counted there or None), and the counted part:
+    a counted spot at least 2 R_d from every other shares no user with them, so its count is a
+    count; the rest are valued on the estimate together."""
+    counted, rest = 0.0, []
+    for k, (p, users) in enumerate(spots):
+        if users is not None and all(math.dist(p, q) >= 2 * radius_m
+                                     for m, (q, _) in enumerate(spots) if m != k):
+            counted += users
+        else:
+            rest.append(p)
+    return counted + est.served(np.array(rest, dtype=float)), counted
 
 
 def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]],
                       est: DensityEstimate, radius_m: float, *,
-                      margin: float = MEASURED_MARGIN) -> tuple[tuple[Vec, ...], float, str]:
-    """The union-coverage choice, unless the measured spots already do as well.
+                      margin: float = MEASURED_MARGIN,
+                      min_share: float = UNION_SPOT_MIN_SHARE,
+                      ) -> tuple[tuple[Vec, ...], float, str]:
+    """The measured spots with union-coverage spots swapped in, or the whole union choice.
 
     ``measured``: the n best spots the drones hovered at (the paper's ranking), with the users
-    counted there. Disks at least 2 R_d apart share no user, so their total is not an
-    estimate but a count: the union choice must promise ``margin`` more to replace them (its
-    estimate can place a cluster between lanes at its mirror image). Overlapping spots are
-    valued on the estimate like the union choice. Returns the positions, their served count
-    (counted or estimated) and ``"measured"`` or ``"union"``.
+    counted there. Each round swaps in the union spot, for the measured spot it replaces (or
+    into a free place while there are fewer than n), that gains the most
+    (:func:`_hybrid_value`), if it gains more than ``min_share`` of the largest measured count:
+    a cluster no drone hovered over joins the counted ones. The whole union choice then
+    replaces the result if it promises more by ``margin`` times the result's counted part.
+    Returns the positions, their served count (counted and estimated) and ``"measured"``,
+    ``"mixed"`` or ``"union"``.
     """
     if not measured:
         return union.positions_m, union.estimated_served, "union"
-    pts = np.array([p for p, _ in measured], dtype=float)
-    apart = all(math.dist(pts[i], pts[j]) >= 2 * radius_m
-                for i in range(len(pts)) for j in range(i + 1, len(pts)))
-    if apart:
-        value, need = float(sum(u for _, u in measured)), 1.0 + margin
-    else:
-        value, need = est.served(pts), 1.0
-    if union.estimated_served > need * value:
+    n = max(len(union.positions_m), len(measured))
+    least_gain = min_share * max(u for _, u in measured)
+    kept: list[tuple[Vec, int | None]] = [((float(p[0]), float(p[1])), u) for p, u in measured]
+    value, counted = _hybrid_value(kept, est, radius_m)
+    swapped = False
+    for _ in range(n):
+        best_gain, best = least_gain, None
+        for u in union.positions_m:
+            if any(math.dist(u, p) < 1e-6 for p, _ in kept):
+                continue
+            for k in range(len(kept) + 1 if len(kept) < n else len(kept)):
+                trial = kept[:k] + kept[k + 1:] + [((float(u[0]), float(u[1])), None)]
+                gain = _hybrid_value(trial, est, radius_m)[0] - value
+                if gain > best_gain:
+                    best_gain, best = gain, trial
+        if best is None:
+            break
+        kept = best
+        value, counted = _hybrid_value(kept, est, radius_m)
+        swapped = True
+    if union.estimated_served > value + margin * counted:
         return union.positions_m, union.estimated_served, "union"
-    return tuple((float(x), float(y)) for x, y in pts), value, "measured"
+    return tuple(p for p, _ in kept), value, "mixed" if swapped else "measured"

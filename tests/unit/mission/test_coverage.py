@@ -11,9 +11,12 @@ from scipy.spatial import cKDTree
 from shapely.geometry import box
 
 from mission.coverage import (
+    DensityEstimate,
+    UnionDeployment,
     _Grid,
     fit_density,
     grid_cell_m,
+    measured_or_union,
     union_deployment,
 )
 from mission.deployment import Spot, choose_deployment, served_users
@@ -189,3 +192,58 @@ def test_cell_size_follows_the_radius_the_sample_spacing_and_the_extent():
     assert grid_cell_m(500.0, 5.0, 10_000.0) == pytest.approx(62.5)
     assert grid_cell_m(500.0, 100.0, 10_000.0) == pytest.approx(100.0)
     assert grid_cell_m(500.0, 5.0, 100_000.0) == pytest.approx(100_000.0 / 320)
+
+
+def _point_masses(masses: dict[tuple[float, float], float]) -> DensityEstimate:
+    """An estimate holding ``masses`` (users) at cell centres 100 m apart, x -4000..4000."""
+    users = np.zeros((81, 11))
+    for (x, y), m in masses.items():
+        users[round((x + 4000.0) / 100.0), round((y + 500.0) / 100.0)] = m
+    return DensityEstimate(origin_m=(-4000.0, -500.0), cell_m=100.0, radius_m=R_M, users=users,
+                           samples=0, iterations=0, rms_residual=0.0)
+
+
+def _union_on(est: DensityEstimate, positions: list[tuple[float, float]]) -> UnionDeployment:
+    return UnionDeployment(positions_m=tuple(positions), estimated_served=est.served(positions),
+                           gains=())
+
+
+def test_a_cluster_no_drone_hovered_over_is_swapped_in_for_the_weakest_measured_spot():
+    # Two clusters counted, a third only seen from the lanes: the estimate's spot on it
+    # replaces the 10-user spot, the counted ones stay where they were counted. The whole
+    # union choice promises only 6 % more than the counts, under the margin.
+    est = _point_masses({(-3000.0, 0.0): 4000.0, (0.0, 0.0): 3900.0, (3000.0, 0.0): 500.0})
+    measured = [((-3010.0, 0.0), 4000), ((10.0, 0.0), 3900), ((1500.0, 0.0), 10)]
+    union = _union_on(est, [(-3000.0, 0.0), (0.0, 0.0), (3000.0, 0.0)])
+    chosen, value, how = measured_or_union(union, measured, est, R_M)
+    assert how == "mixed"
+    assert set(chosen) == {(-3010.0, 0.0), (10.0, 0.0), (3000.0, 0.0)}
+    assert value == pytest.approx(4000 + 3900 + 500)
+
+
+def test_a_few_per_cent_of_a_cluster_smeared_beside_it_does_not_replace_a_counted_spot():
+    # The estimate's 150 users 1 km beside the big cluster (under 5 % of its 4000) gain more
+    # than the 10 counted at the third spot, but not by enough to trust over the count.
+    est = _point_masses({(-3000.0, 0.0): 4000.0, (-2000.0, 0.0): 150.0, (0.0, 0.0): 3900.0})
+    measured = [((-3000.0, 0.0), 4000), ((0.0, 0.0), 3900), ((3000.0, 0.0), 10)]
+    union = _union_on(est, [(-3000.0, 0.0), (0.0, 0.0), (-2000.0, 0.0)])
+    chosen, value, how = measured_or_union(union, measured, est, R_M)
+    assert how == "measured"
+    assert chosen == ((-3000.0, 0.0), (0.0, 0.0), (3000.0, 0.0))
+    assert value == 7910
+
+
+def test_the_whole_union_choice_replaces_the_measured_spots_only_by_the_margin():
+    # Two overlapping counted spots on one elongated cluster, a second cluster unvisited: one
+    # union disk takes the first cluster, the other the second. Swapping one spot at a time
+    # cannot get there (each swap alone gains little); the whole choice promises 12 % more.
+    masses = {(-3200.0, 0.0): 2000.0, (-2800.0, 0.0): 2000.0, (3000.0, 0.0): 500.0}
+    est = _point_masses(masses)
+    measured = [((-3600.0, 0.0), 2000), ((-2400.0, 0.0), 2000)]
+    union = _union_on(est, [(-3000.0, 0.0), (3000.0, 0.0)])
+    chosen, value, how = measured_or_union(union, measured, est, R_M)
+    assert how == "union"
+    assert chosen == ((-3000.0, 0.0), (3000.0, 0.0))
+    assert value == pytest.approx(4500.0)
+    *_, how = measured_or_union(union, measured, est, R_M, margin=0.2)
+    assert how == "measured"
