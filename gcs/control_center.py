@@ -562,8 +562,10 @@ class ControlCenter:
                         breakpoint_index=bp_index, position_deg=pos_deg,
                         search_deg=search_deg, search_heading_rad=heading)
         spot = getattr(strategy, "deployed_spot_m", None)
-        if phase == "deployed" and rec.phase != "deployed" and spot is not None:
-            # the refined spot: a resumed run sends the drone there, not back to the first one
+        if phase in ("deploying", "deployed") and spot is not None and (
+                k in self._deploy_targets and spot != self._deploy_targets[k]):
+            # the best point the refinement has found so far: a run resumed mid-climb or after
+            # it sends the drone there, not back to the first spot
             self._deploy_targets[k] = spot
             self._drone(k, deploy_deg=tuple(map(float, self.frame.point_to_geodetic(*spot))))
 

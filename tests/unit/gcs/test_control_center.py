@@ -273,3 +273,31 @@ async def test_a_silent_drone_heard_again_is_read_at_its_own_pace_and_a_failsafe
     assert any(line.startswith("drone 2 is back after 120 s") and "stays given up" in line
                for line in lines), lines
     assert center.result_dict()["returns"] == center.returns
+
+
+def test_the_best_point_a_refinement_has_climbed_to_is_saved_before_it_ends(tmp_path):
+    """A run stopped while a drone climbs the user count at its spot resumes it at the best point
+    found so far, not back at the first spot: each better point is in run-state.json at once."""
+    import math
+    from types import SimpleNamespace
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from gcs.run_state import load_state
+    from mission.area import area_from_config
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario()
+    plan = fleet_plan(config, area_from_config(config.area))
+    center = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                           out=tmp_path)
+    strategy = SimpleNamespace(phase="deploying", deployed_spot_m=(100.0, 200.0))
+    agent = SimpleNamespace(drone=1, strategy=strategy, position_m=(100.0, 200.0), path_index=0)
+    center._deploy_targets[1] = (100.0, 200.0)
+    for best in ((150.0, 200.0), (150.0, 250.0)):
+        strategy.deployed_spot_m = best
+        center._on_step(agent, None)
+        saved = load_state(tmp_path).drone(1).deploy_deg
+        assert saved is not None
+        assert math.dist(plan.area.frame.point_to_local(*saved), best) < 0.01
+    assert center._spot_of(1) == (150.0, 250.0)
