@@ -120,6 +120,7 @@ class FieldOutcome:
     description: str
     area_m2: float
     t_lb_s: float
+    plan_lb: float  # the longest drone's launch transit + planned sweep at cruise, over T_lb
     time_limit_s: float
     sweep_unfinished: bool  # sweep and search not deployed within MAX_LIMIT_LB T_lb
     users: int
@@ -276,7 +277,7 @@ def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
         c = crossover_s(grid, by["sweep-search"], by[b])
         cross[b] = math.inf if c is None else c / t_lb
     shares, worst, fleet_share = sweep_coverage(ss, plan)
-    return FieldOutcome(
+    return FieldOutcome(plan_lb=planned_sweep_s(plan, f.config.fleet.speed_m_s) / t_lb,
         seed=seed, kind=f.kind, shape=f.shape, shares=f.shares, launch=f.launch, drones=n,
         description=f.description, area_m2=f.area.area_m2, t_lb_s=t_lb, time_limit_s=limit,
         sweep_unfinished=not deployed, users=f.users.size, bound=bound,
@@ -285,6 +286,20 @@ def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
         coverage_worst_m=tuple(worst), fleet_coverage_share=fleet_share,
         d_safe_m=f.config.avoidance.d_safe_m, wall_s=time.perf_counter() - start,
     )
+
+
+def planned_sweep_s(plan: FleetPlan, speed_m_s: float) -> float:
+    """The longest drone's flight from its launch point along its whole planned path at
+    cruise speed: no search, no turn slowing, no balancing. T_lb counts neither the lanes a
+    strip narrower than a whole number of 2 R_d needs nor the launch transit."""
+    longest = 0.0
+    for d in plan.drones:
+        path = np.asarray(d.path_m, dtype=float)
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum())
+        if d.launch_m is not None:
+            length += math.dist(d.launch_m, tuple(path[0]))
+        longest = max(longest, length)
+    return longest / speed_m_s
 
 
 def measure_fields(seeds: Sequence[int], base: ScenarioConfig, workers: int,
@@ -433,6 +448,16 @@ def report(outcomes: Sequence[FieldOutcome], *, wall_s: float, cpu_s: float,
     for b in BASELINES:
         c = [o.crossover_lb[b] for o in outcomes]
         lines.append(f"- vs {b}: {_high(c)}; never {sum(math.isinf(x) for x in c)}")
+
+    planned = [o.plan_lb for o in outcomes]
+    done = [(o.run("sweep-search").sweep_done_s or math.inf) / o.t_lb_s for o in outcomes]
+    lines += ["", "## What the plan allows (sweep and search)", "",
+              f"- the longest drone's launch transit + planned sweep at cruise, no search, over "
+              f"T_lb: {_high(planned)}; <= {T99_MEDIAN_LB} T_lb on "
+              f"{sum(x <= T99_MEDIAN_LB for x in planned) / n:.1%} of fields, <= 1.5 T_lb on "
+              f"{sum(x <= 1.5 for x in planned) / n:.1%}",
+              f"- the sweep's end (every drone done, searches and balancing included), over "
+              f"T_lb: {_high(done)}; <= 1.5 T_lb on {sum(x <= 1.5 for x in done) / n:.1%}"]
 
     cov = [min(o.coverage_share) for o in outcomes]
     far = max(max(o.coverage_worst_m) for o in outcomes)
