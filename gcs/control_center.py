@@ -1187,8 +1187,14 @@ class ControlCenter:
                                         clearance_m=av.d_safe_m + av.margin_m,
                                         vertical_separation_m=av.vertical_separation_m)
         self._union = replace(self._union, positions_m=flight.spots_m)
+        refine = self.config.search.refine_deployment
         refinements = deployment_refinements(flight.orders, self.radius_m, self.plan.area) if (
-            self.config.search.refine_deployment) else [None] * len(alive)
+            refine) else [None] * len(alive)
+        if self.bridge is not None:  # a remote agent builds its own refinement from these
+            spots: list[Vec | None] = [None] * len(self.vehicles)
+            for k, order in zip(alive, flight.orders, strict=True):
+                spots[k] = None if order is None else order.spot_m
+            self.bridge.set_deployment(spots, refine=refine)
         for k, order, refinement in zip(alive, flight.orders, refinements, strict=True):
             if order is not None:
                 self.agents[k].strategy.deploy(order.spot_m, order.transit_alt_m, refinement)

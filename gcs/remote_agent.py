@@ -26,18 +26,24 @@ Agent -> control center (the sender's system id names the drone):
   while searching by ``TRS``: x, y = the search's encounter, z = its heading (rad).
 - ``STATE`` after every step: x_m, y_m = where the drone is, z = 1000 * phase code
   (:data:`PHASES`) + path index, time_usec = the step's vehicle time; then ``BP``: x, y = the
-  breakpoint of the search in flight, z = its path index (-1: none); then ``STATS``: x = steps,
-  y = steps on a USERS sample, z = steps without one. The control center mirrors them in a
-  :class:`RemoteAgentProxy` (phase, progress, the state saved for a resume).
+  breakpoint of the search in flight, z = its path index (-1: none); while deploying or
+  deployed ``BEST``: x, y = where the drone will hover (its spot, or the best point its
+  refinement has found), z = the users it counted there (NaN: none yet); then ``STATS``: x =
+  steps, y = steps on a USERS sample, z = steps without one. The control center mirrors them
+  in a :class:`RemoteAgentProxy` (phase, progress, the state saved for a resume).
 
 Control center -> every agent (sent on change and every :data:`BROADCAST_PERIOD_S`):
 
 - ``DET{i}/{d}``: detected spot ``i`` (0-based registry index) found by drone ``d`` (1-based):
   x_m, y_m, z = users, time_usec = the find's vehicle time; then ``DETN``: x = the registry's
   size, y = its version. An agent takes the registry once it holds every index below the size.
-- ``DEPLOY{d}``: drone ``d`` goes to its deployment spot x_m, y_m (seed section 3.2, the end
-  of the sweep), flying there at z m above home (its layer, :mod:`mission.deployment_flight`;
-  NaN: the mission's altitude); sent every :data:`BROADCAST_PERIOD_S` once decided.
+- ``DSP{d}``: drone ``d``'s deployment spot x_m, y_m (NaN: it has none), for every drone; then
+  ``DSPN``: x = the number of drones, y = 1 when the drones refine their spots
+  (:mod:`mission.spot_refinement`: an agent builds its cell from every spot, as the control
+  center does), 0 when they hover at them; then ``DEPLOY{d}``: drone ``d`` goes to its
+  deployment spot x_m, y_m (seed section 3.2, the end of the sweep), flying there at z m above
+  home (its layer, :mod:`mission.deployment_flight`; NaN: the mission's altitude). Sent every
+  :data:`BROADCAST_PERIOD_S` once decided; an agent deploys once it holds all of them.
 - ``HOLD{d}``: drone ``d`` holds at x_m, y_m and climbs to z m above home, keeping clear of
   another drone (:func:`mission.separation.separation_orders`); z NaN: the hold is over. Sent on
   change and every :data:`BROADCAST_PERIOD_S` for every remote drone.
@@ -80,6 +86,8 @@ RESEND_COUNT = 6
 BROADCAST_PERIOD_S = 0.5
 TRACK_FORWARD_PERIOD_S = 0.02
 Message = Any
+OnDeploy = Callable[[Vec, float | None, tuple[Vec | None, ...] | None], None]
+"""A remote agent's deployment: its spot, transit altitude, every drone's spot (None: hover)."""
 PHASES = ("sweep", "arc", "return", "done", "deploying", "deployed")
 """Phase codes of ``STATE`` (an unknown phase is sent as len(PHASES))."""
 
@@ -168,7 +176,12 @@ class RemoteBus(FleetBus):
         self.sent_reports = 0
         self.deploy_to: Vec | None = None
         self.deploy_alt_m: float | None = None
-        self.on_deploy: Callable[[Vec, float | None], None] | None = None
+        # every drone's deployment spot when the drones refine theirs, else None
+        self.deployment_spots: tuple[Vec | None, ...] | None = None
+        self.on_deploy: OnDeploy | None = None
+        self._dsp: dict[int, Vec | None] = {}
+        self._spots_known = False
+        self._delivered: tuple[Any, ...] | None = None
         self.hold_at: tuple[Vec, float] | None = None  # the control center's separation hold
         self.on_hold: Callable[[tuple[Vec, float] | None], None] | None = None
         self.grounded = False  # the control center runs this drone's agent now
@@ -218,6 +231,11 @@ class RemoteBus(FleetBus):
             msgs.append(debug_vect("BP", t, bp[0][0], bp[0][1], bp[1]))
         else:
             msgs.append(debug_vect("BP", t, 0.0, 0.0, -1))
+        best = getattr(agent.strategy, "deployed_spot_m", None)
+        if best is not None and phase in ("deploying", "deployed"):
+            users = getattr(agent.strategy, "deployed_users", None)
+            msgs.append(debug_vect("BEST", t, best[0], best[1],
+                                   math.nan if users is None else users))
         msgs.append(debug_vect("STATS", t, agent.steps, agent.samples, agent.missing))
         self._send(msgs)
 
@@ -278,14 +296,38 @@ class RemoteBus(FleetBus):
                 self.hold_at = hold
                 if self.on_hold is not None:
                     self.on_hold(hold)
+        elif name.startswith("DSP") and name != "DSPN":
+            try:
+                d = int(name[3:]) - 1
+            except ValueError:
+                return
+            finite = math.isfinite(msg.x) and math.isfinite(msg.y)
+            self._dsp[d] = (float(msg.x), float(msg.y)) if finite else None
+        elif name == "DSPN":
+            n = int(round(msg.x))
+            if all(d in self._dsp for d in range(n)):
+                self.deployment_spots = tuple(self._dsp[d] for d in range(n)) if (
+                    msg.y >= 0.5) else None
+                self._spots_known = True
+                self._deploy()
         elif name == f"DEPLOY{self.drone + 1}":
-            target = (float(msg.x), float(msg.y))
-            alt = float(msg.z) if math.isfinite(msg.z) else None
-            if (self.deploy_to, self.deploy_alt_m) != (target, alt):
-                self.deploy_to, self.deploy_alt_m = target, alt
-                log.info("deploying to (%.0f, %.0f) m", target[0], target[1])
-                if self.on_deploy is not None:
-                    self.on_deploy(target, alt)
+            self.deploy_to = (float(msg.x), float(msg.y))
+            self.deploy_alt_m = float(msg.z) if math.isfinite(msg.z) else None
+            self._deploy()
+
+    def _deploy(self) -> None:
+        """Hand the deployment to the agent once its spot and every drone's are in, and again
+        only if they change."""
+        if self.deploy_to is None or not self._spots_known:
+            return
+        order = (self.deploy_to, self.deploy_alt_m, self.deployment_spots)
+        if order == self._delivered:
+            return
+        self._delivered = order
+        log.info("deploying to (%.0f, %.0f) m%s", self.deploy_to[0], self.deploy_to[1],
+                 ", refining it" if self.deployment_spots is not None else "")
+        if self.on_deploy is not None:
+            self.on_deploy(*order)
 
 
 def _apply_track(tracks: dict[int, DroneTrack], d: int, kind: str, msg: Message) -> None:
@@ -314,6 +356,8 @@ class _ProxyStrategy:
         self.breakpoint: tuple[Vec, int] | None = None
         self.deploy_to: Vec | None = None
         self.deploy_alt_m: float | None = None
+        self.deployed_spot_m: Vec | None = None  # the agent's BEST
+        self.deployed_users: int | None = None
         self.on_deploy: Callable[[], None] | None = None
         self.hold_at: tuple[Vec, float] | None = None
         self.on_hold: Callable[[], None] | None = None
@@ -330,8 +374,8 @@ class _ProxyStrategy:
 
     def deploy(self, position_m: Vec, transit_alt_m: float | None = None,
                refinement: object = None) -> None:
-        """Sent as ``DEPLOY{d}``; a remote agent hovers at the spot itself (the refinement,
-        :mod:`mission.spot_refinement`, is flown by in-process agents only)."""
+        """Sent as ``DEPLOY{d}``; the remote agent builds its refinement itself from every
+        drone's spot (:meth:`BusBridge.set_deployment`), so ``refinement`` is not sent."""
         self.deploy_to = (float(position_m[0]), float(position_m[1]))
         self.deploy_alt_m = transit_alt_m
         if self.on_deploy is not None:
@@ -395,6 +439,9 @@ class RemoteAgentProxy:
         elif name == "BP":
             self.strategy.breakpoint = None if msg.z < 0 else (
                 (float(msg.x), float(msg.y)), int(round(msg.z)))
+        elif name == "BEST":
+            self.strategy.deployed_spot_m = (float(msg.x), float(msg.y))
+            self.strategy.deployed_users = int(round(msg.z)) if math.isfinite(msg.z) else None
         elif name == "STATS":
             self.steps, self.samples, self.missing = (int(msg.x), int(msg.y), int(msg.z))
             if self.on_step is not None:
@@ -422,6 +469,8 @@ class BusBridge:
         self.last_heard_s: dict[int, float] = {}  # drone -> monotonic time of its last message
         self.proxies: dict[int, RemoteAgentProxy] = {}  # drone -> its stand-in
         self.grounded: set[int] = set()  # drones whose agent the control center took over
+        self.deployment_spots: tuple[Vec | None, ...] = ()
+        self.refine_deployment = False
 
     def start(self) -> BusBridge:
         self.link.add_listener(self._on_message)
@@ -462,7 +511,7 @@ class BusBridge:
             self.send_registry()
         elif name in ("TRK", "TRV", "TRS"):
             _apply_track(self.bus.tracks, k, name, msg)
-        elif name in ("STATE", "BP", "STATS") and k in self.proxies:
+        elif name in ("STATE", "BP", "BEST", "STATS") and k in self.proxies:
             self.proxies[k].update(name, msg)
 
     def send_registry(self) -> None:
@@ -486,7 +535,20 @@ class BusBridge:
         for k in sorted(self.grounded):
             self.link.send(debug_vect(f"GROUND{k + 1}", 0.0, 0.0, 0.0, 0.0))
 
+    def set_deployment(self, spots_m: Sequence[Vec | None], *, refine: bool) -> None:
+        """Every drone's deployment spot (None: none), and whether the drones refine theirs:
+        sent with each remote drone's ``DEPLOY``."""
+        self.deployment_spots = tuple(spots_m)
+        self.refine_deployment = refine
+
     def _send_deployments(self) -> None:
+        if not any(p.strategy.deploy_to is not None for p in self.proxies.values()):
+            return
+        for j, spot in enumerate(self.deployment_spots):
+            x, y = spot if spot is not None else (math.nan, math.nan)
+            self.link.send(debug_vect(f"DSP{j + 1}", 0.0, x, y, 0.0))
+        self.link.send(debug_vect("DSPN", 0.0, len(self.deployment_spots),
+                                  1.0 if self.refine_deployment else 0.0, 0.0))
         for k, proxy in self.proxies.items():
             target, alt = proxy.strategy.deploy_to, proxy.strategy.deploy_alt_m
             if target is not None:

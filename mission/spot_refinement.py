@@ -148,16 +148,22 @@ def _key(p: Vec) -> tuple[float, float]:
 
 def deployment_refinements(orders: Sequence[DeploymentOrder | None], radius_m: float,
                            area: OperatingArea) -> tuple[SpotRefinement | None, ...]:
-    """One refinement per drone of the spot its order sends it to (no order, none), in cells
-    built over all the spots, inside the area and clear of its no-fly zones' margins."""
+    """One refinement per drone of the spot its order sends it to (no order, none)."""
+    return spot_refinements([None if o is None else o.spot_m for o in orders], radius_m, area)
+
+
+def spot_refinements(spots_m: Sequence[Vec | None], radius_m: float,
+                     area: OperatingArea) -> tuple[SpotRefinement | None, ...]:
+    """One refinement per drone of its deployment spot (None: none), in cells built over all
+    the spots, inside the area and clear of its no-fly zones' margins. A remote agent, given
+    every drone's spot, builds its own the same way."""
     allowed = area.polygon_m
     if area.no_fly_m:
         allowed = allowed.difference(area.nofly.keep_out_m)
     # from where the drone will hover: StrategyBase.deploy moves a spot out of a zone
-    given = [(k, area.nofly.nearest_allowed(o.spot_m)) for k, o in enumerate(orders)
-             if o is not None]
+    given = [(k, area.nofly.nearest_allowed(p)) for k, p in enumerate(spots_m) if p is not None]
     cells = refinement_cells([p for _, p in given], radius_m, allowed)
-    out: list[SpotRefinement | None] = [None] * len(orders)
+    out: list[SpotRefinement | None] = [None] * len(spots_m)
     for (k, p), cell in zip(given, cells, strict=True):
         out[k] = SpotRefinement(p, cell, radius_m)
     return tuple(out)

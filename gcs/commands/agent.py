@@ -79,6 +79,7 @@ async def run_agent(args: argparse.Namespace) -> int:
     from gcs.link import GCS_SYSTEM_ID, open_link, parse_connection
     from gcs.remote_agent import MAV_COMP_ID_ONBOARD_COMPUTER, RemoteBus
     from gcs.vehicle import connect_vehicle
+    from mission.spot_refinement import spot_refinements
     from mission.strategies import SweepSearch
     from sitl_mock.simulator import fleet_plan
 
@@ -141,7 +142,15 @@ async def run_agent(args: argparse.Namespace) -> int:
         if launch is not None:
             agent.launch_m = (float(launch[0]), float(launch[1]))
         agent.on_step = lambda a, _d: bus.send_state(a)
-        bus.on_deploy = agent.strategy.deploy
+
+        def deploy(target: tuple[float, float], alt: float | None,
+                   spots: tuple[tuple[float, float] | None, ...] | None) -> None:
+            # the same cell the control center would build for an in-process agent
+            refinement = None if spots is None or k >= len(spots) or spots[k] is None else (
+                spot_refinements(spots, plan.coverage_radius_m, plan.area)[k])
+            agent.strategy.deploy(target, alt, refinement)
+
+        bus.on_deploy = deploy
         bus.on_hold = lambda hold: (agent.strategy.release() if hold is None
                                     else agent.strategy.hold(*hold))
         task = asyncio.create_task(agent.run(), name=f"agent drone {k + 1}")

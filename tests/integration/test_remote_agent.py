@@ -11,8 +11,9 @@ control center uploaded and talks to the control center over MAVLink (:mod:`gcs.
 - all remote: every agent on its drone's API port; the control center on the shared
   ground-station link, with no agent of its own.
 
-Every cluster must still be found exactly once, by a remote agent among others, and the final
-deployment serve at least 99 % of the best placement. And when a remote agent dies mid-sweep,
+Every cluster must still be found exactly once, by a remote agent among others, each remote
+agent must refine its deployment spot, and the final deployment serve at least 99 % of the
+best placement. And when a remote agent dies mid-sweep,
 the control center notices its silence and runs that drone's agent itself: the sweep stays
 complete and every cluster is still found once.
 """
@@ -145,6 +146,9 @@ async def test_remote_agent_processes_find_every_cluster_once(tmp_path, remote):
     # the remote drones did their part: their steps and reports reached the control center
     assert all(result["agents"][str(d)]["steps"] > 100 for d in remote)
     assert any(s["drone"] in remote for s in result["detected"]), result["detected"]
+    # each remote agent climbed the user count at its spot, in the cell built from every spot
+    assert all("refining it" in (tmp_path / f"agent{d}.log").read_text(errors="replace")
+               for d in remote), logs
     best = best_served(run)
     assert result["served"] >= 0.99 * best, (result["served"], best)
 

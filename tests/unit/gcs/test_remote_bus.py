@@ -149,11 +149,11 @@ async def test_the_control_center_mirrors_a_remote_agent_and_deploys_it():
         assert proxy.strategy.breakpoint == ((40.0, -10.0), 3)
         assert (proxy.samples, proxy.missing) == (290, 10) and steps == [300]
         targets = []
-        remote.on_deploy = lambda target, alt: targets.append((target, alt))
+        remote.on_deploy = lambda target, alt, spots: targets.append((target, alt, spots))
         proxy.strategy.deploy((700.0, 120.0), 145.0)  # flown there in a layer 45 m up
-        assert await _until(lambda: targets == [((700.0, 120.0), 145.0)])
+        assert await _until(lambda: targets == [((700.0, 120.0), 145.0, None)])
         await asyncio.sleep(0.7)  # re-sent periodically, acted on once
-        assert targets == [((700.0, 120.0), 145.0)]
+        assert targets == [((700.0, 120.0), 145.0, None)]
         holds = []
         remote.on_hold = holds.append
         proxy.strategy.hold((650.0, 100.0), 160.0)  # the separation monitor's hold
@@ -162,5 +162,46 @@ async def test_the_control_center_mirrors_a_remote_agent_and_deploys_it():
         assert await _until(lambda: holds[-1:] == [None])
         await asyncio.sleep(0.7)
         assert holds == [((650.0, 100.0), 160.0), None]
+    finally:
+        await _close(ground, air, bridge, remote)
+
+
+class _DeployingStrategy:
+    breakpoint = None
+    deployed_spot_m = (760.0, 120.0)
+    deployed_users = 412
+
+
+class _DeployingAgent(_FakeAgent):
+    strategy = _DeployingStrategy()
+    phase = "deploying"
+    position_m = (760.0, 120.0)
+
+
+async def test_a_remote_agent_gets_every_spot_to_refine_its_own_and_reports_its_best_point():
+    """The agent builds its refinement cell from every drone's spot (as the control center
+    does for an in-process agent), and the best point it has climbed to comes back: the
+    control center deploys there, scores it and saves it for a resume."""
+    from gcs.remote_agent import RemoteAgentProxy
+
+    ground, air, fleet, bridge, remote = await _pair(drop_first=0)
+    try:
+        proxy = RemoteAgentProxy(drone=1, items=[], path_m=[(0.0, 0.0), (100.0, 0.0)])
+        bridge.add_proxy(proxy)
+        targets = []
+        remote.on_deploy = lambda target, alt, spots: targets.append((target, alt, spots))
+        bridge.set_deployment([(-500.0, 0.0), (700.0, 120.0), None], refine=True)
+        proxy.strategy.deploy((700.0, 120.0), None)
+        assert await _until(lambda: bool(targets))
+        assert targets == [((700.0, 120.0), None, ((-500.0, 0.0), (700.0, 120.0), None))]
+        steps = []
+        proxy.on_step = lambda a, _d: steps.append(a.strategy.deployed_spot_m)
+        remote.send_state(_DeployingAgent())
+        assert await _until(lambda: bool(steps))
+        assert steps == [(760.0, 120.0)]  # known by the step's end, when the state is saved
+        assert proxy.strategy.deployed_users == 412 and proxy.phase == "deploying"
+        bridge.set_deployment([(-500.0, 0.0), (700.0, 120.0), None], refine=False)
+        assert await _until(lambda: len(targets) == 2)
+        assert targets[1] == ((700.0, 120.0), None, None)  # hover at the spot, no climb
     finally:
         await _close(ground, air, bridge, remote)
