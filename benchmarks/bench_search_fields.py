@@ -277,7 +277,9 @@ def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
         c = crossover_s(grid, by["sweep-search"], by[b])
         cross[b] = math.inf if c is None else c / t_lb
     shares, worst, fleet_share = sweep_coverage(ss, plan)
-    return FieldOutcome(plan_lb=planned_sweep_s(plan, f.config.fleet.speed_m_s) / t_lb,
+    # the longest drone's launch transit + planned sweep at cruise: no search, no turn slowing
+    planned_s = max(d.path_length_m for d in plan.drones) / f.config.fleet.speed_m_s
+    return FieldOutcome(plan_lb=planned_s / t_lb,
         seed=seed, kind=f.kind, shape=f.shape, shares=f.shares, launch=f.launch, drones=n,
         description=f.description, area_m2=f.area.area_m2, t_lb_s=t_lb, time_limit_s=limit,
         sweep_unfinished=not deployed, users=f.users.size, bound=bound,
@@ -286,20 +288,6 @@ def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
         coverage_worst_m=tuple(worst), fleet_coverage_share=fleet_share,
         d_safe_m=f.config.avoidance.d_safe_m, wall_s=time.perf_counter() - start,
     )
-
-
-def planned_sweep_s(plan: FleetPlan, speed_m_s: float) -> float:
-    """The longest drone's flight from its launch point along its whole planned path at
-    cruise speed: no search, no turn slowing, no balancing. T_lb counts neither the lanes a
-    strip narrower than a whole number of 2 R_d needs nor the launch transit."""
-    longest = 0.0
-    for d in plan.drones:
-        path = np.asarray(d.path_m, dtype=float)
-        length = float(np.hypot(*np.diff(path, axis=0).T).sum())
-        if d.launch_m is not None:
-            length += math.dist(d.launch_m, tuple(path[0]))
-        longest = max(longest, length)
-    return longest / speed_m_s
 
 
 def measure_fields(seeds: Sequence[int], base: ScenarioConfig, workers: int,

@@ -1191,10 +1191,9 @@ class ControlCenter:
         refinements = deployment_refinements(flight.orders, self.radius_m, self.plan.area) if (
             refine) else [None] * len(alive)
         if self.bridge is not None:  # a remote agent builds its own refinement from these
-            spots: list[Vec | None] = [None] * len(self.vehicles)
-            for k, order in zip(alive, flight.orders, strict=True):
-                spots[k] = None if order is None else order.spot_m
-            self.bridge.set_deployment(spots, refine=refine)
+            spot_of = {k: o.spot_m for k, o in zip(alive, flight.orders, strict=True) if o}
+            self.bridge.set_deployment([spot_of.get(k) for k in range(len(self.vehicles))],
+                                       refine=refine)
         for k, order, refinement in zip(alive, flight.orders, refinements, strict=True):
             if order is not None:
                 self.agents[k].strategy.deploy(order.spot_m, order.transit_alt_m, refinement)
