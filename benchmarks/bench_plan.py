@@ -6,7 +6,7 @@ then times plan_fleet (minimum-width direction, decomposition, 50 zigzags) over 
 and prints the median wall time. Target: well under 1 s.
 
     .venv/bin/python benchmarks/bench_plan.py [--runs 9] [--drones 50] [--vertices 1000]
-                                             [--radius 500]
+                                             [--radius 500] [--split strips|lanes|auto]
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from mission.area import area_from_latlon
+from mission.config import SPLITS
 from mission.frame import LocalFrame
 from mission.plan import plan_fleet
 
@@ -42,6 +43,8 @@ def main() -> None:
     parser.add_argument("--drones", type=int, default=50)
     parser.add_argument("--vertices", type=int, default=1000)
     parser.add_argument("--radius", type=float, default=500.0, help="R_d in metres")
+    parser.add_argument("--split", choices=SPLITS, default="strips",
+                        help="how the fleet shares the area (fleet.split)")
     args = parser.parse_args()
 
     vertices = ellipse_vertices_deg(args.vertices)
@@ -54,7 +57,7 @@ def main() -> None:
     for _ in range(args.runs):
         t0 = time.perf_counter()
         plan = plan_fleet(area, drones=args.drones, coverage_radius_m=args.radius,
-                          altitude_m=100.0, speed_m_s=10.0)
+                          altitude_m=100.0, speed_m_s=10.0, split=args.split)
         plan_s.append(time.perf_counter() - t0)
     lanes = sum(d.lanes for d in plan.drones)
     waypoints = sum(len(d.path_m) for d in plan.drones)

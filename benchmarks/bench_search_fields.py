@@ -43,7 +43,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +52,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from gcs.config_io import load_scenario
-from mission.config import ScenarioConfig
+from mission.config import SPLITS, ScenarioConfig
 from mission.deployment import best_placement, served_users
 from mission.plan import FleetPlan
 from sitl_mock.campaign import (
@@ -240,10 +240,13 @@ def _outcome(result: SimulationResult, field: GeneratedField, bound: int, t_lb_s
     )
 
 
-def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
-    """Generate the field of ``seed``, compute its bound, fly the three algorithms, measure."""
+def measure_field(seed: int, base: ScenarioConfig, split: str = "strips") -> FieldOutcome:
+    """Generate the field of ``seed``, compute its bound, fly the three algorithms, measure.
+    ``split`` is the fleet's (``fleet.split``): the fields are the same either way."""
     start = time.perf_counter()
     f = generate_field(seed, base)
+    if split != f.config.fleet.split:
+        f = replace(f, config=replace(f.config, fleet=replace(f.config.fleet, split=split)))
     plan = fleet_plan(f.config, f.area)
     n, radius = len(plan.drones), plan.coverage_radius_m
     t_lb = f.area.area_m2 / (n * 2.0 * radius * f.config.fleet.speed_m_s)
@@ -291,17 +294,18 @@ def measure_field(seed: int, base: ScenarioConfig) -> FieldOutcome:
 
 
 def measure_fields(seeds: Sequence[int], base: ScenarioConfig, workers: int,
-                   on_field: Callable[[int], None] | None = None) -> list[FieldOutcome]:
+                   on_field: Callable[[int], None] | None = None,
+                   split: str = "strips") -> list[FieldOutcome]:
     """Every seed's field, on ``workers`` processes (1: in this one), in seed order."""
     out: list[FieldOutcome] = []
     if workers <= 1:
         for s in seeds:
-            out.append(measure_field(s, base))
+            out.append(measure_field(s, base, split))
             if on_field is not None:
                 on_field(len(out))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(measure_field, s, base) for s in seeds]
+            futures = [pool.submit(measure_field, s, base, split) for s in seeds]
             for fut in as_completed(futures):
                 out.append(fut.result())
                 if on_field is not None:
@@ -534,11 +538,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, help="run one field and print its details")
     parser.add_argument("--config", type=Path, default=BASE_CONFIG,
                         help="base scenario (radio, speed, densities)")
+    parser.add_argument("--split", choices=SPLITS, default="strips",
+                        help="how the fleet shares each area (fleet.split; default strips)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     base = load_scenario(args.config)
     if args.seed is not None:
-        outcomes = [measure_field(args.seed, base)]
+        outcomes = [measure_field(args.seed, base, args.split)]
         print("\n".join(detail(outcomes[0])))
         wall = outcomes[0].wall_s
         cpu = resource.getrusage(resource.RUSAGE_SELF).ru_utime
@@ -550,15 +556,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             if done % 25 == 0 or done == len(seeds):
                 log.info("%d/%d fields, %.0f s", done, len(seeds), time.perf_counter() - start)
 
-        outcomes = measure_fields(seeds, base, args.workers, progress)
+        outcomes = measure_fields(seeds, base, args.workers, progress, args.split)
         wall = time.perf_counter() - start
         usage = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
         cpu = sum(u.ru_utime + u.ru_stime for u in usage)
         print("\n".join(report(outcomes, wall_s=wall, cpu_s=cpu, workers=args.workers)))
     if args.json is not None:
-        doc = {"config": str(args.config), "kinds": list(KINDS), "marks_lb": list(MARKS),
-               "timeline_period_s": TIMELINE_PERIOD_S, "wall_s": wall, "cpu_s": cpu,
-               "workers": args.workers, "fields": [asdict(o) for o in outcomes]}
+        doc = {"config": str(args.config), "split": args.split, "kinds": list(KINDS),
+               "marks_lb": list(MARKS), "timeline_period_s": TIMELINE_PERIOD_S,
+               "wall_s": wall, "cpu_s": cpu, "workers": args.workers,
+               "fields": [asdict(o) for o in outcomes]}
         args.json.write_text(json.dumps(_jsonable(doc), indent=1) + "\n", encoding="utf-8")
     return 0
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = ("cli", "plan", "nofly", "oracle", "simulator", "campaign", "fields", "search_fields",
-         "mock", "loop")
+         "sensing_bound", "mock", "loop")
 
 
 def main() -> int:

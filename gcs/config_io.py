@@ -41,6 +41,7 @@ FLAG_OF_KEY = {
     "fleet.drones": "--drones",
     "fleet.proportions": "--proportions",
     "fleet.launch_deg": "--launch",
+    "fleet.split": "--split",
     "fleet.return_after_s": "--return-after",
 }
 
@@ -114,6 +115,11 @@ def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> 
         parser.add_argument("--launch", metavar="LAT,LON",
                             help="launch point in degrees, e.g. --launch=-33.91,151.23 "
                              "(default: the config's, else the area's south-west corner)")
+        parser.add_argument("--split", metavar="HOW",
+                            help="how the area is shared: strips (the paper's strips of "
+                                 "p_i A, whole lanes each; default), lanes (one zigzag of "
+                                 "the whole area cut into lengths p_i L; convex areas) or "
+                                 "auto (whichever ends the sweep earlier)")
         parser.add_argument("--return-after", metavar="S", dest="return_after",
                             help="stay deployed S seconds, then fly home in altitude layers "
                                  "and land one drone at a time (default: stay deployed)")
@@ -252,6 +258,8 @@ def scenario_from_args(args: argparse.Namespace) -> ScenarioConfig:
         fleet["proportions"] = None
     if _flag(args, "launch") is not None:
         fleet["launch_deg"] = parse_latlon(args.launch, "--launch")
+    if _flag(args, "split") is not None:
+        fleet["split"] = args.split
     if _flag(args, "return_after") is not None:
         fleet["return_after_s"] = parse_float(args.return_after, "--return-after",
                                               unit="seconds", positive=False)

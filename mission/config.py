@@ -18,6 +18,8 @@ from mission.errors import InvalidConfig
 
 ENVIRONMENTS = ("suburban", "urban", "dense_urban", "highrise_urban")
 
+SPLITS = ("strips", "lanes", "auto")
+"""How the area is shared between the drones (:func:`mission.plan.plan_fleet`'s ``split``)."""
 # Bounds on the numbers a user sets (issue 9: 1e-9 s or 100,000 drones hung every command).
 MAX_DRONES = 100
 """Drones are MAVLink systems 1..N, which must stay below the emulator's stand-in id (200) and
@@ -54,6 +56,10 @@ class FleetConfig:
     altitude_m: float | None = None  # flight altitude; h* from the radio model when None
     acceptance_radius_m: float = 5.0
     battery_capacity_s: float = 4 * 3600.0  # endurance at cruise
+    # how the area is shared (mission.plan.SPLITS): "strips", the seed's decomposition,
+    # "lanes", one zigzag of the whole area cut by length (mission.lane_split), or "auto",
+    # whichever of the two ends the sweep earlier
+    split: str = "strips"
     # hover this long on the deployment spots, then fly home and land (mission.recovery);
     # None: stay deployed
     return_after_s: float | None = None
@@ -253,6 +259,9 @@ def validate(c: ScenarioConfig) -> None:
     if f.proportions is not None:
         check_proportions(f.proportions, f.drones, key="fleet.proportions")
     _latlon("fleet.launch_deg", f.launch_deg)
+    if f.split not in SPLITS:
+        raise InvalidConfig("fleet.split", f"unknown {f.split!r}",
+                            f"give one of {', '.join(SPLITS)}")
     _positive("fleet.speed_m_s", f.speed_m_s)
     _positive("fleet.max_accel_m_s2", f.max_accel_m_s2)
     _positive("fleet.altitude_m", f.altitude_m, allow_none=True)

@@ -2,7 +2,9 @@
 
 :func:`plan_fleet` is the pipeline of seed section 3.1: decompose the area by the given
 proportions along the minimum-width direction (eq. 10, Table 1), lay a zigzag in each sub-area
-(Fig. 4), and route each drone from its launch point to the start of its zigzag.
+(Fig. 4), and route each drone from its launch point to the start of its zigzag. With
+``split="lanes"`` (or ``"auto"``) one zigzag of the whole area is cut between the drones
+instead (:mod:`mission.lane_split`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from shapely.geometry import Polygon
 
 from mission.area import OperatingArea, swapped_distance_m
 from mission.boustrophedon import sweep_path
-from mission.config import check_proportions
+from mission.config import SPLITS, check_proportions
 from mission.decomposition import (
     SubArea,
     SweepDirection,
@@ -27,6 +29,7 @@ from mission.decomposition import (
     parts_of,
 )
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
+from mission.lane_split import cut_by_length, piece_regions, zigzags
 from mission.zigzag import lane_groups, path_length_m, zigzag
 
 # Time a multirotor loses at a waypoint where it stops and turns: it brakes and accelerates
@@ -228,6 +231,42 @@ def _drone_plans(area: OperatingArea, props: tuple[float, ...], direction: Sweep
     return plans
 
 
+def _lane_split_plans(area: OperatingArea, props: tuple[float, ...], direction: SweepDirection,
+                      launch: Point, *, spacing: float, coverage_radius_m: float,
+                      speed_m_s: float, turn_time_s: float) -> list[list[DronePlan]]:
+    """Every way to cut the area's zigzag (:mod:`mission.lane_split`) for one lane direction:
+    from each corner, with the drones in each order of :func:`share_orders`. The sub-areas are
+    the pieces themselves until :func:`_with_regions` (the choice needs only the times)."""
+    out = []
+    for zz in zigzags(area.polygon_m, direction.direction_rad, spacing, coverage_radius_m):
+        for order in share_orders(props):
+            pieces = cut_by_length(zz, [props[d] for d in order])
+            plans = []
+            for q, path in enumerate(pieces):
+                full = (launch, *path)
+                length, turns = path_length_m(full), count_turns(full)
+                d = order[q]
+                sub = SubArea(index=d, polygon_m=Polygon(), proportion=props[d],
+                              direction=direction, area_m2=0.0)
+                plans.append(DronePlan(
+                    drone=d, sub_area=sub, launch_m=launch, route_m=(), zigzag_m=path,
+                    lanes=len(lane_groups(path, direction.direction_rad)),
+                    path_length_m=length, turns=turns,
+                    estimated_time_s=length / speed_m_s + turns * turn_time_s,
+                    sweep="boustrophedon"))
+            out.append(sorted(plans, key=lambda p: p.drone))
+    return out
+
+
+def _with_regions(plans: Sequence[DronePlan], area: OperatingArea,
+                  coverage_radius_m: float) -> list[DronePlan]:
+    """Each lane-split plan with its sub-area: what its piece covers."""
+    regions = piece_regions([p.zigzag_m for p in plans], area.polygon_m, coverage_radius_m)
+    return [replace(p, sub_area=replace(p.sub_area, polygon_m=region,
+                                        area_m2=float(region.area)))
+            for p, region in zip(plans, regions, strict=True)]
+
+
 def plan_fleet(
     area: OperatingArea,
     *,
@@ -243,6 +282,8 @@ def plan_fleet(
     proportions_field: str = "fleet.proportions",
     launch_field: str = "fleet.launch_deg",
     objective: Callable[[Sequence[DronePlan]], float] = sweep_end_s,
+    split: str = "strips",
+    split_field: str = "fleet.split",
 ) -> FleetPlan:
     """Decompose, zigzag and route: the whole of seed section 3.1 for ``drones`` drones.
 
@@ -259,7 +300,18 @@ def plan_fleet(
     than the shortest is kept. The default, :func:`sweep_end_s`, is when the
     sweep ends with every drone's transit from the launch point (issue 10): from a launch
     point inside a long strip, lanes along it would send each drone to a far end first.
+
+    ``split`` is how the area is shared: ``"strips"`` (the seed's decomposition above),
+    ``"lanes"``: one zigzag of the whole area cut by length (:mod:`mission.lane_split`; a
+    convex area without no-fly zones only), or ``"auto"``: both planned, the one with the
+    least ``objective`` kept (strips for an area ``"lanes"`` cannot split).
     """
+    if split not in SPLITS:
+        raise InvalidConfig(split_field, f"must be one of {', '.join(SPLITS)}, got {split!r}",
+                            "give strips (the paper's decomposition), lanes or auto")
+    if split == "lanes" and not area.is_convex:
+        raise InvalidConfig(split_field, "lanes needs a convex area without no-fly zones",
+                            "give strips or auto for this area")
     if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
         raise InvalidFleet(drones_field, f"must be at least 1, got {drones!r}", "give >= 1 drone")
     if proportions is None:
@@ -304,14 +356,21 @@ def plan_fleet(
         best = optimal_sweep_direction(area.polygon_m)
         directions = [best, *(d for d in directions if abs(math.remainder(
             d.direction_rad - best.direction_rad, math.pi)) > 1e-6)]
-    options = [(d, _ordered_plans(area, props, order, d, launch, spacing=spacing,
-                                  coverage_radius_m=coverage_radius_m, speed_m_s=speed_m_s,
-                                  turn_time_s=turn_time_s))
-               for d in directions for order in share_orders(props)]
+    kw = {"spacing": spacing, "coverage_radius_m": coverage_radius_m, "speed_m_s": speed_m_s,
+          "turn_time_s": turn_time_s}
+    options = []
+    if split != "lanes":
+        options += [(d, _ordered_plans(area, props, order, d, launch, **kw))
+                    for d in directions for order in share_orders(props)]
+    if split == "lanes" or (split == "auto" and area.is_convex):
+        options += [(d, plans) for d in directions
+                    for plans in _lane_split_plans(area, props, d, launch, **kw)]
     # Never a sweep that ends earlier by flying much more than the shortest plan.
     shortest = min(total_time_s(o[1]) for o in options)
     options = [o for o in options if total_time_s(o[1]) <= (1 + MAX_EXTRA_TIME) * shortest]
     direction, plans = min(options, key=lambda o: objective(o[1]))
+    if plans[0].sub_area.polygon_m.is_empty:  # a lane split's sub-areas are still to draw
+        plans = _with_regions(plans, area, coverage_radius_m)
     return FleetPlan(
         area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,
         min_width_m=direction.min_width_m, lane_spacing_m=spacing,

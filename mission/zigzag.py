@@ -105,16 +105,20 @@ def zigzag(
     """
     lane_list = lanes(polygon_m, direction_rad, spacing_m, inset_m,
                       coverage_radius_m=coverage_radius_m)
-    options = [
-        _chain(lane_list, reverse_order=rev, first_forward=fwd)
-        for rev in (False, True) for fwd in (True, False)
-    ]
+    options = zigzag_options(lane_list)
     if start_near_m is None:
         best = options[0]
     else:
         sx, sy = start_near_m
         best = min(options, key=lambda path: math.hypot(path[0][0] - sx, path[0][1] - sy))
     return tuple(best)
+
+
+def zigzag_options(lane_list: list[Lane]) -> list[list[Point]]:
+    """The zigzag through ``lane_list`` from each of its four corners: the lowest lane's start
+    first, then its end, then the highest lane's start and end."""
+    return [_chain(lane_list, reverse_order=rev, first_forward=fwd)
+            for rev in (False, True) for fwd in (True, False)]
 
 
 def path_length_m(path: tuple[Point, ...] | list[Point]) -> float:

@@ -230,3 +230,14 @@ def latlon_ring(polygon_m: Polygon, centre_deg: tuple[float, float] = TABLE2_CEN
     xy = np.asarray(polygon_m.exterior.coords)[:-1]
     lat, lon = frame.to_geodetic(xy[:, 0], xy[:, 1])
     return list(zip(lat.tolist(), lon.tolist(), strict=True))
+
+
+def metric_area(polygon_m: Polygon, lat0_deg: float = -33.75, lon0_deg: float = 150.70):
+    """An OperatingArea of a polygon in the local metres of a frame at (lat0, lon0)."""
+    from mission.area import OperatingArea
+    from mission.frame import LocalFrame
+
+    frame = LocalFrame(lat0_deg=lat0_deg, lon0_deg=lon0_deg)
+    lat, lon = frame.to_geodetic(*np.asarray(polygon_m.exterior.coords)[:-1].T)
+    return OperatingArea(frame=frame, polygon_m=polygon_m,
+                         vertices_deg=tuple(zip(lat.tolist(), lon.tolist(), strict=True)))

@@ -93,6 +93,8 @@ def _plan_fleet(args: argparse.Namespace, config: ScenarioConfig, area: Operatin
         lane_spacing_m=config.search.lane_spacing_m,
         altitude_m=altitude_m,
         speed_m_s=config.fleet.speed_m_s,
+        split=config.fleet.split,
+        split_field="--split" if getattr(args, "split", None) is not None else "fleet.split",
         drones_field="--drones" if args.drones is not None else "fleet.drones",
         proportions_field="--proportions" if args.proportions is not None
         else "fleet.proportions",

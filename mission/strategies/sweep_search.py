@@ -91,6 +91,26 @@ def path_progress_m(path_m: Sequence[Vec], index: int, position_m: Vec) -> float
     return sum(legs[:index - 1]) + min(max(along, 0.0), leg)
 
 
+PARK_CLEARANCE_D_SAFE = 2.0
+"""A drone done with a path a handover cut or gave it waits this many (d_safe + margin) back
+along its own path from the end, where another drone's path starts: the helper's at a cut, an
+earlier helper's at the end of a path handed on again. Hovering there, it kept that drone from
+its first waypoint, or from a breakpoint beside the cut after a search, for good (sweeps that
+never ended on 2 of 300 generated fields, 5.8 m apart, with fleet.split = "lanes")."""
+
+
+def park_point(path_m: Sequence[Vec], back_m: float) -> Vec:
+    """The point ``back_m`` before the end of ``path_m``, along it (its start if shorter)."""
+    left = back_m
+    for (ax, ay), (bx, by) in zip(path_m[::-1][1:], path_m[::-1], strict=False):
+        leg = math.hypot(bx - ax, by - ay)
+        if leg >= left and leg > 0.0:
+            t = left / leg
+            return (bx + t * (ax - bx), by + t * (ay - by))
+        left -= leg
+    return path_m[0]
+
+
 CENTRE_FACTOR = 1.3
 CLUSTER_TOLERANCE_M = 100.0
 """Allowed error of a cluster-centre estimate (:class:`ClusterSpot`) in the skip test."""
@@ -250,6 +270,9 @@ class SweepSearch(StrategyBase):
         self._deferred: list[tuple[Vec, float, int]] = []
         self._approach_m: Vec | None = None  # a deferred search's encounter, to fly to first
         self._resume_from: tuple[Vec, int] | None = None  # last point sensed before a restart
+        # the path was cut or given by a handover: its end is where another drone starts
+        self._balanced = False
+        self._park_m: Vec | None = None  # where it waits, done with such a path
         self.encounters = 0
         self.skipped = 0
         self.deferred = 0
@@ -292,14 +315,18 @@ class SweepSearch(StrategyBase):
 
     def cut_path(self, path_m: Sequence[Vec]) -> None:
         """Balanced sweeps (:mod:`mission.balance`): the rest of the path beyond its new last
-        waypoint (the cut) is another drone's now; the waypoints before are unchanged."""
+        waypoint (the cut) is another drone's now; the waypoints before are unchanged. Done,
+        the drone waits clear of its path's end (:func:`park_point`)."""
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
+        self._balanced = True
 
     def sweep_more(self, path_m: Sequence[Vec]) -> None:
         """Balanced sweeps: a drone whose path is flown sweeps ``path_m`` (the way to another
         drone's last lanes, then those lanes), from its first waypoint, as its own."""
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
         self._state = "sweep"
+        self._balanced = True
+        self._park_m = None
         self._prev_users = None
         self._transit_jump_users = None
 
@@ -460,6 +487,10 @@ class SweepSearch(StrategyBase):
             return self._fly_arc(obs)
         if self._state == "return":
             return self._return(obs)
+        if self._park_m is not None:
+            if math.dist(obs.position_m, self._park_m) > self.acceptance_m:
+                return GoTo(position_m=self._park_m, speed_m_s=self.speed_m_s), ()
+            self._park_m = None
         return Hold(), ()
 
     # --- states ---------------------------------------------------------------------------------
@@ -491,6 +522,10 @@ class SweepSearch(StrategyBase):
                 if not self._near_known(pos, obs.detected):
                     self._candidates = (Spot(position_m=pos, users=n, drone=self.drone,
                                              t_s=obs.t_s),)
+            if self._balanced:
+                self._park_m = park_point(self.path_m, PARK_CLEARANCE_D_SAFE
+                                          * (self.avoidance.d_safe_m + self.avoidance.margin_m))
+                return GoTo(position_m=self._park_m, speed_m_s=self.speed_m_s), ()
             return Hold(), ()
         rejoin = self._rejoin_point(obs) if self.detoured and not self.avoiding else None
         users = obs.users

@@ -13,7 +13,6 @@ from shapely.geometry import Point
 
 from mission.area import OperatingArea, area_from_geojson, area_from_latlon, rectangle_area
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
-from mission.frame import LocalFrame
 from mission.plan import (
     DEFAULT_TURN_TIME_S,
     MAX_EXTRA_TIME,
@@ -30,6 +29,7 @@ from tests.shapes import (
     convex_polygons,
     distance_to_paths,
     ellipse_latlon,
+    metric_area,
     proportion_lists,
     sample_points,
 )
@@ -184,10 +184,7 @@ def test_the_fleet_covers_the_whole_area(data: st.DataObject) -> None:
     drones = data.draw(st.integers(min_value=1, max_value=50))
     props = data.draw(proportion_lists(drones))
     radius = data.draw(st.floats(min_value=100.0, max_value=800.0))
-    frame = LocalFrame(lat0_deg=-33.75, lon0_deg=150.70)
-    lat, lon = frame.to_geodetic(*np.asarray(polygon.exterior.coords)[:-1].T)
-    area = OperatingArea(frame=frame, polygon_m=polygon,
-                         vertices_deg=tuple(zip(lat.tolist(), lon.tolist(), strict=True)))
+    area = metric_area(polygon)
     if area.area_m2 < math.pi * radius**2:
         return
     plan = plan_fleet(area, drones=drones, proportions=props, coverage_radius_m=radius,

@@ -469,6 +469,26 @@ def test_end_of_path_holds_and_offers_the_best_sweep_sample():
     assert d.reports == ()  # a candidate labels nothing detected
 
 
+@pytest.mark.parametrize("handover", ["cut", "given"])
+def test_a_path_a_handover_changed_ends_clear_of_the_drone_that_starts_there(handover):
+    # The end of a cut path is where its helper starts, the end of a path handed on where an
+    # earlier helper starts: hovering there would keep that drone off its waypoint for good.
+    s = sweeper()
+    if handover == "cut":
+        s.cut_path(PATH[:3])  # the last lane is the helper's now
+    else:
+        s.step(obs(3.0, (1000.0, 0.0), 2, index=len(PATH)))
+        s.sweep_more(PATH[:3])
+    end = PATH[2]
+    back_m = 2.0 * (AVOID.d_safe_m + AVOID.margin_m)
+    park = (end[0] - back_m, end[1])  # back along the last leg, (0, 5000) -> (1000, 5000)
+    d = s.step(obs(500.0, end, 2, vel=(0.0, 0.0), index=3))
+    assert s.phase == "done"
+    assert isinstance(d.command, GoTo) and d.command.position_m == pytest.approx(park)
+    assert s.step(obs(505.0, (end[0] - 40.0, end[1]), 2, index=3)).command == d.command
+    assert s.step(obs(510.0, park, 2, vel=(0.0, 0.0), index=3)).command == Hold()
+
+
 def test_deploy_order_flies_to_the_spot_and_stays():
     s = sweeper()
     s.step(obs(3.0, (1000.0, 0.0), 2, index=len(PATH)))

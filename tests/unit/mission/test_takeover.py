@@ -7,13 +7,13 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point
 
-from mission.area import OperatingArea, rectangle_area
+from mission.area import rectangle_area
 from mission.errors import InvalidFleet
-from mission.frame import LocalFrame
 from mission.plan import FleetPlan, plan_fleet
 from mission.takeover import (
     choose_successor,
@@ -28,6 +28,7 @@ from tests.shapes import (
     TABLE2_CENTRE_DEG,
     convex_polygons,
     distance_to_paths,
+    metric_area,
     proportion_lists,
     sample_points,
 )
@@ -155,10 +156,7 @@ def test_flown_paths_and_the_extension_cover_the_whole_area(data: st.DataObject)
     drones = data.draw(st.integers(min_value=2, max_value=12))
     props = data.draw(proportion_lists(drones))
     radius = data.draw(st.floats(min_value=100.0, max_value=800.0))
-    frame = LocalFrame(lat0_deg=10.0, lon0_deg=20.0)
-    lat, lon = frame.to_geodetic(*np.asarray(polygon.exterior.coords)[:-1].T)
-    area = OperatingArea(frame=frame, polygon_m=polygon,
-                         vertices_deg=tuple(zip(lat.tolist(), lon.tolist(), strict=True)))
+    area = metric_area(polygon, 10.0, 20.0)
     if area.area_m2 < math.pi * radius**2:
         return
     plan = plan_fleet(area, drones=drones, proportions=props, coverage_radius_m=radius,
@@ -180,7 +178,10 @@ def test_flown_paths_and_the_extension_cover_the_whole_area(data: st.DataObject)
         assert all(abs(k - failed) != 1 for k in alive)
     if t.remainder_m is not None:
         assert t.remainder_m.convex_hull.area == pytest.approx(t.remainder_m.area, rel=1e-9)
-        assert t.remainder_m.difference(d.sub_area.polygon_m).area <= 1e-6 * d.sub_area.area_m2
+        # snapped to 1 mm: GEOS's exact difference of these two polygons, which share two
+        # edges, returned 78 % of the remainder (an example hypothesis found)
+        outside = shapely.difference(t.remainder_m, d.sub_area.polygon_m, grid_size=1e-3)
+        assert outside.area <= 1e-6 * d.sub_area.area_m2
     assert t.path_m[:len(plan.drones[t.successor].path_m)] == plan.drones[t.successor].path_m
 
     paths = [plan.drones[k].path_m for k in alive] + [flown, t.extension_m]

@@ -24,12 +24,12 @@ from sitl_mock.user_field import scattered_user_field
 CONFIGS = Path(__file__).resolve().parents[3] / "configs"
 
 
-def fly(config_name: str, seed: int, drones: int):
+def fly(config_name: str, seed: int, drones: int, split: str = "strips"):
     base = load_scenario(CONFIGS / config_name)
     shares = np.random.default_rng(seed).uniform(1.0, 3.0, drones)
     config = replace(base, time_limit_s=3 * base.time_limit_s, fleet=replace(
         base.fleet, drones=drones, proportions=tuple(float(x) for x in shares / shares.sum()),
-        return_after_s=30.0))
+        return_after_s=30.0, split=split))
     area = area_from_config(config.area)
     plan = fleet_plan(config, area)
     field = scattered_user_field(area, config.users, seed,
@@ -37,13 +37,17 @@ def fly(config_name: str, seed: int, drones: int):
     return config, field, simulate(config, area, field, seed=seed, plan=plan)
 
 
-@pytest.mark.parametrize(("config_name", "seed", "drones"), [
-    *(("demo.toml", seed, 2 + seed % 7) for seed in (99, 204, 276, 115, 50, 130, 271, 17)),
-    *(("hexagon-4drones.toml", seed, 4) for seed in (1, 2)),
+@pytest.mark.parametrize(("config_name", "seed", "drones", "split"), [
+    *(("demo.toml", seed, 2 + seed % 7, "strips")
+      for seed in (99, 204, 276, 115, 50, 130, 271, 17)),
+    *(("hexagon-4drones.toml", seed, 4, "strips") for seed in (1, 2)),
+    # one zigzag cut between the drones (fleet.split = "lanes"): pieces meet inside lanes
+    *(("demo.toml", seed, 2 + seed % 7, "lanes") for seed in (99, 204, 115, 17)),
+    ("hexagon-4drones.toml", 1, 4, "lanes"),
 ])
 def test_the_whole_cycle_keeps_separation_and_lands_every_drone_at_home(config_name, seed,
-                                                                       drones):
-    config, field, result = fly(config_name, seed, drones)
+                                                                       drones, split):
+    config, field, result = fly(config_name, seed, drones, split)
     av, acceptance = config.avoidance, config.fleet.acceptance_radius_m
     pair = result.closest_pair(2 * acceptance, av.vertical_separation_m)
     assert pair is not None
