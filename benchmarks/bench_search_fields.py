@@ -246,7 +246,7 @@ def measure_field(seed: int, base: ScenarioConfig, split: str = "strips") -> Fie
     start = time.perf_counter()
     f = generate_field(seed, base)
     if split != f.config.fleet.split:
-        f = replace(f, config=replace(f.config, fleet=replace(f.config.fleet, split=split)))
+        f = replace(f, config=f.config.with_overrides(fleet={"split": split}))
     plan = fleet_plan(f.config, f.area)
     n, radius = len(plan.drones), plan.coverage_radius_m
     t_lb = f.area.area_m2 / (n * 2.0 * radius * f.config.fleet.speed_m_s)

@@ -23,14 +23,14 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import shapely
 from scipy.spatial import cKDTree
 
 from gcs.config_io import load_scenario
-from mission.config import SPLITS
+from mission.config import SPLITS, ScenarioConfig
 from mission.deployment import best_placement, served_users
 from sitl_mock.field_generator import generate_field
 from sitl_mock.simulator import fleet_plan
@@ -47,25 +47,18 @@ def first_sensed_s(users_m: np.ndarray, paths_m: Sequence[Sequence[tuple[float, 
     tree = cKDTree(users_m)
     first = np.full(len(users_m), math.inf)
     for path in paths_m:
-        pts, along = [np.asarray(path[0], dtype=float)], [0.0]
-        for a, b in zip(path, path[1:], strict=False):
-            a_, b_ = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-            leg = float(np.hypot(*(b_ - a_)))
-            k = max(1, math.ceil(leg / STEP_M))
-            for j in range(1, k + 1):
-                pts.append(a_ + (b_ - a_) * j / k)
-                along.append(along[-1] + leg / k)
-        for near, s in zip(tree.query_ball_point(np.array(pts), radius_m), along, strict=True):
+        pts = shapely.get_coordinates(shapely.segmentize(shapely.LineString(path), STEP_M))
+        along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        for near, s in zip(tree.query_ball_point(pts, radius_m), along, strict=True):
             if near:
                 idx = np.asarray(near)
                 first[idx] = np.minimum(first[idx], s / speed_m_s)
     return first
 
 
-def field_ratios(seed: int, split: str) -> tuple[float, ...]:
-    base = load_scenario(BASE_CONFIG)
+def field_ratios(seed: int, base: ScenarioConfig, split: str) -> tuple[float, ...]:
     f = generate_field(seed, base)
-    config = replace(f.config, fleet=replace(f.config.fleet, split=split))
+    config = f.config.with_overrides(fleet={"split": split})
     plan = fleet_plan(config, f.area)
     n, radius, v = len(plan.drones), plan.coverage_radius_m, config.fleet.speed_m_s
     t_lb = f.area.area_m2 / (n * 2.0 * radius * v)
@@ -87,7 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="how the fleet shares each area (fleet.split; default strips)")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    ratios = np.array([field_ratios(seed, args.split) for seed in range(args.fields)])
+    base = load_scenario(BASE_CONFIG)
+    ratios = np.array([field_ratios(seed, base, args.split) for seed in range(args.fields)])
     print(f"# Sensed-users reference, {args.fields} generated fields, split {args.split} "
           f"({time.perf_counter() - start:.0f} s)\n")
     print("| at | median | 5th percentile | fields at >= 0.99 |")

@@ -358,18 +358,18 @@ def plan_fleet(
             d.direction_rad - best.direction_rad, math.pi)) > 1e-6)]
     kw = {"spacing": spacing, "coverage_radius_m": coverage_radius_m, "speed_m_s": speed_m_s,
           "turn_time_s": turn_time_s}
-    options = []
+    options = []  # (lane direction, plans, split)
     if split != "lanes":
-        options += [(d, _ordered_plans(area, props, order, d, launch, **kw))
+        options += [(d, _ordered_plans(area, props, order, d, launch, **kw), "strips")
                     for d in directions for order in share_orders(props)]
     if split == "lanes" or (split == "auto" and area.is_convex):
-        options += [(d, plans) for d in directions
+        options += [(d, plans, "lanes") for d in directions
                     for plans in _lane_split_plans(area, props, d, launch, **kw)]
     # Never a sweep that ends earlier by flying much more than the shortest plan.
     shortest = min(total_time_s(o[1]) for o in options)
     options = [o for o in options if total_time_s(o[1]) <= (1 + MAX_EXTRA_TIME) * shortest]
-    direction, plans = min(options, key=lambda o: objective(o[1]))
-    if plans[0].sub_area.polygon_m.is_empty:  # a lane split's sub-areas are still to draw
+    direction, plans, chosen = min(options, key=lambda o: objective(o[1]))
+    if chosen == "lanes":
         plans = _with_regions(plans, area, coverage_radius_m)
     return FleetPlan(
         area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,

@@ -13,7 +13,6 @@ shared launch point.
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 
 import pytest
 
@@ -67,8 +66,7 @@ async def test_closed_loop_finds_every_cluster_once_and_deploys(tmp_path, autopi
 async def test_closed_loop_flies_a_zigzag_cut_between_the_drones(tmp_path):
     # fleet.split = "lanes": the demo area's one zigzag of 3 lanes cut into 3 pieces of equal
     # length, the cuts on the legs between lanes; uploaded as missions like any sweep
-    config = loop_config()
-    config = replace(config, fleet=replace(config.fleet, split="lanes"))
+    config = loop_config().with_overrides(fleet={"split": "lanes"})
     run = await run_loop(tmp_path, autopilot="px4", config=config)
     r = run.result
     assert r["outcome"] == "deployed", r.get("failed")
