@@ -63,7 +63,12 @@ from gcs.user_count_watch import UserCountWatch
 from gcs.vehicle import Vehicle
 from mission.balance import BALANCE_RECHECK_S, Handover, SweepProgress, plan_handover
 from mission.config import ScenarioConfig
-from mission.coverage import UnionDeployment, measured_or_union, union_deployment
+from mission.coverage import (
+    UnionDeployment,
+    counted_or_union,
+    disjoint_sampled_spots,
+    union_deployment,
+)
 from mission.deployment import best_placement, choose_deployment, served_users
 from mission.deployment_flight import plan_deployment_flight
 from mission.errors import CommandRejected, LinkError, SweepSearchError
@@ -1164,8 +1169,10 @@ class ControlCenter:
                  sorted(d + 1 for d in self.bus.sampled_drones), len(spots),
                  est.rms_residual, len(dep.positions_m), dep.estimated_served)
         ranked = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
-        chosen, value, how = measured_or_union(
-            dep, [(s.position_m, s.users) for s in ranked], est, self.radius_m)
+        sampled = disjoint_sampled_spots(np.asarray(self.bus.samples_m[:count]).reshape(-1, 2),
+                                         self.bus.sample_users[:count], n, self.radius_m)
+        chosen, value, how = counted_or_union(
+            dep, [(s.position_m, s.users) for s in ranked], sampled, est, self.radius_m)
         if how != "union":
             log.info("the measured spots%s serve %d users, as many as the estimate promises: "
                      "deploying to them", " with union spots swapped in" if how == "mixed" else "",

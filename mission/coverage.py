@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
@@ -68,6 +68,9 @@ class DensityEstimate:
     samples: int
     iterations: int
     rms_residual: float
+    # each position's disk of cells (:func:`_disk`): a deployment's spots are valued many times
+    _disks: dict[Vec, tuple[slice, slice, npt.NDArray[np.bool_]] | None] = field(
+        default_factory=dict, init=False, repr=False)
 
     @property
     def total(self) -> float:
@@ -456,6 +459,14 @@ def _disk(est: DensityEstimate, px: float, py: float
           ) -> tuple[slice, slice, npt.NDArray[np.bool_]] | None:
     """The cells whose centre is within R_d (inclusive) of (px, py): the window of the grid
     around it and which of the window's cells (None: no cell)."""
+    key = (float(px), float(py))
+    if key not in est._disks:
+        est._disks[key] = _disk_cells(est, *key)
+    return est._disks[key]
+
+
+def _disk_cells(est: DensityEstimate, px: float, py: float
+                ) -> tuple[slice, slice, npt.NDArray[np.bool_]] | None:
     nx, ny = est.users.shape
     r = est.radius_m
     ox, oy = est.origin_m
@@ -713,3 +724,61 @@ def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]
     if union.estimated_served > value + margin * counted:
         return union.positions_m, union.estimated_served, "union"
     return tuple(p for p, _ in kept), value, "mixed" if swapped else "measured"
+
+
+SAMPLED_CANDIDATES = 4096
+"""Samples :func:`disjoint_sampled_spots` looks at first (the largest counts)."""
+
+
+def disjoint_sampled_spots(positions_m: npt.ArrayLike, counts: npt.ArrayLike, n: int,
+                           radius_m: float) -> tuple[tuple[Vec, int], ...]:
+    """Up to ``n`` samples pairwise more than 2 R_d apart, each the largest count far enough
+    from the ones taken before it (greedy; samples of no user are not taken).
+
+    Disks that far apart share no user, so the spots' total is what they serve together,
+    counted by the drones rather than estimated. (A pass moving each spot to a larger count
+    far from the others never moves one: greedy already took the largest of those.)
+    """
+    pts = np.asarray(positions_m, dtype=float).reshape(-1, 2)
+    c = np.asarray(counts, dtype=float).reshape(-1)
+    if len(pts) != len(c):
+        raise ValueError(f"{len(pts)} positions but {len(c)} counts")
+    apart2 = (2.0 * radius_m) ** 2 * (1.0 + 1e-9)
+    # Greedy walks the samples from the largest count down and stops after n: the ones counting
+    # at least the SAMPLED_CANDIDATES-th largest are mostly enough (a refit of the deployment
+    # found so far does this every few samples), all of them otherwise.
+    top = np.flatnonzero(c >= np.partition(c, -SAMPLED_CANDIDATES)[-SAMPLED_CANDIDATES]) if (
+        len(c) > SAMPLED_CANDIDATES) else np.arange(len(c))
+    chosen: list[tuple[Vec, int]] = []
+    for candidates in (top, np.arange(len(c))):
+        order = candidates[np.argsort(-c[candidates], kind="stable")]  # ties: earlier first
+        p, cc = pts[order], c[order]
+        allowed = cc > 0
+        chosen = []
+        while len(chosen) < n and allowed.any():
+            j = int(np.argmax(allowed))
+            chosen.append(((float(p[j, 0]), float(p[j, 1])), int(cc[j])))
+            allowed &= ((p - p[j]) ** 2).sum(axis=1) > apart2
+        if len(chosen) == n or len(candidates) == len(c):
+            break
+    return tuple(chosen)
+
+
+def counted_or_union(union: UnionDeployment, reported: Sequence[tuple[Vec, int]],
+                     sampled: Sequence[tuple[Vec, int]], est: DensityEstimate,
+                     radius_m: float) -> tuple[tuple[Vec, ...], float, str]:
+    """:func:`measured_or_union` from the reported spots and from the
+    :func:`disjoint_sampled_spots`, whichever serves more on the estimate.
+
+    Both are valued on the same estimate, so its bias (a few per cent high, spread beyond the
+    clusters) falls on both alike; each one's own value mixes counts and estimates in different
+    parts. Ties go to the reported spots (the paper's). Returns as :func:`measured_or_union`.
+    """
+    from_reports = measured_or_union(union, reported, est, radius_m)
+    if not sampled:
+        return from_reports
+    from_samples = measured_or_union(union, sampled, est, radius_m)
+    if est.served(np.array(from_samples[0]).reshape(-1, 2)) > est.served(
+            np.array(from_reports[0]).reshape(-1, 2)):
+        return from_samples
+    return from_reports

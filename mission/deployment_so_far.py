@@ -3,9 +3,10 @@
 Issue 10 scores a search at every moment by the users the deployment found so far would serve.
 The paper's answer at a moment is the best spots the search arcs reported until then (ranked by
 their own counts); this one is the union-coverage choice on everything measured until then
-(:func:`mission.coverage.measured_or_union`: the density fitted to every sample, max-coverage
-on it, unless the reported spots already do as well), so a cluster a lane has passed counts
-as found before any arc was flown to it.
+(:func:`mission.coverage.counted_or_union`: the density fitted to every sample, max-coverage
+on it, unless the reported spots or the samples' own counts already do as well), the rule the
+control center deploys by at the sweep's end, so a cluster a lane has passed counts as found
+before any arc was flown to it.
 
 Refitting at every sample would cost a fit per sample. The estimate changes only where new
 counts say something: a refit is due once samples above eps_th came in since the last one
@@ -32,8 +33,9 @@ from mission.coverage import (
     DensityEstimate,
     NormalEquations,
     choose_union_deployment,
+    counted_or_union,
+    disjoint_sampled_spots,
     empty_estimate,
-    measured_or_union,
     solve_density,
 )
 
@@ -70,6 +72,8 @@ class DeploymentSoFar:
         self._seeing = [False] * drones  # each drone's last sample above eps_th
         self._left = False  # a drone left the users it saw since the last refit
         self._last_fit_s = 0.0  # the run's start
+        self._positions_m: list[npt.NDArray[np.float64]] = []
+        self._counts: list[npt.NDArray[np.float64]] = []
         self._measured: tuple[tuple[Vec, int], ...] = ()
         self._chosen: tuple[Vec, ...] = ()
         self.refits = 0
@@ -85,6 +89,8 @@ class DeploymentSoFar:
         if len(pts) == 0:
             return
         self._equations.add(pts, c)
+        self._positions_m.append(pts)
+        self._counts.append(c)
         above = c > self.threshold_users
         if above.any():
             self._news = True
@@ -116,5 +122,9 @@ class DeploymentSoFar:
                                        max_iterations=REFIT_MAX_ITERATIONS)
         self.refits += 1
         union = choose_union_deployment(self._estimate, self.drones, allowed=self.area)
-        chosen, _, _ = measured_or_union(union, measured, self._estimate, self.radius_m)
+        self._positions_m = [np.concatenate(self._positions_m)]
+        self._counts = [np.concatenate(self._counts)]
+        sampled = disjoint_sampled_spots(self._positions_m[0], self._counts[0], self.drones,
+                                         self.radius_m)
+        chosen, _, _ = counted_or_union(union, measured, sampled, self._estimate, self.radius_m)
         self._chosen = tuple(chosen)

@@ -45,7 +45,7 @@ from mission.avoidance import Track
 from mission.balance import BALANCE_RECHECK_S, Handover, SweepProgress, plan_handover
 from mission.channel import radius_and_altitude
 from mission.config import AvoidanceConfig, ScenarioConfig
-from mission.coverage import measured_or_union, union_deployment
+from mission.coverage import counted_or_union, disjoint_sampled_spots, union_deployment
 from mission.decomposition import parts_of
 from mission.deployment import Spot, choose_deployment, served_users
 from mission.deployment_flight import plan_deployment_flight
@@ -632,14 +632,15 @@ def simulate(
             sweep_done_s = t
             pos = [(xs[i][k], ys[i][k]) for i in range(n)]
             if deployment_method == "union":
-                union, est = union_deployment(
-                    np.column_stack([np.concatenate([xs[i][: k + 1] for i in range(n)]),
-                                     np.concatenate([ys[i][: k + 1] for i in range(n)])]),
-                    np.concatenate([cs[i][: k + 1] for i in range(n)]), n, radius,
-                    area=plan.area.polygon_m)
+                sample_m = np.column_stack([np.concatenate([xs[i][: k + 1] for i in range(n)]),
+                                            np.concatenate([ys[i][: k + 1] for i in range(n)])])
+                sample_users = np.concatenate([cs[i][: k + 1] for i in range(n)])
+                union, est = union_deployment(sample_m, sample_users, n, radius,
+                                              area=plan.area.polygon_m)
                 ranked = deployment_from(detected, candidates, n, radius)
-                chosen, estimated, _ = measured_or_union(
-                    union, [(s.position_m, s.users) for s in ranked], est, radius)
+                chosen, estimated, _ = counted_or_union(
+                    union, [(s.position_m, s.users) for s in ranked],
+                    disjoint_sampled_spots(sample_m, sample_users, n, radius), est, radius)
                 targets = list(chosen)
             else:
                 targets = [c.position_m for c in deployment_from(detected, candidates, n, radius)]

@@ -14,6 +14,8 @@ from mission.coverage import (
     DensityEstimate,
     UnionDeployment,
     _Grid,
+    counted_or_union,
+    disjoint_sampled_spots,
     fit_density,
     grid_cell_m,
     measured_or_union,
@@ -247,3 +249,53 @@ def test_the_whole_union_choice_replaces_the_measured_spots_only_by_the_margin()
     assert value == pytest.approx(4500.0)
     *_, how = measured_or_union(union, measured, est, R_M, margin=0.2)
     assert how == "measured"
+
+
+def test_sampled_spots_are_counts_of_disjoint_disks_the_largest_first():
+    users, a, b = _field()
+    samples = np.concatenate([_lanes(), _transits((-1000.0, 1500.0))])
+    counts = _counts(users, samples)
+    spots = disjoint_sampled_spots(samples, counts, 3, R_M)
+    positions = np.array([p for p, _ in spots])
+    assert spots[0][1] == counts.max()
+    assert all(math.dist(p, q) > 2 * R_M for k, p in enumerate(positions)
+               for q in positions[k + 1:])
+    # disjoint disks: their counts add up to the users they serve together
+    assert sum(u for _, u in spots) == served_users(users, positions, R_M)
+    assert math.dist(positions[0], a) <= 300.0 and math.dist(positions[1], b) < 500.0
+    assert disjoint_sampled_spots(samples, np.zeros(len(samples)), 3, R_M) == ()
+
+
+def test_at_the_sweep_end_the_counted_samples_beat_spots_reported_on_one_cluster_twice():
+    # The arcs reported the big cluster twice, 600 m apart; the lanes counted the second
+    # cluster. On the estimate the sampled spots serve both clusters.
+    est = _point_masses({(-3000.0, 0.0): 4000.0, (3000.0, 0.0): 3000.0})
+    reported = [((-3300.0, 0.0), 4000), ((-2700.0, 0.0), 4000)]
+    sampled = [((-3000.0, 0.0), 4000), ((3000.0, 0.0), 3000)]
+    union = _union_on(est, [(-3000.0, 0.0)])  # a union choice of one spot, promising less
+    chosen, value, _ = counted_or_union(union, reported, sampled, est, R_M)
+    assert set(chosen) == {(-3000.0, 0.0), (3000.0, 0.0)}
+    assert value == 7000
+    # as good on the estimate: the reported spots stay (the paper's)
+    chosen, _, _ = counted_or_union(union, sampled[::-1], sampled, est, R_M)
+    assert chosen == ((3000.0, 0.0), (-3000.0, 0.0))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sampled_spots_from_the_largest_counts_first_are_the_greedy_choice_over_all(seed):
+    rng = np.random.default_rng(seed)
+    samples = rng.uniform(-6000.0, 6000.0, size=(9000, 2))
+    # many ties and a few large counts, so the shortcut meets both its cases
+    counts = rng.poisson(2.0 if seed % 2 else 40.0, size=len(samples))
+    if seed == 3:  # the 5000 largest counts within 400 m: the first candidates give one spot
+        samples = np.concatenate([samples, _disk(rng, (0.0, 0.0), 400.0, 5000)])
+        counts = np.concatenate([counts, 100 + rng.poisson(5.0, size=5000)])
+    n = 3 + seed * 4
+    order = np.argsort(-counts, kind="stable")
+    expected: list[tuple[tuple[float, float], int]] = []
+    for j in order:
+        if len(expected) == n or counts[j] == 0:
+            break
+        if all(math.dist(samples[j], p) > 2 * R_M for p, _ in expected):
+            expected.append(((float(samples[j, 0]), float(samples[j, 1])), int(counts[j])))
+    assert disjoint_sampled_spots(samples, counts, n, R_M) == tuple(expected)
