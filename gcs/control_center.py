@@ -1161,18 +1161,18 @@ class ControlCenter:
         spots = [(s.position_m, s.users) for s in self.bus.all_spots()]
         # the agents may append samples meanwhile (this runs in a thread): a consistent prefix
         count = min(len(self.bus.samples_m), len(self.bus.sample_users))
-        dep, est = union_deployment(np.asarray(self.bus.samples_m[:count]).reshape(-1, 2),
-                                    self.bus.sample_users[:count], n, self.radius_m,
+        samples_m = np.asarray(self.bus.samples_m[:count], dtype=float).reshape(-1, 2)
+        users = self.bus.sample_users[:count]
+        dep, est = union_deployment(samples_m, users, n, self.radius_m,
                                     area=self.plan.area.polygon_m, spots=spots)
         log.info("union deployment: %d samples (drones %s) and %d spots, fit rms %.1f users, "
                  "%d spots serving ~%.0f users", est.samples - len(spots),
                  sorted(d + 1 for d in self.bus.sampled_drones), len(spots),
                  est.rms_residual, len(dep.positions_m), dep.estimated_served)
         ranked = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
-        sampled = disjoint_sampled_spots(np.asarray(self.bus.samples_m[:count]).reshape(-1, 2),
-                                         self.bus.sample_users[:count], n, self.radius_m)
         chosen, value, how = counted_or_union(
-            dep, [(s.position_m, s.users) for s in ranked], sampled, est, self.radius_m)
+            dep, [(s.position_m, s.users) for s in ranked],
+            disjoint_sampled_spots(samples_m, users, n, self.radius_m), est, self.radius_m)
         if how != "union":
             log.info("the measured spots%s serve %d users, as many as the estimate promises: "
                      "deploying to them", " with union spots swapped in" if how == "mixed" else "",

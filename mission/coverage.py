@@ -273,6 +273,7 @@ class NormalEquations:
         self.samples = 0
         self._cols: npt.NDArray[np.int64] = np.zeros((0, 4), dtype=np.int64)
         self._weights: FloatArray = np.zeros((0, 4))
+        self._positions: FloatArray = np.zeros((0, 2))
         self._counts: FloatArray = np.zeros(0)
 
     def add(self, positions_m: npt.ArrayLike, counts: npt.ArrayLike) -> None:
@@ -291,8 +292,19 @@ class NormalEquations:
         self._touched[cols[weights > 0]] = True
         self._cols = _grown(self._cols, cols, self.samples)
         self._weights = _grown(self._weights, weights, self.samples)
+        self._positions = _grown(self._positions, pts, self.samples)
         self._counts = _grown(self._counts, c, self.samples)
         self.samples += len(pts)
+
+    @property
+    def positions_m(self) -> FloatArray:
+        """(samples, 2) where each sample was taken, in arrival order."""
+        return self._positions[: self.samples]
+
+    @property
+    def counts(self) -> FloatArray:
+        """The users each sample counted."""
+        return self._counts[: self.samples]
 
     @property
     def rhs(self) -> FloatArray:
@@ -324,7 +336,7 @@ class NormalEquations:
         predicted = weights[:, 0] * flat[cols[:, 0]]
         for e in range(1, 4):  # corner by corner, as a sparse row sums
             predicted += weights[:, e] * flat[cols[:, e]]
-        return predicted - self._counts[: self.samples]
+        return predicted - self.counts
 
 
 def _grown(buffer: npt.NDArray[_Scalar], rows: npt.NDArray[_Scalar],
@@ -747,20 +759,26 @@ def disjoint_sampled_spots(positions_m: npt.ArrayLike, counts: npt.ArrayLike, n:
     # Greedy walks the samples from the largest count down and stops after n: the ones counting
     # at least the SAMPLED_CANDIDATES-th largest are mostly enough (a refit of the deployment
     # found so far does this every few samples), all of them otherwise.
-    top = np.flatnonzero(c >= np.partition(c, -SAMPLED_CANDIDATES)[-SAMPLED_CANDIDATES]) if (
-        len(c) > SAMPLED_CANDIDATES) else np.arange(len(c))
+    if len(c) > SAMPLED_CANDIDATES:
+        top = np.flatnonzero(c >= np.partition(c, -SAMPLED_CANDIDATES)[-SAMPLED_CANDIDATES])
+        chosen = _greedy_apart(pts[top], c[top], n, apart2)
+        if len(chosen) == n:
+            return chosen
+    return _greedy_apart(pts, c, n, apart2)
+
+
+def _greedy_apart(pts: FloatArray, c: FloatArray, n: int,
+                  apart2: float) -> tuple[tuple[Vec, int], ...]:
+    """Up to n of the samples, each the largest count (ties: the earlier) farther than
+    sqrt(apart2) from those taken before it; none of no user."""
+    order = np.argsort(-c, kind="stable")
+    p, cc = pts[order], c[order]
+    allowed = cc > 0
     chosen: list[tuple[Vec, int]] = []
-    for candidates in (top, np.arange(len(c))):
-        order = candidates[np.argsort(-c[candidates], kind="stable")]  # ties: earlier first
-        p, cc = pts[order], c[order]
-        allowed = cc > 0
-        chosen = []
-        while len(chosen) < n and allowed.any():
-            j = int(np.argmax(allowed))
-            chosen.append(((float(p[j, 0]), float(p[j, 1])), int(cc[j])))
-            allowed &= ((p - p[j]) ** 2).sum(axis=1) > apart2
-        if len(chosen) == n or len(candidates) == len(c):
-            break
+    while len(chosen) < n and allowed.any():
+        j = int(np.argmax(allowed))
+        chosen.append(((float(p[j, 0]), float(p[j, 1])), int(cc[j])))
+        allowed &= ((p - p[j]) ** 2).sum(axis=1) > apart2
     return tuple(chosen)
 
 

@@ -72,8 +72,6 @@ class DeploymentSoFar:
         self._seeing = [False] * drones  # each drone's last sample above eps_th
         self._left = False  # a drone left the users it saw since the last refit
         self._last_fit_s = 0.0  # the run's start
-        self._positions_m: list[npt.NDArray[np.float64]] = []
-        self._counts: list[npt.NDArray[np.float64]] = []
         self._measured: tuple[tuple[Vec, int], ...] = ()
         self._chosen: tuple[Vec, ...] = ()
         self.refits = 0
@@ -89,8 +87,6 @@ class DeploymentSoFar:
         if len(pts) == 0:
             return
         self._equations.add(pts, c)
-        self._positions_m.append(pts)
-        self._counts.append(c)
         above = c > self.threshold_users
         if above.any():
             self._news = True
@@ -122,9 +118,7 @@ class DeploymentSoFar:
                                        max_iterations=REFIT_MAX_ITERATIONS)
         self.refits += 1
         union = choose_union_deployment(self._estimate, self.drones, allowed=self.area)
-        self._positions_m = [np.concatenate(self._positions_m)]
-        self._counts = [np.concatenate(self._counts)]
-        sampled = disjoint_sampled_spots(self._positions_m[0], self._counts[0], self.drones,
-                                         self.radius_m)
+        sampled = disjoint_sampled_spots(self._equations.positions_m, self._equations.counts,
+                                         self.drones, self.radius_m)
         chosen, _, _ = counted_or_union(union, measured, sampled, self._estimate, self.radius_m)
         self._chosen = tuple(chosen)
