@@ -30,6 +30,7 @@ from gcs.commands.campaign import (
     table_markdown,
 )
 from gcs.config_io import load_area, load_scenario
+from mission.config import ARCS
 from sitl_mock.campaign import (
     LOWER_BOUND_MULTIPLES,
     PAPER_ALGORITHMS,
@@ -46,10 +47,11 @@ CONFIGS = (ROOT / "configs" / "table2-2clusters.toml", ROOT / "configs" / "table
 TARGET_S = 60.0
 
 
-def scenarios(start: str, time_limit_s: float | None) -> list[CampaignScenario]:
+def scenarios(start: str, time_limit_s: float | None,
+              arc: str = "half") -> list[CampaignScenario]:
     out = []
     for path in CONFIGS:
-        config = load_scenario(path)
+        config = load_scenario(path).with_overrides(search={"arc": arc})
         if time_limit_s is not None:
             config = replace(config, time_limit_s=time_limit_s)
         out.append(CampaignScenario(name=path.stem, config=config,
@@ -82,9 +84,11 @@ def main() -> int:
     parser.add_argument("--algorithms", default=",".join(PAPER_ALGORITHMS))
     parser.add_argument("--time-limit", type=float, default=None)
     parser.add_argument("--out", type=Path, default=Path("runs/bench-campaign"))
+    parser.add_argument("--arc", choices=ARCS, default="half",
+                        help="the search at an encounter (search.arc; default half, the paper's)")
     args = parser.parse_args()
     algorithms = tuple(a for a in args.algorithms.split(",") if a)
-    scs = scenarios(args.start, args.time_limit)
+    scs = scenarios(args.start, args.time_limit, args.arc)
 
     print("one run each, table2-2clusters seed 1, in this process:")
     for a in algorithms:

@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_search_fields.py [--fields 300] [--workers 2] [--json F]
     .venv/bin/python benchmarks/bench_search_fields.py --seed S   # one field, in detail
+    .venv/bin/python benchmarks/bench_search_fields.py --split auto --arc side  # past the paper
 
 What one field costs (:func:`measure_field`, a top-level function of picklable arguments, run on
 ``--workers`` processes):
@@ -52,7 +53,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from gcs.config_io import load_scenario
-from mission.config import SPLITS, ScenarioConfig
+from mission.config import ARCS, SPLITS, ScenarioConfig
 from mission.deployment import best_placement, served_users
 from mission.plan import FleetPlan
 from sitl_mock.campaign import (
@@ -540,9 +541,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="base scenario (radio, speed, densities)")
     parser.add_argument("--split", choices=SPLITS, default="strips",
                         help="how the fleet shares each area (fleet.split; default strips)")
+    parser.add_argument("--arc", choices=ARCS, default="half",
+                        help="the search at an encounter (search.arc; default half)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    base = load_scenario(args.config)
+    base = load_scenario(args.config).with_overrides(search={"arc": args.arc})
     if args.seed is not None:
         outcomes = [measure_field(args.seed, base, args.split)]
         print("\n".join(detail(outcomes[0])))
@@ -562,7 +565,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cpu = sum(u.ru_utime + u.ru_stime for u in usage)
         print("\n".join(report(outcomes, wall_s=wall, cpu_s=cpu, workers=args.workers)))
     if args.json is not None:
-        doc = {"config": str(args.config), "split": args.split, "kinds": list(KINDS),
+        doc = {"config": str(args.config), "split": args.split, "arc": args.arc,
+               "kinds": list(KINDS),
                "marks_lb": list(MARKS), "timeline_period_s": TIMELINE_PERIOD_S,
                "wall_s": wall, "cpu_s": cpu, "workers": args.workers,
                "fields": [asdict(o) for o in outcomes]}

@@ -38,6 +38,7 @@ FLAG_OF_KEY = {
     "fleet.speed_m_s": "--speed",
     "search.sample_period_s": "--sample-period",
     "search.threshold_users": "--threshold",
+    "search.arc": "--arc",
     "fleet.drones": "--drones",
     "fleet.proportions": "--proportions",
     "fleet.launch_deg": "--launch",
@@ -108,6 +109,10 @@ def add_common_flags(parser: argparse.ArgumentParser, *, fleet: bool = True) -> 
                         help="user-count sample period T_s, seconds")
     parser.add_argument("--threshold", metavar="USERS",
                         help="encounter threshold eps_th, users between two samples")
+    parser.add_argument("--arc", metavar="HOW",
+                        help="the search at an encounter: half (the paper's half circle; "
+                             "default) or side (the quarter circle on the side of the lane "
+                             "not yet known, where one is)")
     if fleet:
         parser.add_argument("--drones", metavar="N", help="number of drones")
         parser.add_argument("--proportions", metavar="P1,P2,..",
@@ -240,6 +245,8 @@ def scenario_from_args(args: argparse.Namespace) -> ScenarioConfig:
     if _flag(args, "threshold") is not None:
         search["threshold_users"] = parse_float(args.threshold, "--threshold", unit="users",
                                                 positive=False)
+    if _flag(args, "arc") is not None:
+        search["arc"] = args.arc
     drones = config.fleet.drones
     if _flag(args, "drones") is not None:
         drones = parse_drones(args.drones)

@@ -368,7 +368,8 @@ class ControlCenter:
                            threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
                            speed_m_s=self.speed_m_s, avoidance=self.config.avoidance,
                            acceptance_m=self.config.fleet.acceptance_radius_m,
-                           no_fly=self.plan.area.nofly)
+                           no_fly=self.plan.area.nofly, arc=s.arc,
+                           outline_m=self.plan.area.outline_m)
 
     async def _prepare(self, k: int) -> None:
         """Upload (confirmed), take off, AUTO, start the agent; a failure loses the drone."""

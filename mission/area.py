@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import shapely
 from shapely.geometry import LinearRing, MultiPoint, MultiPolygon, Polygon, box
+from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 from mission.config import AreaConfig
@@ -76,6 +77,11 @@ class OperatingArea:
         """A convex area without zones: the seed's case, planned exactly as before issue 11."""
         return (not self.no_fly_m and isinstance(self.polygon_m, Polygon)
             and is_convex_polygon(self.polygon_m))
+
+    @cached_property
+    def outline_m(self) -> BaseGeometry:
+        """The outline with its holes and zones filled: where users may be."""
+        return shapely.union_all([self.polygon_m, *self.no_fly_m])
 
     @cached_property
     def nofly(self) -> NoFly:

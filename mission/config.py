@@ -19,6 +19,9 @@ from mission.errors import InvalidConfig
 ENVIRONMENTS = ("suburban", "urban", "dense_urban", "highrise_urban")
 
 SPLITS = ("strips", "lanes", "auto")
+ARCS = ("half", "side")
+"""The search flown at an encounter: the seed's half circle, or a side search where one side of
+the lane is known (:func:`mission.search_arc.open_side`)."""
 """How the area is shared between the drones (:func:`mission.plan.plan_fleet`'s ``split``)."""
 # Bounds on the numbers a user sets (issue 9: 1e-9 s or 100,000 drones hung every command).
 MAX_DRONES = 100
@@ -81,6 +84,9 @@ class SearchConfig:
     threshold_users: float = 10.0  # eps_th
     lane_spacing_m: float | None = None  # 2 * R_d when None
     arc_step_m: float = 5.0  # sample spacing along the search arc
+    # "half", the seed's half circle at every encounter, or "side": where one side of the lane
+    # is already known, the quarter circle on the other side (mission.search_arc.open_side)
+    arc: str = "half"
     users_gap_warn_s: float = 30.0  # a drone this long without a user count: warned of
     balance: bool = True  # balanced sweeps: a drone done takes over the end of a slower one's path
     refine_deployment: bool = True  # each drone climbs the user count at its spot (spot_refinement)
@@ -295,6 +301,8 @@ def validate(c: ScenarioConfig) -> None:
         raise InvalidConfig("search.threshold_users", "must be >= 0", "give a user count >= 0")
     _positive("search.lane_spacing_m", s.lane_spacing_m, allow_none=True)
     _positive("search.arc_step_m", s.arc_step_m)
+    if s.arc not in ARCS:
+        raise InvalidConfig("search.arc", f"unknown {s.arc!r}", f"give one of {', '.join(ARCS)}")
     _positive("search.users_gap_warn_s", s.users_gap_warn_s)
     v = c.avoidance
     _positive("avoidance.d_safe_m", v.d_safe_m)

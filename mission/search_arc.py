@@ -6,6 +6,10 @@ along the front half boundary of the disk of radius R_d centred at E (through th
 ahead) to the side point at heading + 90 deg, and back to E, the breakpoint where the sweep
 resumes. Length 2 R_d + pi R_d (Table 2, R_d = 500 m: about 2571 m).
 
+Past the paper, a *side search* (:func:`side_search_arc`, ``search.arc = "side"``) flies half of
+that where one side of the lane is already known (:func:`open_side`): the lane's next R_d, the
+quarter circle about E on the other side, and back to the lane at E + R_d ahead.
+
 Frame: local metres, x east and y north. ``heading_rad`` is the direction of travel measured
 counter-clockwise from +x (``atan2(vy, vx)``), so heading - 90 deg is to the drone's right and the
 arc is flown right -> ahead -> left (counter-clockwise about E).
@@ -19,11 +23,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import shapely
+from shapely.geometry.base import BaseGeometry
 
 FloatArray = npt.NDArray[np.float64]
 
 DEFAULT_CHORD_ERROR_M = 1.0
 """Largest gap between the waypoint polyline and the true semicircle."""
+SIDE_PROBE_AHEAD_R = (0.0, 0.5, 1.0, 1.5)
+SIDE_PROBE_LATERAL_R = 1.2
+"""Where :func:`open_side` looks on each side of the lane: these many R_d ahead of E, at this
+many R_d from the lane (beyond R_d, where only an earlier lane can have sensed users)."""
 
 
 def _frozen(a: npt.ArrayLike) -> FloatArray:
@@ -41,6 +51,7 @@ class SearchArc:
     - ``samples_m`` (m, 2): points every ``step_m`` of path length along the true path, from E
       (distance 0) to E (distance ``length_m``), where n_d is read and compared.
     - ``sample_distance_m`` (m,): path length from E of each sample.
+    - ``side``: 0 for the seed's half circle; +1 / -1 for a side search to the left / right.
     """
 
     encounter_m: tuple[float, float]
@@ -51,12 +62,12 @@ class SearchArc:
     waypoints_m: FloatArray
     samples_m: FloatArray
     sample_distance_m: FloatArray
+    side: int = 0
 
     def point_at(self, distance_m: npt.ArrayLike) -> FloatArray:
         """Position(s) on the true path at path length ``distance_m`` from E (clipped)."""
-        return _point_at(
-            np.asarray(distance_m, dtype=float), self.encounter_m, self.heading_rad, self.radius_m
-        )
+        return _points(np.asarray(distance_m, dtype=float), self.encounter_m, self.heading_rad,
+                       self.radius_m, self.side)
 
 
 def _point_at(
@@ -77,6 +88,68 @@ def _point_at(
     return np.stack([ex + rho * np.cos(ang), ey + rho * np.sin(ang)], axis=-1)
 
 
+def _side_point_at(s_m: FloatArray, encounter_m: tuple[float, float], heading_rad: float,
+                   radius_m: float, side: int) -> FloatArray:
+    """Arc-length parametrisation of a side search: E -> E + r h, then the quarter circle."""
+    r = radius_m
+    s = np.clip(s_m, 0.0, (1.0 + math.pi / 2) * r)
+    ex, ey = encounter_m
+    on_lane = s <= r
+    rho = np.where(on_lane, s, r)
+    ang = np.where(on_lane, heading_rad, heading_rad + side * (s - r) / r)
+    return np.stack([ex + rho * np.cos(ang), ey + rho * np.sin(ang)], axis=-1)
+
+
+def _points(s_m: FloatArray, encounter_m: tuple[float, float], heading_rad: float,
+            radius_m: float, side: int) -> FloatArray:
+    if side:
+        return _side_point_at(s_m, encounter_m, heading_rad, radius_m, side)
+    return _point_at(s_m, encounter_m, heading_rad, radius_m)
+
+
+def _search_path(encounter_m: Sequence[float], heading_rad: float, radius_m: float,
+                 step_m: float, length_m: float, waypoint_s: FloatArray, side: int) -> SearchArc:
+    """The path of length ``length_m`` with waypoints at path lengths ``waypoint_s``."""
+    e = (float(encounter_m[0]), float(encounter_m[1]))
+    sample_s = _sample_distances(length_m, step_m)
+    return SearchArc(
+        encounter_m=e,
+        heading_rad=float(heading_rad),
+        radius_m=float(radius_m),
+        step_m=float(step_m),
+        length_m=length_m,
+        waypoints_m=_frozen(_points(waypoint_s, e, heading_rad, radius_m, side)),
+        samples_m=_frozen(_points(sample_s, e, heading_rad, radius_m, side)),
+        sample_distance_m=_frozen(sample_s),
+        side=side,
+    )
+
+
+def _check(radius_m: float, step_m: float, chord_error_m: float) -> None:
+    if not radius_m > 0 or not math.isfinite(radius_m):
+        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    if not step_m > 0 or not math.isfinite(step_m):
+        raise ValueError(f"step_m must be > 0, got {step_m}")
+    if not chord_error_m > 0:
+        raise ValueError(f"chord_error_m must be > 0, got {chord_error_m}")
+
+
+def _arc_segments(radius_m: float, angle_rad: float, chord_error_m: float) -> int:
+    """Chords for an arc of ``angle_rad``, each with sagitta r (1 - cos(delta / 2)) within
+    ``chord_error_m``."""
+    max_delta = 2.0 * math.acos(max(-1.0, 1.0 - chord_error_m / radius_m))
+    return max(2, math.ceil(angle_rad / max_delta))
+
+
+def _sample_distances(length_m: float, step_m: float) -> FloatArray:
+    """Every ``step_m`` of path from 0, and the path's end."""
+    count = math.floor(length_m / step_m + 1e-9)
+    sample_s: FloatArray = step_m * np.arange(count + 1, dtype=float)
+    if length_m - sample_s[-1] > 1e-9:
+        sample_s = np.append(sample_s, length_m).astype(float)
+    return sample_s
+
+
 def search_arc(
     encounter_m: Sequence[float],
     heading_rad: float,
@@ -90,39 +163,78 @@ def search_arc(
     ``radius_m`` is R_d, ``step_m`` the sampling spacing along the path (speed x T_s), and
     ``chord_error_m`` bounds the sagitta of each waypoint chord on the semicircle.
     """
-    if not radius_m > 0 or not math.isfinite(radius_m):
-        raise ValueError(f"radius_m must be > 0, got {radius_m}")
-    if not step_m > 0 or not math.isfinite(step_m):
-        raise ValueError(f"step_m must be > 0, got {step_m}")
-    if not chord_error_m > 0:
-        raise ValueError(f"chord_error_m must be > 0, got {chord_error_m}")
-    e = (float(encounter_m[0]), float(encounter_m[1]))
+    _check(radius_m, step_m, chord_error_m)
     r = float(radius_m)
     length_m = (2.0 + math.pi) * r
-
-    # Sagitta of a chord spanning angle delta: r (1 - cos(delta / 2)) <= chord_error_m.
-    max_delta = 2.0 * math.acos(max(-1.0, 1.0 - chord_error_m / r))
-    segments = max(2, math.ceil(math.pi / max_delta))
+    segments = _arc_segments(r, math.pi, chord_error_m)
     arc_s = r + math.pi * r * np.arange(segments + 1) / segments
     way_s = np.concatenate([[0.0], arc_s, [length_m]])
-    waypoints = _point_at(way_s, e, heading_rad, r)
+    return _search_path(encounter_m, heading_rad, r, step_m, length_m, way_s, 0)
 
-    count = math.floor(length_m / step_m + 1e-9)
-    sample_s: FloatArray = step_m * np.arange(count + 1, dtype=float)
-    if length_m - sample_s[-1] > 1e-9:
-        sample_s = np.append(sample_s, length_m).astype(float)
-    samples = _point_at(sample_s, e, heading_rad, r)
 
-    return SearchArc(
-        encounter_m=e,
-        heading_rad=float(heading_rad),
-        radius_m=r,
-        step_m=float(step_m),
-        length_m=length_m,
-        waypoints_m=_frozen(waypoints),
-        samples_m=_frozen(samples),
-        sample_distance_m=_frozen(sample_s),
-    )
+def side_search_arc(
+    encounter_m: Sequence[float],
+    heading_rad: float,
+    radius_m: float,
+    step_m: float,
+    side: int,
+    *,
+    chord_error_m: float = DEFAULT_CHORD_ERROR_M,
+) -> SearchArc:
+    """The side search of an encounter at ``encounter_m`` on a lane of heading ``heading_rad``:
+    R_d along the lane to A = E + R_d h, then the quarter of the front half circle from A to
+    the side point E + R_d u (``side`` +1: u to the left of h, -1: to the right).
+
+    Length (1 + pi / 2) R_d, of which the first R_d is lane the sweep flies anyway; the sweep
+    then resumes at A, sqrt(2) R_d from the side point. A search thus costs (pi / 2 + sqrt(2))
+    R_d of flight beyond the sweep instead of the half circle's (2 + pi) R_d: about 1490 m
+    instead of 2571 m at R_d = 500 m.
+    """
+    _check(radius_m, step_m, chord_error_m)
+    if side not in (1, -1):
+        raise ValueError(f"side must be +1 or -1, got {side}")
+    r = float(radius_m)
+    length_m = (1.0 + math.pi / 2) * r
+    segments = _arc_segments(r, math.pi / 2, chord_error_m)
+    way_s = np.concatenate([[0.0], r + math.pi / 2 * r * np.arange(segments + 1) / segments])
+    return _search_path(encounter_m, heading_rad, r, step_m, length_m, way_s, side)
+
+
+def open_side(encounter_m: Sequence[float], heading_rad: float, radius_m: float,
+              flown_m: Sequence[Sequence[Sequence[float]]],
+              outline_m: BaseGeometry | None) -> int | None:
+    """The side of the lane a side search should look at, or None for the half circle.
+
+    A side is *known* when every probe there (:data:`SIDE_PROBE_AHEAD_R`,
+    :data:`SIDE_PROBE_LATERAL_R`) lies within R_d of the path this drone has already flown
+    (``flown_m``, a polyline ending at E) or outside the operating area's outline. The cluster
+    met at E has users within R_d of E on its front half (eq. 11). Those beyond R_d from the
+    lane on a known side were within R_d of the earlier lane, whose own jump searched them, or
+    lie outside the area; those nearer the lane the lane's next R_d passes over. So where one
+    side is known, searching the other one is enough; where both are, the left one is searched
+    (the lane ahead still passes the cluster); where neither is, the half circle.
+    """
+    r = float(radius_m)
+    ex, ey = float(encounter_m[0]), float(encounter_m[1])
+    hx, hy = math.cos(heading_rad), math.sin(heading_rad)
+    ahead = np.asarray(SIDE_PROBE_AHEAD_R, dtype=float) * r
+    lateral = SIDE_PROBE_LATERAL_R * r
+    lines = [line for line in flown_m if len(line) >= 2]
+    flown = shapely.MultiLineString(lines) if lines else None
+    known = {}
+    for side in (1, -1):
+        ux, uy = -side * hy, side * hx  # left of the heading for side +1
+        x = ex + ahead * hx + lateral * ux
+        y = ey + ahead * hy + lateral * uy
+        seen = np.zeros(len(ahead), dtype=bool)
+        if flown is not None:
+            seen |= shapely.distance(shapely.points(x, y), flown) <= r
+        if outline_m is not None:
+            seen |= ~shapely.contains_xy(outline_m, x, y)
+        known[side] = bool(seen.all())
+    if not known[1] and not known[-1]:
+        return None
+    return -1 if known[1] and not known[-1] else 1
 
 
 @dataclass(frozen=True, kw_only=True)

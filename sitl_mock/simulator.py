@@ -274,7 +274,8 @@ def make_strategies(algorithm: str, config: ScenarioConfig, plan: FleetPlan,
     if algorithm == "sweep-search":
         return [SweepSearch(drone=d.drone, path_m=d.path_m, coverage_radius_m=radius,
                             threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
-                            no_fly=plan.area.nofly, **common) for d in plan.drones]
+                            no_fly=plan.area.nofly, arc=s.arc, outline_m=plan.area.outline_m,
+                            **common) for d in plan.drones]
     variant = SWEEP_VARIANTS.get(algorithm)  # past the paper (mission/strategies/variants.py)
     if variant is not None:
         return list(variant(config=config, plan=plan))

@@ -131,7 +131,8 @@ async def run_agent(args: argparse.Namespace) -> int:
                                threshold_users=s.threshold_users,
                                sample_period_s=s.sample_period_s, speed_m_s=speed,
                                avoidance=av, acceptance_m=config.fleet.acceptance_radius_m,
-                               no_fly=plan.area.nofly)
+                               no_fly=plan.area.nofly, arc=s.arc,
+                               outline_m=plan.area.outline_m)
         agent = Agent(drone=k, vehicle=v, strategy=strategy, frame=frame, items=items,
                       path_m=path_m, alt_m=plan.altitude_m, cruise_speed_m_s=speed,
                       sample_period_s=s.sample_period_s, bus=bus,

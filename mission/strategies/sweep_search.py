@@ -9,9 +9,13 @@ States:
 - ``arc``: remember the breakpoint (position and path index), then fly the search path of Fig. 7
   (:func:`mission.search_arc.search_arc`: out to the right side of the coverage disk, along its
   front half boundary, back from the left side to the breakpoint) as GUIDED targets a little
-  ahead along the path, recording n_d at every sample. At the end the best spot (the middle of
-  the samples within eps_th of the maximum, :func:`plateau_middle`) is reported (the control
-  center labels the cluster detected and broadcasts it). A search is not
+  ahead along the path, recording n_d at every sample. With ``arc="side"``, where one side of
+  the lane is already known (:func:`mission.search_arc.open_side`) the drone flies the side
+  search instead (:func:`mission.search_arc.side_search_arc`: on along the lane R_d, the
+  quarter circle on the other side), and its breakpoint is the lane's point R_d ahead. At the
+  end the best spot (the middle of the samples within eps_th of the maximum,
+  :func:`plateau_middle`) is reported (the control center labels the cluster detected and
+  broadcasts it). A search is not
   cut short when another drone reports a nearby spot meanwhile: that spot may be another
   cluster (tried: it lost clusters on Table 2 seeds); two reports of one cluster are merged by
   the deployment's minimum separation.
@@ -51,10 +55,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from mission.config import AvoidanceConfig
+from shapely.geometry.base import BaseGeometry
+
+from mission.config import ARCS, AvoidanceConfig
 from mission.deployment import Spot
 from mission.nofly import NoFly
-from mission.search_arc import SearchArc, search_arc
+from mission.search_arc import SearchArc, open_side, search_arc, side_search_arc
 from mission.strategies.base import StrategyBase
 from mission.strategies.observation import (
     Command,
@@ -68,6 +74,9 @@ from mission.strategies.observation import (
 
 LOOKAHEAD_M = 30.0
 """GUIDED targets on the arc lie this far ahead of the drone's progress along the path."""
+MAX_LANE_ANGLE_DEG = 10.0
+"""A search that starts or ends on the lane ahead (the side search, the short return) is
+flown only when the drone met the cluster flying along its lane, this close to its heading."""
 RETURN_ACCEPTANCE_M = 1.0
 RETURN_SPEED_M_S = 0.5
 """The sweep resumes only this close to the breakpoint and this slow (stopped on it), so the
@@ -241,10 +250,19 @@ class SweepSearch(StrategyBase):
         arc_step_m: float | None = None,
         acceptance_m: float = 5.0,
         no_fly: NoFly | None = None,
+        arc: str = "half",
+        outline_m: BaseGeometry | None = None,
     ) -> None:
+        """``arc``: the search at an encounter (:data:`mission.config.ARCS`); ``outline_m``:
+        the operating area's outline, beyond which a side search has nobody to look for."""
         super().__init__(drone=drone, speed_m_s=speed_m_s, avoidance=avoidance,
                          acceptance_m=acceptance_m, no_fly=no_fly)
+        if arc not in ARCS:
+            raise ValueError(f"arc must be one of {ARCS}, got {arc!r}")
+        self.arc_shape = arc
+        self.outline_m = outline_m
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
+        self._flown_before: tuple[tuple[Vec, ...], ...] = ()  # paths swept before this one
         self.radius_m = coverage_radius_m
         self.threshold_users = threshold_users
         self.sample_period_s = sample_period_s
@@ -276,6 +294,7 @@ class SweepSearch(StrategyBase):
         self.encounters = 0
         self.skipped = 0
         self.deferred = 0
+        self.side_searches = 0
 
     def take_candidates(self) -> tuple[Spot, ...]:
         out, self._candidates = self._candidates, ()
@@ -323,6 +342,7 @@ class SweepSearch(StrategyBase):
     def sweep_more(self, path_m: Sequence[Vec]) -> None:
         """Balanced sweeps: a drone whose path is flown sweeps ``path_m`` (the way to another
         drone's last lanes, then those lanes), from its first waypoint, as its own."""
+        self._flown_before = (*self._flown_before, self.path_m)
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
         self._state = "sweep"
         self._balanced = True
@@ -626,7 +646,10 @@ class SweepSearch(StrategyBase):
         self.encounters += 1
         self._breakpoint = (obs.position_m, obs.path_index)
         encounter_m = obs.position_m if at_m is None else at_m
-        self._arc = search_arc(encounter_m, heading, self.radius_m, self.arc_step_m)
+        self._arc = None if at_m is not None else self._side_search(obs.position_m,
+                                                                     obs.path_index, heading)
+        if self._arc is None:
+            self._arc = search_arc(encounter_m, heading, self.radius_m, self.arc_step_m)
         self.set_arc_points(self._arc)
         self._arc_progress_m = 0.0
         if at_m is None:
@@ -639,6 +662,30 @@ class SweepSearch(StrategyBase):
         if self._approach_m is not None:
             return GoTo(position_m=self._approach_m, speed_m_s=self.speed_m_s), ()
         return self._arc_target(), ()
+
+    def _side_search(self, encounter_m: Vec, path_index: int, heading: float
+                     ) -> SearchArc | None:
+        """The side search of an encounter met here on the lane to ``path_index``, its
+        breakpoint moved to where it rejoins the lane; None for the half circle: the arc is
+        ``half``, the drone is not flying along a lane, the lane ends within R_d, or neither
+        side of it is known."""
+        i, r = path_index, self.radius_m
+        if self.arc_shape != "side" or not 0 < i < len(self.path_m):
+            return None
+        (ax, ay), (bx, by) = self.path_m[i - 1], self.path_m[i]
+        lane = math.atan2(by - ay, bx - ax)
+        off = math.remainder(lane - heading, 2.0 * math.pi)
+        ex, ey = encounter_m
+        if (abs(math.degrees(off)) > MAX_LANE_ANGLE_DEG
+                or math.hypot(bx - ex, by - ey) < r + self.acceptance_m):
+            return None
+        flown = (*self._flown_before, (*self.path_m[:i], encounter_m))
+        side = open_side(encounter_m, lane, r, flown, self.outline_m)
+        if side is None:
+            return None
+        self.side_searches += 1
+        self._breakpoint = ((ex + r * math.cos(lane), ey + r * math.sin(lane)), i)
+        return side_search_arc(encounter_m, lane, r, self.arc_step_m, side)
 
     def set_arc_points(self, arc: SearchArc) -> None:
         """The arc's samples (every arc_step_m of path) as plain tuples: the GUIDED targets;

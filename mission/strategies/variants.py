@@ -35,13 +35,11 @@ from mission.deployment import Spot, choose_deployment
 from mission.plan import FleetPlan
 from mission.search_arc import SearchArc
 from mission.strategies.observation import Command, GoTo, Hold, Observation, Vec
-from mission.strategies.sweep_search import SweepSearch
+from mission.strategies.sweep_search import MAX_LANE_ANGLE_DEG, SweepSearch
 
 REJOIN_AHEAD_R = 1.6
 """Rejoin the lane this many R_d ahead of the breakpoint: inside the sqrt(3) ~ 1.73 R_d that the
 front half circle covers, with ~57 m to spare for the corners the GUIDED arc cuts."""
-MAX_LANE_ANGLE_DEG = 10.0
-"""The short return is taken only when the encounter heading is this close to the lane's."""
 
 
 class SweepSearchShortReturn(SweepSearch):
@@ -55,7 +53,8 @@ class SweepSearchShortReturn(SweepSearch):
     def _encounter(self, obs: Observation, *args: Any, **kwargs: Any
                    ) -> tuple[Command, tuple[Spot, ...]]:
         command, reports = super()._encounter(obs, *args, **kwargs)
-        if self._state == "arc" and self._arc is not None and self._breakpoint is not None:
+        if (self._state == "arc" and self._arc is not None and not self._arc.side
+                and self._breakpoint is not None):
             rejoin = self._short_return_point()
             if rejoin is not None:
                 self._arc = front_half(self._arc)
@@ -160,6 +159,7 @@ def _factory(cls: type[SweepSearch], *, early: bool) -> Callable[..., list[Sweep
             "acceptance_m": config.fleet.acceptance_radius_m,
             "coverage_radius_m": plan.coverage_radius_m, "threshold_users": s.threshold_users,
             "sample_period_s": s.sample_period_s, "no_fly": plan.area.nofly,
+            "arc": s.arc, "outline_m": plan.area.outline_m,
         }
         if early:
             common["board"] = ServeBoard(drones=len(plan.drones),

@@ -38,12 +38,14 @@ center's own 15 % check) the autopilot's failsafe flies it home (BATT_FS_LOW_ACT
 @pytest.mark.parametrize("drones, proportions, shared", [
     (3, None, False),  # signed
     (4, (0.4, 0.3, 0.2, 0.1), True),
-], ids=["3-drones-tcp-each-signed", "4-drones-unequal-shared-link-and-return"])
+], ids=["3-drones-tcp-each-signed-side-searches", "4-drones-unequal-shared-link-and-return"])
 def test_real_ardupilot_finds_every_cluster_and_deploys(ardupilot_binary, real_fleet, tmp_path,
                                                          drones, proportions, shared):
     config = real_config(drones=drones, proportions=proportions)
     if drones == 4:  # the whole cycle: after the deployment, home in layers and land in turn
         config = replace(config, fleet=replace(config.fleet, return_after_s=10.0))
+    else:  # side searches: the outer drones' lanes lie R_d inside the area's edge
+        config = config.with_overrides(search={"arc": "side"})
     # one link per instance: MAVLink 2 signing, the instances keyed with SETUP_SIGNING
     loop = start_loop(tmp_path, real_fleet, "ardupilot", ardupilot_binary, config,
                       speedup=SPEEDUP, seed=drones, shared_link=shared,

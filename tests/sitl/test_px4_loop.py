@@ -44,12 +44,14 @@ emergency); the control center gives the drone up on that critical state, before
 @pytest.mark.parametrize("drones, proportions", [
     (3, None),
     (4, (0.4, 0.3, 0.2, 0.1)),
-], ids=["3-drones", "4-drones-unequal-and-return"])
+], ids=["3-drones-side-searches", "4-drones-unequal-and-return"])
 def test_real_px4_finds_every_cluster_and_deploys(px4_launcher, real_fleet, tmp_path, drones,
                                                   proportions):
     config = real_config(drones=drones, proportions=proportions)
     if drones == 4:  # the whole cycle: after the deployment, home in layers and land in turn
         config = replace(config, fleet=replace(config.fleet, return_after_s=10.0))
+    else:  # side searches: the outer drones' lanes lie R_d inside the area's edge
+        config = config.with_overrides(search={"arc": "side"})
     loop = start_loop(tmp_path, real_fleet, "px4", px4_launcher, config, speedup=SPEEDUP,
                       seed=drones)
     try:

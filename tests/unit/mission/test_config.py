@@ -83,6 +83,8 @@ def test_field_template_loads_and_mentions_every_key() -> None:
         ("[area]\ncentre_deg = [0.0, 181.0]", "area.centre_deg"),
         ("[area]\ncentre_deg = [0.0, 1.0]\nfile = 'a.geojson'", "area"),
         ("[search]\nthreshold_users = -1", "search.threshold_users"),
+        ("[search]\narc = 'quarter'", "search.arc"),
+        ("[search]\narc = 3", "search.arc"),
         ("fleet = 3", "fleet"),
         ("colour = 'red'", "colour"),
         ("[fleet\ndrones = 3", "config"),

@@ -8,6 +8,7 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from shapely.geometry import box
 
 from mission.avoidance import Track
 from mission.config import AvoidanceConfig
@@ -195,6 +196,60 @@ def test_return_then_resume_from_the_breakpoint_index():
     d = s.step(obs(t + 4 * T_S, (0.0, 105.0), 50, vel=(0.0, 0.0)))  # stopped on it
     assert d.command == FollowMission(from_index=1)
     assert s.phase == "sweep"
+
+
+def lane_two_encounter(s: SweepSearch, jump: int = 11):
+    """Two samples T_s apart on the second lane (south along x = 1000); the second jumps."""
+    s.step(obs(900.0, (1000.0, 2005.0), 3, vel=(0.0, -V), index=3))
+    return s.step(obs(900.5, (1000.0, 2000.0), 3 + jump, vel=(0.0, -V), index=3))
+
+
+def test_a_side_search_looks_away_from_the_lane_already_flown():
+    s = sweeper(arc="side")
+    d = lane_two_encounter(s)
+    arc = s.arc
+    assert s.phase == "arc" and arc is not None
+    # South-bound, the first lane (x = 0) is on the right: the left (east) side is searched.
+    assert arc.side == 1
+    assert arc.encounter_m == (1000.0, 2000.0)
+    assert s.breakpoint == ((1000.0, 1500.0), 3)  # R_d on along the lane
+    assert isinstance(d.command, GoTo) and d.command.position_m[0] == pytest.approx(1000.0)
+    decisions, t, _ = fly_arc(s, lambda p: 4000 - int(math.dist(p, (1400.0, 1700.0))))
+    assert min(dec.command.position_m[0] for dec in decisions) >= 1000.0 - 1e-6  # never west
+    report = decisions[-1].reports
+    assert len(report) == 1 and math.dist(report[0].position_m, (1400.0, 1700.0)) < 120.0
+    # Back to the lane R_d ahead of the encounter, then on with the mission from there.
+    assert decisions[-1].command == GoTo(position_m=(1000.0, 1500.0), speed_m_s=V)
+    d = s.step(obs(t + T_S, (1000.0, 1500.0), 50, vel=(0.0, 0.0), index=3))
+    assert d.command == FollowMission(from_index=3)
+
+
+def test_the_half_circle_where_no_side_is_known_or_the_arc_is_half():
+    s = sweeper(arc="side")  # the first lane, no outline: nothing known on either side
+    sweep_to_encounter(s)
+    assert s.arc is not None and s.arc.side == 0 and s.breakpoint == ((0.0, 105.0), 1)
+    s = sweeper()  # the seed's search by default, also where a side is known
+    lane_two_encounter(s)
+    assert s.arc is not None and s.arc.side == 0 and s.breakpoint == ((1000.0, 2000.0), 3)
+    # A lane ending within R_d ahead: the half circle.
+    s = sweeper(arc="side")
+    s.step(obs(900.0, (1000.0, 405.0), 3, vel=(0.0, -V), index=3))
+    s.step(obs(900.5, (1000.0, 400.0), 14, vel=(0.0, -V), index=3))
+    assert s.arc is not None and s.arc.side == 0
+
+
+def test_a_side_search_on_the_first_lane_beside_the_area_edge():
+    # The outline R_d west of the first lane: flying north, the right (east) side is searched.
+    s = sweeper(arc="side", outline_m=box(-500.0, -500.0, 1500.0, 5500.0))
+    sweep_to_encounter(s)
+    assert s.arc is not None and s.arc.side == -1
+    (bx, by), index = s.breakpoint
+    assert (bx, by) == pytest.approx((0.0, 605.0)) and index == 1
+
+
+def test_an_unknown_arc_is_refused():
+    with pytest.raises(ValueError, match="arc"):
+        sweeper(arc="quarter")
 
 
 def test_resumed_sweep_does_not_search_its_own_cluster_again():
