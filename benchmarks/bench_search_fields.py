@@ -108,6 +108,7 @@ class RunOutcome:
     timeline_points: int
     recount_mismatches: int  # timeline points whose served differs from the recount
     served: tuple[int, ...]  # on the 10 s grid from 0 to the field's time limit
+    searches: int = 0  # encounters searched (sweep and search)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -238,6 +239,7 @@ def _outcome(result: SimulationResult, field: GeneratedField, bound: int, t_lb_s
         min_separation_m=result.min_separation_m, timeline_points=len(result.timeline),
         recount_mismatches=recount(result, field.users.users_m, radius_m),
         served=tuple(int(v) for v in served_on_grid(result, grid_s)),
+        searches=result.encounters,
     )
 
 
@@ -475,6 +477,11 @@ def report(outcomes: Sequence[FieldOutcome], *, wall_s: float, cpu_s: float,
     wrong = sum(r.recount_mismatches for o in outcomes for r in o.runs)
     lines.append(f"- recount of served (served_users of every timeline point's deployment): "
                  f"{points} points, {wrong} mismatches ({_verdict(wrong == 0)})")
+    searches = [o.run("sweep-search").searches for o in outcomes]
+    more = sum(o.run("sweep-search").searches > o.clusters for o in outcomes)
+    lines.append(f"- searches flown by sweep and search: {sum(searches)} for "
+                 f"{sum(o.clusters for o in outcomes)} clusters; fields with more searches "
+                 f"than clusters: {more}")
 
     lines += [""]
     for title, key in (("kind", lambda o: o.kind), ("shape", lambda o: o.shape),

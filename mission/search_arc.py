@@ -8,7 +8,7 @@ resumes. Length 2 R_d + pi R_d (Table 2, R_d = 500 m: about 2571 m).
 
 Past the paper, a *side search* (:func:`side_search_arc`, ``search.arc = "side"``) flies half of
 that where one side of the lane is already known (:func:`open_side`): the lane's next R_d, the
-quarter circle about E on the other side, and back to the lane at E + R_d ahead.
+quarter circle about E on the other side, and back to the lane near E + R_d ahead.
 
 Frame: local metres, x east and y north. ``heading_rad`` is the direction of travel measured
 counter-clockwise from +x (``atan2(vy, vx)``), so heading - 90 deg is to the drone's right and the
@@ -186,9 +186,9 @@ def side_search_arc(
     the side point E + R_d u (``side`` +1: u to the left of h, -1: to the right).
 
     Length (1 + pi / 2) R_d, of which the first R_d is lane the sweep flies anyway; the sweep
-    then resumes at A, sqrt(2) R_d from the side point. A search thus costs (pi / 2 + sqrt(2))
-    R_d of flight beyond the sweep instead of the half circle's (2 + pi) R_d: about 1490 m
-    instead of 2571 m at R_d = 500 m.
+    then resumes on the lane at A, sqrt(2) R_d from the side point. A search thus costs about
+    (pi / 2 + sqrt(2)) R_d of flight beyond the sweep instead of the half circle's (2 + pi) R_d:
+    about 1500 m instead of 2571 m at R_d = 500 m.
     """
     _check(radius_m, step_m, chord_error_m)
     if side not in (1, -1):

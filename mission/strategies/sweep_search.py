@@ -9,16 +9,20 @@ States:
 - ``arc``: remember the breakpoint (position and path index), then fly the search path of Fig. 7
   (:func:`mission.search_arc.search_arc`: out to the right side of the coverage disk, along its
   front half boundary, back from the left side to the breakpoint) as GUIDED targets a little
-  ahead along the path, recording n_d at every sample. With ``arc="side"``, where one side of
-  the lane is already known (:func:`mission.search_arc.open_side`) the drone flies the side
-  search instead (:func:`mission.search_arc.side_search_arc`: on along the lane R_d, the
-  quarter circle on the other side), and its breakpoint is the lane's point R_d ahead. At the
-  end the best spot (the middle of the samples within eps_th of the maximum,
-  :func:`plateau_middle`) is reported (the control center labels the cluster detected and
-  broadcasts it). A search is not
-  cut short when another drone reports a nearby spot meanwhile: that spot may be another
-  cluster (tried: it lost clusters on Table 2 seeds); two reports of one cluster are merged by
-  the deployment's minimum separation.
+  ahead along the path, recording n_d at every sample. At the end the best spot (the middle of
+  the samples within eps_th of the maximum, :func:`plateau_middle`) is reported (the control
+  center labels the cluster detected and broadcasts it).
+  With ``arc="side"``, where one side of the lane is already known
+  (:func:`mission.search_arc.open_side`), the drone flies the side search instead
+  (:func:`mission.search_arc.side_search_arc`: on along the lane R_d, the quarter circle on the
+  other side), and its breakpoint is on the lane R_d - :data:`LOOKAHEAD_M` ahead. Its report
+  waits for the lane: back on it, the drone sweeps on while the count still rises (up to
+  :data:`CLIMB_R` R_d, or the lane's end), then reports the better of the arc's spot and the
+  lane's peak, so a cluster ahead on the known side is reported once, whole, instead of
+  searched again from the breakpoint.
+  A search is not cut short when another drone reports a nearby spot meanwhile: that spot may
+  be another cluster (tried: it lost clusters on Table 2 seeds); two reports of one cluster are
+  merged by the deployment's minimum separation.
   An encounter whose cluster may be the one another drone is searching right now
   (:func:`may_share_cluster`) is deferred: the drone sweeps on, and once that search is
   reported, the encounter is skipped if the report explains it, else searched from where it
@@ -77,6 +81,11 @@ LOOKAHEAD_M = 30.0
 MAX_LANE_ANGLE_DEG = 10.0
 """A search that starts or ends on the lane ahead (the side search, the short return) is
 flown only when the drone met the cluster flying along its lane, this close to its heading."""
+CLIMB_R = 0.6
+"""After a side search the lane's count is followed this many R_d past the breakpoint at most:
+the cluster met at E has its centre within R_d + R_c <= 1.5 R_d of E (eq. 7, 11), so its peak
+on the lane lies within 0.5 R_d + LOOKAHEAD_M of the breakpoint; beyond, a rise is another
+cluster's, which a longer climb would merge into this one's report."""
 RETURN_ACCEPTANCE_M = 1.0
 RETURN_SPEED_M_S = 0.5
 """The sweep resumes only this close to the breakpoint and this slow (stopped on it), so the
@@ -279,6 +288,10 @@ class SweepSearch(StrategyBase):
         self._best: tuple[int, Vec, float] | None = None  # users, position, t on the arc
         self._sweep_best: tuple[int, Vec, float] | None = None
         self._arc_samples: list[tuple[int, Vec]] = []
+        # A side search's report, held while the lane's count still rises past its breakpoint:
+        # (users, position) of the arc's spot, then of the lane's peak (None before the lane).
+        self._pending: tuple[int, Vec] | None = None
+        self._climb: tuple[int, Vec] | None = None
         self._candidates: tuple[Spot, ...] = ()
         self._skip_budget: float | None = None  # users the skipped clusters can explain
         self._skip_peak = 0
@@ -294,7 +307,6 @@ class SweepSearch(StrategyBase):
         self.encounters = 0
         self.skipped = 0
         self.deferred = 0
-        self.side_searches = 0
 
     def take_candidates(self) -> tuple[Spot, ...]:
         out, self._candidates = self._candidates, ()
@@ -302,7 +314,8 @@ class SweepSearch(StrategyBase):
 
     @property
     def search_phase(self) -> str:
-        return self._state
+        """The state; a side search is ``arc`` until it is reported (a restart flies it again)."""
+        return "arc" if self._pending is not None else self._state
 
     @property
     def breakpoint(self) -> tuple[Vec, int] | None:
@@ -316,7 +329,7 @@ class SweepSearch(StrategyBase):
     @property
     def search_in_flight(self) -> SearchInFlight | None:
         """The search this drone is flying now, for the other drones to defer to."""
-        if self._state != "arc" or self._arc is None:
+        if self.search_phase != "arc" or self._arc is None:
             return None
         return SearchInFlight(drone=self.drone, encounter_m=self._arc.encounter_m,
                               heading_rad=self._arc.heading_rad)
@@ -406,7 +419,8 @@ class SweepSearch(StrategyBase):
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:
         """Sweep samples up to (not including) the next encounter that is searched."""
         if (self._state != "sweep" or not self._can_be_quiet() or path_index >= len(self.path_m)
-                or self._transit_jump_users is not None or self._deferred):
+                or self._transit_jump_users is not None or self._deferred
+                or self._pending is not None):
             return 0
         heading = math.atan2(velocity_m_s[1], velocity_m_s[0])
         consumed = 0
@@ -503,6 +517,8 @@ class SweepSearch(StrategyBase):
     def decide(self, obs: Observation) -> tuple[Command, tuple[Spot, ...]]:
         if self._state == "sweep":
             return self._sweep(obs)
+        if self._pending is not None and self._state != "return":  # finished meanwhile
+            return Hold(), self._report_pending(obs.t_s)
         if self._state == "arc":
             return self._fly_arc(obs)
         if self._state == "return":
@@ -528,13 +544,15 @@ class SweepSearch(StrategyBase):
             resumed = self._resumed(obs)
             if resumed is not None:
                 return resumed
-        if self._deferred:
+        if self._deferred and self._pending is None:
             searched = self._settle_deferred(obs)
             if searched is not None:
                 return searched
             if self._deferred and obs.path_index >= len(self.path_m):
                 return Hold(), ()  # the path is flown: wait for the searches deferred to
         if obs.path_index >= len(self.path_m):
+            if self._pending is not None:
+                return FollowMission(from_index=obs.path_index), self._report_pending(obs.t_s)
             self._state = "done"
             if self._sweep_best is not None:
                 n, pos, _ = self._sweep_best
@@ -549,6 +567,12 @@ class SweepSearch(StrategyBase):
             return Hold(), ()
         rejoin = self._rejoin_point(obs) if self.detoured and not self.avoiding else None
         users = obs.users
+        if users is not None and self._pending is not None:  # no encounter: this cluster's rise
+            self._commit(obs.t_s, obs.position_m, users, "sweep", 0.0)
+            reports = self._climbed(obs)
+            if rejoin is not None:
+                return GoTo(position_m=rejoin, speed_m_s=self.speed_m_s), reports
+            return FollowMission(from_index=obs.path_index), reports
         if users is not None:
             heading = self._heading(obs)
             kind, budget = self._classify(obs.t_s, obs.position_m, users, heading, obs.detected)
@@ -683,8 +707,13 @@ class SweepSearch(StrategyBase):
         side = open_side(encounter_m, lane, r, flown, self.outline_m)
         if side is None:
             return None
-        self.side_searches += 1
-        self._breakpoint = ((ex + r * math.cos(lane), ey + r * math.sin(lane)), i)
+        # Back onto the lane itself (not the drone's offset from it, which the mission's leg to
+        # the next waypoint would carry on), where the GUIDED target, LOOKAHEAD_M ahead, turned
+        # off it: lanes 2 R_d apart leave no slack.
+        lx, ly = bx - ax, by - ay
+        along = ((ex - ax) * lx + (ey - ay) * ly) / math.hypot(lx, ly) + r - LOOKAHEAD_M
+        u = min(1.0, along / math.hypot(lx, ly))
+        self._breakpoint = ((ax + u * lx, ay + u * ly), i)
         return side_search_arc(encounter_m, lane, r, self.arc_step_m, side)
 
     def set_arc_points(self, arc: SearchArc) -> None:
@@ -725,6 +754,10 @@ class SweepSearch(StrategyBase):
             return self._arc_target(), ()
         # The arc is flown: report the best spot, then go back to the breakpoint.
         n, pos = self._arc_best(obs.detected) if self._arc_samples else self._best[:2]
+        if self._arc.side:
+            self._pending, self._climb = (n, pos), None
+            self._state = "return"
+            return self._return(obs)
         spot = ClusterSpot(position_m=pos, users=n, drone=self.drone, t_s=obs.t_s,
                            cluster_m=estimate_cluster_m(self._arc.encounter_m, pos, self.radius_m))
         self._own.append(spot)
@@ -755,5 +788,34 @@ class SweepSearch(StrategyBase):
             return GoTo(position_m=pos, speed_m_s=self.speed_m_s), ()
         self._state = "sweep"
         self._prev_users = None  # compare only samples of the resumed sweep
-        self._arc = None
+        if self._pending is None:
+            self._arc = None
         return FollowMission(from_index=index), ()
+
+    def _climbed(self, obs: Observation) -> tuple[Spot, ...]:
+        """One sample of the lane after a side search: the report once the count falls past
+        its peak, the drone is :data:`CLIMB_R` R_d along the lane, or the lane ends; else
+        nothing yet."""
+        assert obs.users is not None and self._breakpoint is not None
+        if self._climb is None or obs.users > self._climb[0]:
+            self._climb = (obs.users, obs.position_m)
+        start, index = self._breakpoint
+        if (obs.users >= self._climb[0] - self.threshold_users and obs.path_index == index
+                and math.dist(obs.position_m, start) <= CLIMB_R * self.radius_m):
+            return ()
+        return self._report_pending(obs.t_s)
+
+    def _report_pending(self, t_s: float) -> tuple[Spot, ...]:
+        """The side search's spot: the lane's peak where it beat the arc's by more than eps_th
+        (the cluster then lies beside the lane there), else the arc's."""
+        assert self._pending is not None and self._arc is not None
+        n, pos = self._pending
+        cluster = estimate_cluster_m(self._arc.encounter_m, pos, self.radius_m)
+        if self._climb is not None and self._climb[0] > n + self.threshold_users:
+            (n, pos), cluster = self._climb, self._climb[1]
+        spot = ClusterSpot(position_m=pos, users=n, drone=self.drone, t_s=t_s,
+                           cluster_m=cluster)
+        self._own.append(spot)
+        self._pending = self._climb = None  # the arc stays, naming the report's encounter
+        self._prev_users = None  # the next jump is measured from here on
+        return (spot,)

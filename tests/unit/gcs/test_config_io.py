@@ -66,9 +66,11 @@ def test_missing_or_bad_config_names_the_flag_or_key(tmp_path: Path) -> None:
 def test_flags_override_the_config() -> None:
     args = _args("--config", str(ROOT / "configs" / "demo.toml"), "--coverage-radius", "300",
                  "--speed", "8.5", "--sample-period", "0.25", "--threshold", "20",
-                 "--drones", "2", "--proportions", "0.6,0.4", "--launch=-33.91,151.23")
+                 "--drones", "2", "--proportions", "0.6,0.4", "--launch=-33.91,151.23",
+                 "--arc", "side")
     c = scenario_from_args(args)
     assert c.name == "demo"
+    assert c.search.arc == "side"
     assert c.radio.coverage_radius_m == 300.0
     assert c.fleet.speed_m_s == 8.5
     assert c.search.sample_period_s == 0.25
@@ -100,6 +102,7 @@ def test_drones_flag_drops_config_proportions_of_another_count() -> None:
         (["--speed", "0"], "--speed"),
         (["--sample-period", "x"], "--sample-period"),
         (["--threshold", "-1"], "--threshold"),
+        (["--arc", "quarter"], "--arc"),
         (["--launch=151.23,-33.91"], "--launch"),
         (["--launch=-33.91"], "--launch"),
         (["--launch=-95,10"], "--launch"),

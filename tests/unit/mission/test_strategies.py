@@ -204,6 +204,27 @@ def lane_two_encounter(s: SweepSearch, jump: int = 11):
     return s.step(obs(900.5, (1000.0, 2000.0), 3 + jump, vel=(0.0, -V), index=3))
 
 
+def fly_side_search(s: SweepSearch, counts_at, t: float = 900.5):
+    """Fly a side search's GoTo targets at speed V, stopping on the last, until the strategy
+    hands the drone back to its mission; the decisions, the time and the position."""
+    pos = s.arc.encounter_m
+    decisions = []
+    target = s.arc.samples_m[1]
+    for _ in range(2000):
+        t += T_S
+        dx, dy = target[0] - pos[0], target[1] - pos[1]
+        d = math.hypot(dx, dy)
+        step = min(V * T_S, d)
+        pos = (pos[0] + dx / d * step, pos[1] + dy / d * step) if d > 0 else pos
+        vel = (dx / d * V, dy / d * V) if d > step else (0.0, 0.0)
+        dec = s.step(obs(t, pos, counts_at(pos), vel=vel, index=3))
+        decisions.append(dec)
+        if not isinstance(dec.command, GoTo):
+            break
+        target = dec.command.position_m
+    return decisions, t, pos
+
+
 def test_a_side_search_looks_away_from_the_lane_already_flown():
     s = sweeper(arc="side")
     d = lane_two_encounter(s)
@@ -212,16 +233,68 @@ def test_a_side_search_looks_away_from_the_lane_already_flown():
     # South-bound, the first lane (x = 0) is on the right: the left (east) side is searched.
     assert arc.side == 1
     assert arc.encounter_m == (1000.0, 2000.0)
-    assert s.breakpoint == ((1000.0, 1500.0), 3)  # R_d on along the lane
+    (bx, by), index = s.breakpoint  # on the lane, R_d - LOOKAHEAD_M on
+    assert (bx, by) == pytest.approx((1000.0, 1530.0)) and index == 3
     assert isinstance(d.command, GoTo) and d.command.position_m[0] == pytest.approx(1000.0)
-    decisions, t, _ = fly_arc(s, lambda p: 4000 - int(math.dist(p, (1400.0, 1700.0))))
-    assert min(dec.command.position_m[0] for dec in decisions) >= 1000.0 - 1e-6  # never west
-    report = decisions[-1].reports
-    assert len(report) == 1 and math.dist(report[0].position_m, (1400.0, 1700.0)) < 120.0
-    # Back to the lane R_d ahead of the encounter, then on with the mission from there.
-    assert decisions[-1].command == GoTo(position_m=(1000.0, 1500.0), speed_m_s=V)
-    d = s.step(obs(t + T_S, (1000.0, 1500.0), 50, vel=(0.0, 0.0), index=3))
-    assert d.command == FollowMission(from_index=3)
+    peak = (1400.0, 1700.0)  # on the searched side
+
+    def counts(p):
+        return max(3, 4000 - int(math.dist(p, peak)))
+
+    decisions, t, pos = fly_side_search(s, counts)
+    assert min(dec.command.position_m[0] for dec in decisions[:-1]) >= 1000.0 - 1e-6  # never west
+    assert decisions[-2].command == GoTo(position_m=(bx, by), speed_m_s=V)  # to the lane
+    assert decisions[-1].command == FollowMission(from_index=3)  # then the mission from there
+    assert not any(dec.reports for dec in decisions)
+    assert s.phase == "arc"  # reported once the lane's count no longer rises
+    for k in range(1, 13):  # falling from the breakpoint on: eps_th below its first count
+        y = 1530.0 - k * V * T_S
+        d = s.step(obs(t + k * T_S, (1000.0, y), counts((1000.0, y)), vel=(0.0, -V), index=3))
+        assert d.command == FollowMission(from_index=3)
+        if d.reports:
+            break
+    assert len(d.reports) == 1
+    report = d.reports[0]
+    assert math.dist(report.position_m, peak) < 120.0 and report.users == counts(
+        report.position_m)
+    assert s.phase == "sweep" and s.search_in_flight is None
+    assert s.arc is not None and s.arc.encounter_m == (1000.0, 2000.0)  # the report's encounter
+
+
+def test_a_side_search_reports_the_lanes_peak_when_the_cluster_is_ahead_on_the_known_side():
+    # The cluster's centre ahead of the lane's point R_d on, beside the lane on the side the
+    # first lane swept: the arc sees its edge, the lane passes over it after the search.
+    s = sweeper(arc="side")
+    lane_two_encounter(s)
+    arc_points = [tuple(p) for p in s.arc.samples_m]
+    centre = (900.0, 1300.0)  # 707 m from E: met there
+
+    def counts(p):
+        return max(3, 4000 - 5 * int(math.dist(p, centre)))
+
+    decisions, t, pos = fly_side_search(s, counts)
+    assert not any(dec.reports for dec in decisions)
+    reports = []
+    y = 1530.0
+    while not reports and y > 0:
+        t += T_S
+        y -= V * T_S
+        d = s.step(obs(t, (1000.0, y), counts((1000.0, y)), vel=(0.0, -V), index=3))
+        assert d.command == FollowMission(from_index=3)  # no new search on the rise
+        reports = d.reports
+    assert len(reports) == 1
+    assert reports[0].position_m[1] == pytest.approx(1300.0, abs=3 * V * T_S)
+    assert reports[0].users == counts(reports[0].position_m)
+    assert reports[0].users > max(counts(p) for p in arc_points)  # more than the arc saw
+    assert s.encounters == 1 and s.phase == "sweep"
+
+
+def test_a_side_search_met_off_the_lane_resumes_on_the_lane():
+    s = sweeper(arc="side")
+    s.step(obs(900.0, (1004.0, 2005.0), 3, vel=(0.0, -V), index=3))
+    s.step(obs(900.5, (1004.0, 2000.0), 14, vel=(0.0, -V), index=3))  # 4 m east of its lane
+    (bx, by), index = s.breakpoint
+    assert (bx, by) == pytest.approx((1000.0, 1530.0)) and index == 3
 
 
 def test_the_half_circle_where_no_side_is_known_or_the_arc_is_half():
@@ -244,7 +317,7 @@ def test_a_side_search_on_the_first_lane_beside_the_area_edge():
     sweep_to_encounter(s)
     assert s.arc is not None and s.arc.side == -1
     (bx, by), index = s.breakpoint
-    assert (bx, by) == pytest.approx((0.0, 605.0)) and index == 1
+    assert (bx, by) == pytest.approx((0.0, 575.0)) and index == 1
 
 
 def test_an_unknown_arc_is_refused():
