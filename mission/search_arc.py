@@ -49,7 +49,8 @@ class SearchArc:
     - ``waypoints_m`` (k, 2): sparse path for an autopilot, from E to E; the semicircle is a
       polyline whose chords stay within ``chord_error_m`` of the true arc.
     - ``samples_m`` (m, 2): points every ``step_m`` of path length along the true path, from E
-      (distance 0) to E (distance ``length_m``), where n_d is read and compared.
+      (distance 0) to the path's end (distance ``length_m``: E again for the half circle, the
+      side point for a side search), where n_d is read and compared.
     - ``sample_distance_m`` (m,): path length from E of each sample.
     - ``side``: 0 for the seed's half circle; +1 / -1 for a side search to the left / right.
     """
