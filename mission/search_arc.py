@@ -46,8 +46,8 @@ def _frozen(a: npt.ArrayLike) -> FloatArray:
 class SearchArc:
     """The search path of one encounter, in local metres.
 
-    - ``waypoints_m`` (k, 2): sparse path for an autopilot, from E to E; the semicircle is a
-      polyline whose chords stay within ``chord_error_m`` of the true arc.
+    - ``waypoints_m`` (k, 2): sparse path for an autopilot, from E to the path's end; the arc
+      is a polyline whose chords stay within ``chord_error_m`` of the true arc.
     - ``samples_m`` (m, 2): points every ``step_m`` of path length along the true path, from E
       (distance 0) to the path's end (distance ``length_m``: E again for the half circle, the
       side point for a side search), where n_d is read and compared.
