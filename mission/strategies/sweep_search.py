@@ -711,8 +711,8 @@ class SweepSearch(StrategyBase):
         # the next waypoint would carry on), where the GUIDED target, LOOKAHEAD_M ahead, turned
         # off it: lanes 2 R_d apart leave no slack.
         lx, ly = bx - ax, by - ay
-        along = ((ex - ax) * lx + (ey - ay) * ly) / math.hypot(lx, ly) + r - LOOKAHEAD_M
-        u = min(1.0, along / math.hypot(lx, ly))
+        length = math.hypot(lx, ly)
+        u = min(1.0, (((ex - ax) * lx + (ey - ay) * ly) / length + r - LOOKAHEAD_M) / length)
         self._breakpoint = ((ax + u * lx, ay + u * ly), i)
         return side_search_arc(encounter_m, lane, r, self.arc_step_m, side)
 
