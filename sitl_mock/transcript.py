@@ -457,8 +457,10 @@ def _takeoff(s: Session) -> dict[str, Any]:
     note_modes(s.collect(3.0))
     hb = s.heartbeat_after()
     p = s.position_m()
+    # 3 m: PX4 SIH settles 9.6-11 m above a home whose baro altitude drifts, and more on a
+    # loaded machine; still apart from PX4's own default take-off altitude (2.5 m)
     return {"step": "takeoff", "ack": ack, "modes_seen": modes,
-            "reached_alt": p is not None and abs(p[2] - ALT_M) < 1.5,
+            "reached_alt": p is not None and abs(p[2] - ALT_M) < 3.0,
             "mode_after": _mode_of(hb), "_alt_m": None if p is None else round(p[2], 1)}
 
 
