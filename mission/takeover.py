@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import LineString, MultiPolygon, Polygon
 from shapely.geometry import Point as ShapelyPoint
+from shapely.geometry.base import BaseGeometry
 
 from mission.boustrophedon import COVERAGE_TOLERANCE_M, sweep_path
 from mission.decomposition import chains, is_convex, parts_of, slab, to_uv
@@ -33,6 +34,8 @@ Point = tuple[float, float]
 # has not advanced the mission yet. With a tolerance t the takeover covers within R_d + t.
 REACHED_TOLERANCE_M = 1e-6
 _MIN_REMAINDER_M2 = 1e-6
+_BORDER_TOLERANCE_M = 1e-3
+_MIN_BORDER_M = 1.0  # sub-areas meeting at a corner only are not neighbours
 
 
 def completed_lanes(plan: DronePlan, reached_index: int, position_m: Point, *,
@@ -121,17 +124,22 @@ def choose_successor(
 ) -> int:
     """The drone that takes over ``failed``'s sub-area.
 
-    An adjacent neighbour (sub-area index +-1, sharing a dividing line) when one is alive; of
-    two, the one whose sub-area lies nearer the ``remainder_m`` (when given: it moves its
-    dividing line onto the unswept part without crossing the swept one), then the less loaded
-    (smaller estimated time), then the lower index. Without an adjacent neighbour, the alive
-    drone whose sub-area is nearest to the failed one's (then the closer index).
+    An adjacent neighbour (its sub-area shares a dividing line with the failed one's) when one
+    is alive; of two, the one whose sub-area lies nearer the ``remainder_m`` (when given: it
+    moves its dividing line onto the unswept part without crossing the swept one), then the
+    less loaded (smaller estimated time), then the lower index. Without an adjacent neighbour,
+    the alive drone whose sub-area is nearest to the failed one's (then the closer index).
+    Adjacency is the sub-areas' own: with unequal shares the plan may lay the drones across
+    the area in any order (:func:`mission.plan.share_orders`), so drone i + 1 need not sweep
+    beside drone i.
     """
     candidates = sorted({a for a in alive if a != failed})
     if not candidates:
         raise InvalidFleet("alive", f"no drone is left to take over drone {failed}",
                            "the remaining area cannot be swept; land and relaunch")
-    adjacent = [a for a in candidates if abs(a - failed) == 1]
+    target = fleet.drones[failed].sub_area.polygon_m
+    adjacent = [a for a in candidates
+                if shared_border_m(fleet.drones[a].sub_area.polygon_m, target) > _MIN_BORDER_M]
     if adjacent:
         def gap_m(a: int) -> float:
             if remainder_m is None or remainder_m.is_empty:
@@ -139,9 +147,14 @@ def choose_successor(
             return round(fleet.drones[a].sub_area.polygon_m.distance(remainder_m), 6)
 
         return min(adjacent, key=lambda a: (gap_m(a), fleet.drones[a].estimated_time_s, a))
-    target = fleet.drones[failed].sub_area.polygon_m
     return min(candidates, key=lambda a: (
         round(fleet.drones[a].sub_area.polygon_m.distance(target), 6), abs(a - failed), a))
+
+
+def shared_border_m(a: BaseGeometry, b: BaseGeometry) -> float:
+    """Length of ``a``'s outline that lies on ``b``'s (to a millimetre: both sides of a
+    dividing line are cut from the same line, up to rounding)."""
+    return float(a.boundary.intersection(b.buffer(_BORDER_TOLERANCE_M)).length)
 
 
 def takeover_path(

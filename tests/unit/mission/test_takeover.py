@@ -10,7 +10,7 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from shapely.geometry import Point
+from shapely.geometry import Point, Polygon
 
 from mission.area import rectangle_area
 from mission.errors import InvalidFleet
@@ -20,6 +20,7 @@ from mission.takeover import (
     completed_lanes,
     path_left_m,
     plan_takeover,
+    shared_border_m,
     takeover_path,
     undo_on_return,
     unswept_remainder,
@@ -102,6 +103,25 @@ def test_successor_is_an_adjacent_neighbour_first() -> None:
     assert choose_successor(1, [3, 4], plan) == 3
 
 
+def test_successor_sweeps_beside_the_failed_drone_whatever_the_indices() -> None:
+    """Unequal shares: the plan lays the drones across the area in the order that ends the
+    sweep first, so drone i + 1 need not sweep beside drone i."""
+    area = metric_area(Polygon([(0, 0), (6000, 0), (6000, 4000), (0, 4000)]), 10.0, 20.0)
+    plan = plan_fleet(area, drones=3, proportions=(0.4, 0.2, 0.4), coverage_radius_m=250.0,
+                      altitude_m=100.0, speed_m_s=10.0)
+    centres = [d.sub_area.polygon_m.centroid for d in plan.drones]
+    across = plan.drones[0].sub_area.direction.direction_rad + math.pi / 2
+    order = sorted(range(3), key=lambda k: centres[k].x * math.cos(across)
+                   + centres[k].y * math.sin(across))
+    assert order[1] != 1  # the 0.2 share in the middle: this plan permutes the drones
+    middle, ends = order[1], (order[0], order[2])
+    for failed in ends:
+        other = ends[1] if failed == ends[0] else ends[0]
+        # drone failed +- 1 may be the far end; the one beside it is the middle one
+        assert choose_successor(failed, [middle, other], plan) == middle
+        assert choose_successor(failed, [other], plan) == other  # the nearest left
+
+
 def test_successor_prefers_the_less_loaded_neighbour() -> None:
     plan = _table2_plan()
     t1, t3 = plan.drones[1].estimated_time_s, plan.drones[3].estimated_time_s
@@ -174,8 +194,11 @@ def test_flown_paths_and_the_extension_cover_the_whole_area(data: st.DataObject)
     t = plan_takeover(plan, failed=failed, alive=alive, reached_index=reached,
                       position_m=position, successor_reached_index=-1)
     assert t.successor in alive
-    if abs(t.successor - failed) != 1:
-        assert all(abs(k - failed) != 1 for k in alive)
+    def beside(k: int) -> bool:
+        return shared_border_m(plan.drones[k].sub_area.polygon_m, d.sub_area.polygon_m) > 1.0
+
+    if not beside(t.successor):
+        assert not any(beside(k) for k in alive)
     if t.remainder_m is not None:
         assert t.remainder_m.convex_hull.area == pytest.approx(t.remainder_m.area, rel=1e-9)
         # snapped to 1 mm: GEOS's exact difference of these two polygons, which share two
