@@ -109,6 +109,7 @@ class RunOutcome:
     recount_mismatches: int  # timeline points whose served differs from the recount
     served: tuple[int, ...]  # on the 10 s grid from 0 to the field's time limit
     searches: int = 0  # encounters searched (sweep and search)
+    second_round: bool = False  # the drones' counts sent the fleet to better spots
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -239,7 +240,7 @@ def _outcome(result: SimulationResult, field: GeneratedField, bound: int, t_lb_s
         min_separation_m=result.min_separation_m, timeline_points=len(result.timeline),
         recount_mismatches=recount(result, field.users.users_m, radius_m),
         served=tuple(int(v) for v in served_on_grid(result, grid_s)),
-        searches=result.encounters,
+        searches=result.encounters, second_round=result.second_round,
     )
 
 
@@ -482,6 +483,8 @@ def report(outcomes: Sequence[FieldOutcome], *, wall_s: float, cpu_s: float,
     lines.append(f"- searches flown by sweep and search: {sum(searches)} for "
                  f"{sum(o.clusters for o in outcomes)} clusters; fields with more searches "
                  f"than clusters: {more}")
+    lines.append(f"- deployments moved by their second round (mission.verification): "
+                 f"{sum(o.run('sweep-search').second_round for o in outcomes)} fields")
 
     lines += [""]
     for title, key in (("kind", lambda o: o.kind), ("shape", lambda o: o.shape),

@@ -80,6 +80,7 @@ from mission.separation import SeparationOrder
 from mission.spot_refinement import deployment_refinements
 from mission.strategies import SweepSearch
 from mission.takeover import choose_successor, takeover_path, undo_on_return, unswept_remainder
+from mission.verification import second_round
 
 log = logging.getLogger(__name__)
 
@@ -362,14 +363,22 @@ class ControlCenter:
         return [tuple(map(float, self.frame.point_to_local(lat, lon))) for lat, lon in
                 rec.path_deg]  # type: ignore[misc]
 
-    def _strategy(self, k: int, path_m: Sequence[Vec]) -> SweepSearch:
+    def _strategy(self, k: int, path_m: Sequence[Vec], *,
+                  handed_over: bool = False) -> SweepSearch:
+        """Drone ``k``'s strategy on ``path_m``. A mission a handover changed (``handed_over``,
+        or one recorded before a restart) ends clear of its end, where the other drone's lanes
+        begin (:meth:`SweepSearch.handed_over`)."""
         s = self.config.search
-        return SweepSearch(drone=k, path_m=path_m, coverage_radius_m=self.radius_m,
-                           threshold_users=s.threshold_users, sample_period_s=s.sample_period_s,
-                           speed_m_s=self.speed_m_s, avoidance=self.config.avoidance,
-                           acceptance_m=self.config.fleet.acceptance_radius_m,
-                           no_fly=self.plan.area.nofly, arc=s.arc,
-                           outline_m=self.plan.area.outline_m)
+        strategy = SweepSearch(drone=k, path_m=path_m, coverage_radius_m=self.radius_m,
+                               threshold_users=s.threshold_users,
+                               sample_period_s=s.sample_period_s, speed_m_s=self.speed_m_s,
+                               avoidance=self.config.avoidance,
+                               acceptance_m=self.config.fleet.acceptance_radius_m,
+                               no_fly=self.plan.area.nofly, arc=s.arc,
+                               outline_m=self.plan.area.outline_m)
+        if handed_over or any(k + 1 in (h["donor"], h["helper"]) for h in self.handovers):
+            strategy.handed_over()
+        return strategy
 
     async def _prepare(self, k: int) -> None:
         """Upload (confirmed), take off, AUTO, start the agent; a failure loses the drone."""
@@ -982,9 +991,9 @@ class ControlCenter:
                                  for x, y in path_m)
                 new_rec = replace(rec, path_deg=path_deg, with_takeoff=False
                                   if k == h else rec.with_takeoff)
-                strategy = self._strategy(k, self._path_m(new_rec))
+                strategy = self._strategy(k, self._path_m(new_rec), handed_over=True)
                 if isinstance(agent.strategy, SweepSearch):
-                    strategy.continue_from(agent.strategy)
+                    strategy.continue_from(agent.strategy, old_path_flown=k == h)
                 await agent.replace_mission(self._items_for(new_rec), self._path_m(new_rec),
                                             strategy, start_index=start_index)
                 self._drone(k, path_deg=path_deg, path_index=start_index,
@@ -1186,6 +1195,19 @@ class ControlCenter:
         # links are read and the vehicles' heartbeats seen meanwhile.
         done_s = self.mission_time_s()
         self._union = await asyncio.to_thread(self._union_deployment, len(self._alive()))
+        self._send_deployment()
+        self.deploying = True
+        self.sweep_done_s = done_s
+        self._save(deploying=True, sweep_done_s=round(self.sweep_done_s, 3))
+        self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying "
+                    f"{len(self._union.positions_m)} drone(s) to the best spots "
+                    f"(~{self._union.estimated_served:.0f} users estimated)")
+        self._deployment_version = -1  # the timeline shows this deployment from now on
+
+    def _send_deployment(self) -> None:
+        """Every live drone to its spot of ``self._union``: the flight in layers and, when
+        configured, each spot's refinement."""
+        assert self._union is not None
         alive = self._alive()  # a drone may have been lost during the fit
         positions = [self.agents[k].position_m or (0.0, 0.0) for k in alive]
         av = self.config.avoidance
@@ -1214,13 +1236,43 @@ class ControlCenter:
             self.notify("deployment transits in altitude layers " + ", ".join(
                 f"drone {k + 1} +{o.layer * av.vertical_separation_m:.0f} m"
                 for k, o in zip(alive, flight.orders, strict=True) if o is not None and o.layer))
-        self.deploying = True
-        self.sweep_done_s = done_s
-        self._save(deploying=True, sweep_done_s=round(self.sweep_done_s, 3))
-        self.notify(f"sweep done at {self.sweep_done_s:.0f} s: deploying {len(flight.spots_m)} "
-                    f"drone(s) to the best spots (~{self._union.estimated_served:.0f} users "
-                    "estimated)")
-        self._deployment_version = -1  # the timeline shows this deployment from now on
+
+    def _verifies(self) -> bool:
+        """Whether the deployment gets its second round (:mod:`mission.verification`): the
+        drones refine their spots, and every one of them samples into this control center
+        (a remote agent's samples and refinement stay aboard)."""
+        search = self.config.search
+        return (search.verify_deployment and search.refine_deployment
+                and not self.remote_agents and not self.state.verified)
+
+    def _second_round_spots(self) -> tuple[tuple[Vec, ...], float, float] | None:
+        """The better spots the drones' own counts point to, or None to stay."""
+        deployed = [(self._spot_of(k), getattr(self.agents[k].strategy, "deployed_users", None))
+                    for k in self._deploy_targets if k in self.agents]
+        if not deployed or any(u is None for _, u in deployed):
+            return None
+        n = len(deployed)
+        ranked = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
+        count = min(len(self.bus.samples_m), len(self.bus.sample_users))
+        samples_m = np.asarray(self.bus.samples_m[:count], dtype=float).reshape(-1, 2)
+        return second_round([(p, int(u)) for p, u in deployed if u is not None],
+                            [(s.position_m, s.users) for s in ranked], samples_m,
+                            self.bus.sample_users[:count], self.radius_m,
+                            area=self.plan.area.polygon_m)
+
+    async def _verify(self) -> None:
+        """The deployment's second round, once every drone has refined its spot: the fleet
+        is sent to better spots if the drones' counts point to some."""
+        self._save(verified=True)
+        moved = await asyncio.to_thread(self._second_round_spots)
+        if moved is None or not self.deploying or self.recovery:
+            return
+        spots, offered, counted = moved
+        self._union = UnionDeployment(positions_m=spots, estimated_served=offered, gains=())
+        self._send_deployment()
+        self.notify(f"second round: the drones' spots serve ~{counted:.0f} users as they counted "
+                    f"them; moving to spots that serve ~{offered:.0f}")
+        self._deployment_version = -1
 
     def _recover(self) -> None:
         """Fly every drone home in its layer to land in turn (:mod:`mission.recovery`)."""
@@ -1457,6 +1509,9 @@ class ControlCenter:
                     self._timeline_point(self._next_timeline_s)
                     self._next_timeline_s += TIMELINE_PERIOD_S
                 if self.deploying and not self.recovery and self._all_deployed():
+                    if self._verifies():
+                        await self._verify()
+                        continue  # the timeline first: the fit took a while on the clock
                     if self.return_after_s is None:
                         self.outcome = "deployed"
                         break

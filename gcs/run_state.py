@@ -101,6 +101,7 @@ class RunState:
     timeline: tuple[dict[str, Any], ...] = ()
     sweep_done_s: float | None = None
     deploying: bool = False
+    verified: bool = False  # the deployment's second round has run (mission.verification)
     recovering: bool = False  # the fleet is flying home to land (mission.recovery)
     finished: bool = False
     restarts: int = 0
@@ -146,6 +147,7 @@ def state_from_dict(data: dict[str, Any]) -> RunState:
                 for t in data["takeovers"]),
             timeline=tuple(data["timeline"]), sweep_done_s=data.get("sweep_done_s"),
             deploying=bool(data.get("deploying", False)),
+            verified=bool(data.get("verified", False)),
             recovering=bool(data.get("recovering", False)),
             finished=bool(data.get("finished", False)), restarts=int(data.get("restarts", 0)),
             extra=dict(data.get("extra", {})))

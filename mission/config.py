@@ -90,6 +90,8 @@ class SearchConfig:
     users_gap_warn_s: float = 30.0  # a drone this long without a user count: warned of
     balance: bool = True  # balanced sweeps: a drone done takes over the end of a slower one's path
     refine_deployment: bool = True  # each drone climbs the user count at its spot (spot_refinement)
+    # refined, the drones' counts check the deployment and it is chosen again (mission.verification)
+    verify_deployment: bool = True
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -680,8 +680,8 @@ big cluster into the disks around it (about 3 % of a 3900-user cluster on Table 
 clusters), users no drone would find there."""
 
 
-def _hybrid_value(spots: Sequence[tuple[Vec, int | None]], est: DensityEstimate,
-                  radius_m: float) -> tuple[float, float]:
+def hybrid_value(spots: Sequence[tuple[Vec, int | None]], est: DensityEstimate,
+                 radius_m: float) -> tuple[float, float]:
     """Users served by ``spots`` (position, users counted there or None), and the counted part:
     a counted spot at least 2 R_d from every other shares no user with them, so its count is a
     count; the rest are valued on the estimate together."""
@@ -705,7 +705,7 @@ def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]
     ``measured``: the n best spots the drones hovered at (the paper's ranking), with the users
     counted there. Each round swaps in the union spot, for the measured spot it replaces (or
     into a free place while there are fewer than n), that gains the most
-    (:func:`_hybrid_value`), if it gains more than ``min_share`` of the largest measured count:
+    (:func:`hybrid_value`), if it gains more than ``min_share`` of the largest measured count:
     a cluster no drone hovered over joins the counted ones. The whole union choice then
     replaces the result if it promises more by ``margin`` times the result's counted part.
     Returns the positions, their served count (counted and estimated) and ``"measured"``,
@@ -716,7 +716,7 @@ def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]
     n = max(len(union.positions_m), len(measured))
     least_gain = min_share * max(u for _, u in measured)
     kept: list[tuple[Vec, int | None]] = [((float(p[0]), float(p[1])), u) for p, u in measured]
-    value, counted = _hybrid_value(kept, est, radius_m)
+    value, counted = hybrid_value(kept, est, radius_m)
     swapped = False
     for _ in range(n):
         best_gain, best = least_gain, None
@@ -725,13 +725,13 @@ def measured_or_union(union: UnionDeployment, measured: Sequence[tuple[Vec, int]
                 continue
             for k in range(len(kept) + 1 if len(kept) < n else len(kept)):
                 trial = kept[:k] + kept[k + 1:] + [((float(u[0]), float(u[1])), None)]
-                gain = _hybrid_value(trial, est, radius_m)[0] - value
+                gain = hybrid_value(trial, est, radius_m)[0] - value
                 if gain > best_gain:
                     best_gain, best = gain, trial
         if best is None:
             break
         kept = best
-        value, counted = _hybrid_value(kept, est, radius_m)
+        value, counted = hybrid_value(kept, est, radius_m)
         swapped = True
     if union.estimated_served > value + margin * counted:
         return union.positions_m, union.estimated_served, "union"

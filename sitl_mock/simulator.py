@@ -76,6 +76,7 @@ from mission.strategies import (
 from mission.strategies.base import StrategyBase
 from mission.strategies.observation import SearchInFlight
 from mission.strategies.variants import SWEEP_VARIANTS
+from mission.verification import second_round
 from sitl_mock.kinematics import (
     KinematicLimits,
     KinematicState,
@@ -138,6 +139,7 @@ class SimulationResult:
     sample_users: npt.NDArray[np.int64] | None = None  # (M, N) user count at each sample
     estimated_served: float | None = None  # the final deployment's users, on the estimate
     deployment_method: str = "ranked"  # how the final deployment was chosen: union | ranked
+    second_round: bool = False  # the drones' counts sent the fleet to better spots
     phase_changes: tuple[tuple[tuple[float, str], ...], ...] = ()  # per drone: (t_s, new phase)
 
     def phase_at(self, drone: int, t_s: float) -> str:
@@ -473,6 +475,10 @@ def simulate(
         found_so_far == "union") else None
     fed = [0] * n  # samples handed to so_far, per drone
     balance = sweep and config.search.balance
+    # the deployment's second round, once (mission.verification)
+    verify = (sweep and deployment_method == "union" and config.search.verify_deployment
+              and config.search.refine_deployment)
+    second_round_flown = False
     next_balance = [0.0] * n  # when a drone whose path is flown looks for lanes to take
     first_lane = [len(d.route_m) for d in plan.drones]  # its path's first sweep waypoint
     handovers: list[tuple[float, Handover]] = []
@@ -646,16 +652,7 @@ def simulate(
             else:
                 targets = [c.position_m for c in deployment_from(detected, candidates, n, radius)]
                 estimated = None
-            # A spot inside a no-fly zone is moved to the nearest allowed point (issue 11).
-            targets = [plan.area.nofly.nearest_allowed(p) for p in targets]
-            flight = plan_deployment_flight(pos, targets, alt_m=alt,
-                                            clearance_m=av.d_safe_m + av.margin_m,
-                                            vertical_separation_m=vsep)
-            refinements = deployment_refinements(flight.orders, radius, plan.area) if (
-                config.search.refine_deployment) else [None] * n
-            for i, order in enumerate(flight.orders):
-                if order is not None:
-                    strategies[i].deploy(order.spot_m, order.transit_alt_m, refinements[i])
+            _deploy(strategies, pos, targets, plan, config)
             log.debug("sweep done at %.1f s: deploying to %d spots", t, len(targets))
 
         # Timeline.
@@ -697,17 +694,24 @@ def simulate(
         elif sweep_done_s is not None and active and all(
             s.phase in ("deployed", "done") for s in strategies
         ):
-            if return_after_s is None:
+            if verify:  # the deployment's second round, once (mission.verification)
+                verify = False
+                second_round_flown = _second_round(strategies, [*detected, *candidates], k,
+                                                   xs, ys, cs, plan, config)
+            if second_round_flown and any(s.phase == "deploying" for s in strategies):
+                pass  # sent on to better spots just now
+            elif return_after_s is None:
                 deployed_all = True
                 break
-            deployed_at = t if deployed_at is None else deployed_at
-            if t >= deployed_at + return_after_s:  # recovery (mission.recovery)
-                recovery = recovery_slots(
-                    [(xs[i][k], ys[i][k]) for i in range(n)], starts, alt_m=alt,
-                    d_safe_m=av.d_safe_m, clearance_m=av.d_safe_m + av.margin_m,
-                    vertical_separation_m=vsep)
-                for i, slot in enumerate(recovery):
-                    strategies[i].return_home(starts[i], slot.return_alt_m)
+            else:
+                deployed_at = t if deployed_at is None else deployed_at
+                if t >= deployed_at + return_after_s:  # recovery (mission.recovery)
+                    recovery = recovery_slots(
+                        [(xs[i][k], ys[i][k]) for i in range(n)], starts, alt_m=alt,
+                        d_safe_m=av.d_safe_m, clearance_m=av.d_safe_m + av.margin_m,
+                        vertical_separation_m=vsep)
+                    for i, slot in enumerate(recovery):
+                        strategies[i].return_home(starts[i], slot.return_alt_m)
         if k == steps:
             break
         for i in active:
@@ -748,8 +752,51 @@ def simulate(
                                       for i in range(n)]),
         estimated_served=estimated,
         deployment_method=deployment_method if sweep else "ranked",
+        second_round=second_round_flown,
         phase_changes=tuple(tuple(p) for p in phases),
     )
+
+
+def _deploy(strategies: Sequence[StrategyBase], positions_m: Sequence[Vec],
+            targets_m: Sequence[Vec], plan: FleetPlan, config: ScenarioConfig) -> None:
+    """The control center's deployment orders: the flight in layers to ``targets_m`` and, when
+    configured, each spot's refinement."""
+    av = config.avoidance
+    # A spot inside a no-fly zone is moved to the nearest allowed point (issue 11).
+    targets = [plan.area.nofly.nearest_allowed(p) for p in targets_m]
+    flight = plan_deployment_flight(positions_m, targets, alt_m=plan.altitude_m,
+                                    clearance_m=av.d_safe_m + av.margin_m,
+                                    vertical_separation_m=av.vertical_separation_m)
+    refinements = deployment_refinements(flight.orders, plan.coverage_radius_m, plan.area) if (
+        config.search.refine_deployment) else [None] * len(strategies)
+    for i, order in enumerate(flight.orders):
+        if order is not None:
+            strategies[i].deploy(order.spot_m, order.transit_alt_m, refinements[i])
+
+
+def _second_round(strategies: Sequence[StrategyBase], reports: Sequence[Spot], k: int,
+                  xs: Sequence[Sequence[float]], ys: Sequence[Sequence[float]],
+                  cs: Sequence[Sequence[int]], plan: FleetPlan, config: ScenarioConfig) -> bool:
+    """The deployment's second round (:func:`mission.verification.second_round`) once every
+    drone has refined its spot, on ``reports`` (the searches' spots) and every sample up to
+    sample ``k``: True if the fleet was sent to better spots."""
+    deployed = [(s.deployed_spot_m, s.deployed_users) for s in strategies
+                if s.deployed_spot_m is not None]
+    if not deployed or any(u is None for _, u in deployed):
+        return False
+    n, radius = len(deployed), plan.coverage_radius_m
+    ranked = [(s.position_m, s.users) for s in deployment_from(reports, [], n, radius)]
+    samples_m = np.column_stack([np.concatenate([x[: k + 1] for x in xs]),
+                                 np.concatenate([y[: k + 1] for y in ys])])
+    sample_users = np.concatenate([c[: k + 1] for c in cs])
+    moved = second_round([(p, int(u)) for p, u in deployed if u is not None], ranked,
+                         samples_m, sample_users, radius, area=plan.area.polygon_m)
+    if moved is None:
+        return False
+    log.debug("second round: %.0f users counted, %.0f on offer", moved[2], moved[1])
+    _deploy(strategies, [(x[k], y[k]) for x, y in zip(xs, ys, strict=True)], moved[0], plan,
+            config)
+    return True
 
 
 def _keep_apart(strategies: Sequence[StrategyBase], holds: dict[int, SeparationOrder],

@@ -350,6 +350,12 @@ class SweepSearch(StrategyBase):
         waypoint (the cut) is another drone's now; the waypoints before are unchanged. Done,
         the drone waits clear of its path's end (:func:`park_point`)."""
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
+        self.handed_over()
+
+    def handed_over(self) -> None:
+        """This strategy's path is one a handover cut or gave (the control center starts a
+        new strategy on the new mission): done, the drone waits clear of its end, as after
+        :meth:`cut_path` or :meth:`sweep_more`."""
         self._balanced = True
 
     def sweep_more(self, path_m: Sequence[Vec]) -> None:
@@ -358,7 +364,7 @@ class SweepSearch(StrategyBase):
         self._flown_before = (*self._flown_before, self.path_m)
         self.path_m = tuple((float(x), float(y)) for x, y in path_m)
         self._state = "sweep"
-        self._balanced = True
+        self.handed_over()
         self._park_m = None
         self._prev_users = None
         self._transit_jump_users = None
@@ -410,10 +416,14 @@ class SweepSearch(StrategyBase):
         # skip test then falls back to the spot itself.
         self._own = list(found)  # type: ignore[arg-type]
 
-    def continue_from(self, old: SweepSearch) -> None:
-        """Carry what ``old`` (this drone, on its previous path) found over to this strategy."""
+    def continue_from(self, old: SweepSearch, *, old_path_flown: bool = False) -> None:
+        """Carry what ``old`` (this drone, on its previous path) found over to this strategy,
+        and the paths it swept before; ``old_path_flown``: its whole path too (a helper given
+        more lanes once done, as :meth:`sweep_more`), for the side searches' known sides."""
         self._own = list(old._own)
         self._sweep_best = old._sweep_best
+        self._flown_before = (*old._flown_before, old.path_m) if old_path_flown else (
+            old._flown_before)
 
     def quiet(self, t_s: Sequence[float], positions_m: Sequence[Vec], users: Sequence[int],
               velocity_m_s: Vec, path_index: int, detected: tuple[Spot, ...] = ()) -> int:

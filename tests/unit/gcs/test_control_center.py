@@ -277,7 +277,7 @@ async def test_a_silent_drone_heard_again_is_read_at_its_own_pace_and_a_failsafe
 
 def test_the_best_point_a_refinement_has_climbed_to_is_saved_before_it_ends(tmp_path):
     """A run stopped while a drone climbs the user count at its spot resumes it at the best point
-    found so far, not back at the first spot: each better point is in run-state.json at once."""
+    found so far, not back at the first spot: each better point is in run_state.json at once."""
     import math
     from types import SimpleNamespace
 
@@ -301,3 +301,76 @@ def test_the_best_point_a_refinement_has_climbed_to_is_saved_before_it_ends(tmp_
         assert saved is not None
         assert math.dist(plan.area.frame.point_to_local(*saved), best) < 0.01
     assert center._spot_of(1) == (150.0, 250.0)
+
+
+async def test_both_drones_of_a_handover_wait_clear_of_their_paths_ends_and_after_a_restart(
+        tmp_path):
+    """A handover's cut is where its helper's lanes begin: the missions the control center
+    uploads for it are flown by strategies that, once done, wait back along their own path (as
+    in the simulator, :meth:`SweepSearch.cut_path`), not on its end; so do the strategies a
+    restarted control center starts on those missions."""
+    import math
+    from types import SimpleNamespace
+
+    from gcs.config_io import default_scenario
+    from gcs.control_center import ControlCenter
+    from gcs.run_state import load_state
+    from mission.area import area_from_config
+    from mission.balance import Handover
+    from mission.strategies.observation import GoTo, Observation
+    from mission.strategies.sweep_search import PARK_CLEARANCE_D_SAFE, park_point
+    from sitl_mock.simulator import fleet_plan
+
+    config = default_scenario().with_overrides(fleet={"drones": 2, "proportions": None})
+    plan = fleet_plan(config, area_from_config(config.area))
+    center = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                           out=tmp_path)
+    donor_path = plan.drones[0].path_m
+    cut = 2  # the donor's first lane and the turn; the helper sweeps its second lane
+    helper_path = (plan.drones[1].path_m[-1], *donor_path[cut:])
+    uploaded: dict[int, object] = {}
+
+    def agent(k: int, phase: str) -> SimpleNamespace:
+        async def replace_mission(items, path_m, strategy, *, start_index):
+            uploaded[k] = strategy
+
+        return SimpleNamespace(drone=k, phase=phase, path_index=1, path_m=plan.drones[k].path_m,
+                               strategy=center._strategy(k, plan.drones[k].path_m),
+                               last_t_s=None, replace_mission=replace_mission)
+
+    center.agents = {0: agent(0, "sweep"), 1: agent(1, "done")}
+    notes: list[str] = []
+    center.notify = notes.append  # type: ignore[method-assign]
+    await center._handover(Handover(donor=0, helper=1, donor_path_m=donor_path[:cut + 1],
+                                    helper_path_m=helper_path, lanes_from=1,
+                                    donor_finish_s=900.0, balanced_finish_s=700.0))
+    assert set(uploaded) == {0, 1}, notes
+    av = config.avoidance
+    back_m = PARK_CLEARANCE_D_SAFE * (av.d_safe_m + av.margin_m)
+
+    def at_end(strategy, path_m):
+        """The command of ``strategy`` stopped on the last waypoint of ``path_m``."""
+        d = strategy.step(Observation(t_s=500.0, position_m=path_m[-1],
+                                      velocity_m_s=(0.0, 0.0), users=0, path_index=len(path_m)))
+        assert strategy.phase == "done"
+        return d.command
+
+    def waits_at(strategy, path_m) -> tuple[float, float]:
+        command = at_end(strategy, path_m)
+        assert isinstance(command, GoTo), command
+        assert math.dist(command.position_m, path_m[-1]) > back_m - 1e-6
+        return command.position_m
+
+    for k, path in ((0, donor_path[:cut + 1]), (1, helper_path)):
+        assert waits_at(uploaded[k], path) == pytest.approx(park_point(path, back_m))
+    # a control center started again on the same --out knows the handover
+    again = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                          out=tmp_path, state=load_state(tmp_path))
+    for k, path in ((0, donor_path[:cut + 1]), (1, helper_path)):
+        assert waits_at(again._strategy(k, path), path) == pytest.approx(
+            park_point(path, back_m))
+    # without a handover a drone stops on its path's end
+    other = ControlCenter(config=config, plan=plan, vehicles=[None] * len(plan.drones),
+                          out=tmp_path / "other")
+    path = plan.drones[0].path_m
+    assert not isinstance(at_end(other._strategy(0, path), path), GoTo)

@@ -297,6 +297,26 @@ def test_a_side_search_met_off_the_lane_resumes_on_the_lane():
     assert (bx, by) == pytest.approx((1000.0, 1530.0)) and index == 3
 
 
+def test_a_helper_given_lanes_beside_its_own_searches_away_from_them():
+    """A handover's helper (its path flown, new lanes 2 R_d east of its last) runs a new
+    strategy in the control center: what it carries over says which side it swept."""
+    old = sweeper(arc="side")
+    old.step(obs(900.0, PATH[-1], 3, vel=(0.0, 0.0), index=len(PATH)))
+    assert old.phase == "done"
+    new_lane = ((2000.0, 0.0), (2000.0, 5000.0))
+    sides = []
+    for flown in (True, False):
+        s = sweeper(arc="side", path_m=new_lane)
+        s.continue_from(old, old_path_flown=flown)
+        s.step(obs(10.0, (2000.0, 100.0), 3))
+        s.step(obs(10.5, (2000.0, 105.0), 14))
+        assert s.arc is not None
+        sides.append(s.arc.side)
+    # north-bound, its old lane x = 1000 on the left: the right (east) side is searched; not
+    # told the old path was flown (a donor's cut path), nothing is known: the half circle
+    assert sides == [-1, 0]
+
+
 def test_the_half_circle_where_no_side_is_known_or_the_arc_is_half():
     s = sweeper(arc="side")  # the first lane, no outline: nothing known on either side
     sweep_to_encounter(s)
