@@ -272,8 +272,10 @@ def test_any_convex_polygon_anywhere_round_trips(polygon: Polygon, lat0: float,
     lat, lon = frame.to_geodetic(xy[:, 0], xy[:, 1])
     verts = list(zip(lat.tolist(), lon.tolist(), strict=True))
     area = area_from_latlon(verts)
-    assert area.area_m2 == pytest.approx(polygon.area, rel=1e-4)
-    assert area.area_m2 == pytest.approx(_geod_area_m2(verts), rel=1e-4)
+    # a sliver's area moves by its outline times the round trip's sub-mm rounding
+    slack_m2 = 1e-3 * polygon.length
+    assert area.area_m2 == pytest.approx(polygon.area, rel=1e-4, abs=slack_m2)
+    assert area.area_m2 == pytest.approx(_geod_area_m2(verts), rel=1e-4, abs=slack_m2)
     x2, y2 = frame.to_local([v[0] for v in area.vertices_deg], [v[1] for v in area.vertices_deg])
     moved = polygon.exterior.distance(shapely.points(np.column_stack([x2, y2])))
     assert np.max(moved) < 0.01
