@@ -150,15 +150,17 @@ def lane_groups(path: tuple[Point, ...] | list[Point], direction_rad: float,
 def overrun_lanes(path_m: Sequence[Point], direction_rad: float, overrun_m: float, *,
                   keep_out: BaseGeometry | None = None) -> tuple[Point, ...]:
     """``path_m`` with every lane reaching ``overrun_m`` further at each end where it turns
-    (or where the path starts or ends on it): a lane's last point moves on along the lane, its
-    first point back along it. Points that would move into ``keep_out`` stay.
+    onto a slanted leg, and where the path starts or ends on it: a lane's last point moves on
+    along the lane, its first point back along it. Points that would move into ``keep_out``
+    stay.
 
     An autopilot takes a waypoint as reached within its acceptance radius and turns for the
-    next one there, so a lane flown to its exact end stops that far short of it and leaves the
-    corner beyond it up to that much outside R_d (issue 10's coverage check found points
-    0.3-4.5 m beyond it). Lanes overrun by the acceptance radius are flown at least as far as
-    the coverage needs. A lane is a segment along ``direction_rad``; collinear waypoints (a
-    lane broken by a zone) are not ends.
+    next one there, so a lane flown to its exact end stops that far short of it. Where the
+    outline beyond slants, the corner there is then left outside R_d by up to that much (a
+    triangle's and a thin strip's sweeps: 3.1 and 4.5 m, ``tests/unit/sitl_mock/
+    test_sweep_flight_coverage.py``). Overrun by the acceptance radius, the lanes are flown at
+    least as far as the coverage needs. A lane is a segment along ``direction_rad``;
+    collinear waypoints (a lane broken by a zone) are not ends.
     """
     pts = [(float(x), float(y)) for x, y in path_m]
     if overrun_m <= 0.0 or len(pts) < 2:
