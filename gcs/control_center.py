@@ -1127,7 +1127,7 @@ class ControlCenter:
             start = rest[-1] if rest else here
             ext = takeover_path(remainder, self.plan.sweep_direction_rad,
                                 self.plan.lane_spacing_m, self.radius_m, start,
-                                no_fly=self.plan.area.nofly, overrun_m=self.plan.lane_overrun_m)
+                                no_fly=self.plan.area.nofly)
             # The mission on the vehicle with the remainder's zigzag appended: every item the
             # drone may be flying keeps its index and its target, so an autopilot that goes on
             # at its current index after the upload (ArduCopter and PX4 both do) stays on its

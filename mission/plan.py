@@ -30,7 +30,7 @@ from mission.decomposition import (
 )
 from mission.errors import InvalidArea, InvalidConfig, InvalidFleet
 from mission.lane_split import cut_by_length, piece_regions, zigzags
-from mission.zigzag import lane_groups, overrun_lanes, path_length_m, zigzag
+from mission.zigzag import lane_groups, path_length_m, zigzag
 
 # Time a multirotor loses at a waypoint where it stops and turns: it brakes and accelerates
 # again, losing v / a against cruising (10 m/s at 2.5 m/s^2 in Table 2 / FleetConfig).
@@ -77,7 +77,6 @@ class FleetPlan:
     coverage_radius_m: float
     altitude_m: float
     speed_m_s: float
-    lane_overrun_m: float = 0.0  # lanes this much longer at their ends (zigzag.overrun_lanes)
 
     @property
     def sweep_direction_rad(self) -> float:
@@ -259,15 +258,6 @@ def _lane_split_plans(area: OperatingArea, props: tuple[float, ...], direction: 
     return out
 
 
-def _flown(plan: DronePlan, zigzag_m: tuple[Point, ...], speed_m_s: float,
-           turn_time_s: float) -> DronePlan:
-    """``plan`` flying ``zigzag_m`` instead, its length and time measured again."""
-    full = (plan.launch_m, *plan.route_m, *zigzag_m)
-    length, turns = path_length_m(full), count_turns(full)
-    return replace(plan, zigzag_m=zigzag_m, path_length_m=length, turns=turns,
-                   estimated_time_s=length / speed_m_s + turns * turn_time_s)
-
-
 def _with_regions(plans: Sequence[DronePlan], area: OperatingArea,
                   coverage_radius_m: float) -> list[DronePlan]:
     """Each lane-split plan with its sub-area: what its piece covers."""
@@ -294,7 +284,6 @@ def plan_fleet(
     objective: Callable[[Sequence[DronePlan]], float] = sweep_end_s,
     split: str = "strips",
     split_field: str = "fleet.split",
-    lane_overrun_m: float = 0.0,
 ) -> FleetPlan:
     """Decompose, zigzag and route: the whole of seed section 3.1 for ``drones`` drones.
 
@@ -316,13 +305,6 @@ def plan_fleet(
     ``"lanes"``: one zigzag of the whole area cut by length (:mod:`mission.lane_split`; a
     convex area without no-fly zones only), or ``"auto"``: both planned, the one with the
     least ``objective`` kept (strips for an area ``"lanes"`` cannot split).
-
-    ``lane_overrun_m`` (the waypoint acceptance radius) then lengthens every lane of a strips
-    plan at its ends (:func:`mission.zigzag.overrun_lanes`). Not a cut zigzag's: its
-    sub-areas are what each piece covers, legs included, and moving a lane's end moves the
-    leg after it (tried on the 300 fields of ``benchmarks/bench_search_fields.py``: 8 and 14
-    fields with a drone's sub-area short of 100 %, the worst 504.0 m and 501.3 m from the
-    track, against 11 and 501.9 m without).
     """
     if split not in SPLITS:
         raise InvalidConfig(split_field, f"must be one of {', '.join(SPLITS)}, got {split!r}",
@@ -389,15 +371,9 @@ def plan_fleet(
     direction, plans, chosen = min(options, key=lambda o: objective(o[1]))
     if chosen == "lanes":
         plans = _with_regions(plans, area, coverage_radius_m)
-    elif lane_overrun_m > 0.0:
-        keep_out = nofly.keep_out_m if nofly.zones_m else None
-        plans = [_flown(p, overrun_lanes(p.zigzag_m, direction.direction_rad, lane_overrun_m,
-                                         keep_out=keep_out), speed_m_s, turn_time_s)
-                 for p in plans]
     return FleetPlan(
         area=area, drones=tuple(plans), sweep_direction_deg=direction.bearing_deg,
         min_width_m=direction.min_width_m, lane_spacing_m=spacing,
         coverage_radius_m=coverage_radius_m, altitude_m=altitude_m, speed_m_s=speed_m_s,
-        lane_overrun_m=lane_overrun_m,
     )
 

@@ -27,7 +27,7 @@ from mission.decomposition import chains, is_convex, parts_of, slab, to_uv
 from mission.errors import InvalidFleet
 from mission.nofly import NoFly
 from mission.plan import DronePlan, FleetPlan
-from mission.zigzag import lane_groups, overrun_lanes, zigzag
+from mission.zigzag import lane_groups, zigzag
 
 Point = tuple[float, float]
 # Default distance at which the drone counts as at its next waypoint although the autopilot
@@ -159,10 +159,9 @@ def shared_border_m(a: BaseGeometry, b: BaseGeometry) -> float:
 
 def takeover_path(
     remainder_m: Polygon | MultiPolygon, direction_rad: float, spacing_m: float, inset_m: float,
-    start_m: Point, *, no_fly: NoFly | None = None, overrun_m: float = 0.0,
+    start_m: Point, *, no_fly: NoFly | None = None,
 ) -> tuple[Point, ...]:
-    """The zigzag of the remainder, starting at the corner nearest ``start_m``, its lanes
-    ``overrun_m`` longer at their ends (:func:`mission.zigzag.overrun_lanes`).
+    """The zigzag of the remainder, starting at the corner nearest ``start_m``.
 
     ``start_m`` is where the successor will be when it starts the extension: the end of its own
     remaining path. The result is appended after that path. A remainder that is not convex, or
@@ -170,13 +169,10 @@ def takeover_path(
     """
     if isinstance(remainder_m, Polygon) and is_convex(remainder_m) and (
             no_fly is None or not no_fly.zones_m):
-        return overrun_lanes(zigzag(remainder_m, direction_rad, spacing_m, inset_m,
-                                    start_near_m=start_m), direction_rad, overrun_m)
+        return zigzag(remainder_m, direction_rad, spacing_m, inset_m, start_near_m=start_m)
     nofly = NoFly(()) if no_fly is None else no_fly
     path, _ = sweep_path(remainder_m, direction_rad, spacing_m, inset_m, nofly=nofly,
                          start_near_m=start_m)
-    path = overrun_lanes(path, direction_rad, overrun_m,
-                         keep_out=nofly.keep_out_m if nofly.zones_m else None)
     return (*nofly.path(start_m, path[0]), *path)
 
 
@@ -214,8 +210,7 @@ def plan_takeover(
                         path_m=own)
     start = own[-1] if own else fleet.drones[successor].path_m[-1]
     ext = takeover_path(remainder, fleet.sweep_direction_rad, fleet.lane_spacing_m,
-                        fleet.coverage_radius_m, start, no_fly=fleet.area.nofly,
-                        overrun_m=fleet.lane_overrun_m)
+                        fleet.coverage_radius_m, start, no_fly=fleet.area.nofly)
     return Takeover(failed=failed, successor=successor, remainder_m=remainder, extension_m=ext,
                     path_m=own + ext)
 

@@ -12,18 +12,14 @@ within R_d of the path, provided ``spacing_m <= 2 R_d`` and ``inset_m <= R_d``.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
-from shapely.geometry import LineString, Polygon
-from shapely.geometry.base import BaseGeometry
+from shapely.geometry import Polygon
 
 from mission.decomposition import Chains, chains, from_uv
 
 Point = tuple[float, float]
 Lane = tuple[Point, Point]  # (start, end), start -> end along +u (the lane direction)
-_ALONG_TOLERANCE = 1e-6  # sine of the angle within which a segment runs along the lanes
-_SQUARE_LEG_SINE = math.sin(math.radians(1.0))  # a leg within 1 deg of square to the lanes
 
 
 def lane_offsets(ch: Chains, spacing_m: float, inset_m: float) -> list[float]:
@@ -145,63 +141,3 @@ def lane_groups(path: tuple[Point, ...] | list[Point], direction_rad: float,
             groups.append([i])
             last_v = v
     return groups
-
-
-def overrun_lanes(path_m: Sequence[Point], direction_rad: float, overrun_m: float, *,
-                  keep_out: BaseGeometry | None = None) -> tuple[Point, ...]:
-    """``path_m`` with every lane reaching ``overrun_m`` further at each end where it turns
-    onto a slanted leg, and where the path starts or ends on it: a lane's last point moves on
-    along the lane, its first point back along it. Points that would move into ``keep_out``
-    stay.
-
-    An autopilot takes a waypoint as reached within its acceptance radius and turns for the
-    next one there, so a lane flown to its exact end stops that far short of it. Where the
-    outline beyond slants, the corner there is then left outside R_d by up to that much (a
-    triangle's and a thin strip's sweeps: 3.1 and 4.5 m, ``tests/unit/sitl_mock/
-    test_sweep_flight_coverage.py``). Overrun by the acceptance radius, the lanes are flown at
-    least as far as the coverage needs. A lane is a segment along ``direction_rad``;
-    collinear waypoints (a lane broken by a zone) are not ends.
-    """
-    pts = [(float(x), float(y)) for x, y in path_m]
-    if overrun_m <= 0.0 or len(pts) < 2:
-        return tuple(pts)
-    ux, uy = math.cos(direction_rad), math.sin(direction_rad)
-
-    def along(a: Point, b: Point) -> bool:
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        length = math.hypot(dx, dy)
-        return length > 0.0 and abs(dx * uy - dy * ux) <= _ALONG_TOLERANCE * length
-
-    def slanted(a: Point, b: Point) -> bool:
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        return abs(dx * ux + dy * uy) > _SQUARE_LEG_SINE * math.hypot(dx, dy)
-
-    def unit(a: Point, b: Point) -> Point:
-        length = math.dist(a, b)
-        return (b[0] - a[0]) / length, (b[1] - a[1]) / length
-
-    last = len(pts) - 1
-    out = list(pts)
-    for i, p in enumerate(pts):
-        into = i > 0 and along(pts[i - 1], p)
-        out_of = i < last and along(p, pts[i + 1])
-        # A piece of a cut zigzag may start or end on the leg between two lanes: the lane
-        # next to that end keeps it, or the leg, which covers part of the piece's sub-area,
-        # would slant away from it.
-        # Square to the lanes, a leg joins two ends level with each other, whose outline's
-        # corners lie beside them, within R_d already (a rectangle's): only a slanted one's
-        # ends overrun.
-        if into and not out_of and i != last - 1:  # a lane ends here: on along it
-            dx, dy = unit(pts[i - 1], p)
-            if i < last and not slanted(p, pts[i + 1]):
-                continue
-        elif out_of and not into and i != 1:  # a lane starts here: back along it
-            dx, dy = unit(pts[i + 1], p)
-            if i > 0 and not slanted(pts[i - 1], p):
-                continue
-        else:
-            continue
-        moved = (p[0] + overrun_m * dx, p[1] + overrun_m * dy)
-        if keep_out is None or not keep_out.intersects(LineString([p, moved])):
-            out[i] = moved
-    return tuple(out)

@@ -298,8 +298,7 @@ def fleet_plan(config: ScenarioConfig, area: OperatingArea) -> FleetPlan:
     return plan_fleet(area, drones=config.fleet.drones, proportions=config.fleet.proportions,
                       launch_deg=config.fleet.launch_deg, coverage_radius_m=radius_m,
                       lane_spacing_m=config.search.lane_spacing_m, altitude_m=altitude_m,
-                      speed_m_s=config.fleet.speed_m_s, split=config.fleet.split,
-                      lane_overrun_m=config.fleet.acceptance_radius_m)
+                      speed_m_s=config.fleet.speed_m_s, split=config.fleet.split)
 
 
 def _progress(drone: int, vehicle: _Vehicle, first_lane: int) -> SweepProgress:

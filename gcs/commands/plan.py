@@ -94,7 +94,6 @@ def _plan_fleet(args: argparse.Namespace, config: ScenarioConfig, area: Operatin
         altitude_m=altitude_m,
         speed_m_s=config.fleet.speed_m_s,
         split=config.fleet.split,
-        lane_overrun_m=config.fleet.acceptance_radius_m,
         split_field="--split" if getattr(args, "split", None) is not None else "fleet.split",
         drones_field="--drones" if args.drones is not None else "fleet.drones",
         proportions_field="--proportions" if args.proportions is not None

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Polygon
 
 from mission.decomposition import decompose, optimal_sweep_direction, width_m
-from mission.zigzag import lane_groups, lanes, overrun_lanes, path_length_m, zigzag
+from mission.zigzag import lane_groups, lanes, path_length_m, zigzag
 from tests.shapes import (
     DODECAGON_M,
     PENTAGON_M,
@@ -147,34 +147,3 @@ def test_every_sub_area_is_covered_by_its_own_zigzag(data: st.DataObject) -> Non
         width = width_m(sub.polygon_m, sub.direction.normal_rad)
         assert len(lane_groups(path, sub.direction.direction_rad)) <= max(
             1, math.ceil(width / (2 * radius) - 1e-9))
-
-
-def test_overrun_lanes_lengthen_lanes_at_slanted_legs_and_at_the_paths_ends() -> None:
-    slanted = [(0.0, 0.0), (1000.0, 0.0), (1100.0, 1000.0), (-100.0, 1000.0)]
-    assert overrun_lanes(slanted, 0.0, 5.0) == (
-        (-5.0, 0.0), (1005.0, 0.0), (1105.0, 1000.0), (-105.0, 1000.0))  # the leg keeps its slant
-    # a leg square to the lanes joins ends beside the outline's corners, within R_d already
-    square = [(0.0, 0.0), (1000.0, 0.0), (1000.0, 1000.0), (0.0, 1000.0)]
-    assert overrun_lanes(square, 0.0, 5.0) == (
-        (-5.0, 0.0), (1000.0, 0.0), (1000.0, 1000.0), (-5.0, 1000.0))
-    assert overrun_lanes(slanted, 0.0, 0.0) == tuple(slanted)
-
-
-def test_overrun_leaves_collinear_points_single_points_and_keep_out_alone() -> None:
-    # a lane broken by a zone (collinear), then a one-point lane between two legs
-    path = [(0.0, 0.0), (100.0, 0.0), (300.0, 0.0), (320.0, 50.0), (310.0, 100.0), (0.0, 100.0)]
-    run = overrun_lanes(path, 0.0, 5.0)
-    assert run[0] == (-5.0, 0.0) and run[1] == (100.0, 0.0) and run[2] == (305.0, 0.0)
-    assert run[3] == (320.0, 50.0)  # a point lane, not along the lanes either way
-    assert run[4] == (315.0, 100.0) and run[5] == (-5.0, 100.0)
-    zone = Polygon([(302.0, -10.0), (320.0, -10.0), (320.0, 10.0), (302.0, 10.0)])
-    assert overrun_lanes(path, 0.0, 5.0, keep_out=zone)[2] == (300.0, 0.0)
-
-
-def test_a_piece_cut_on_a_leg_keeps_the_lane_beside_that_end() -> None:
-    # it ends on the leg between two lanes: the leg covers part of its sub-area, so it keeps
-    # its line, and the lane before it its end
-    piece = [(0.0, 0.0), (1000.0, 0.0), (1000.0, 400.0)]
-    assert overrun_lanes(piece, 0.0, 5.0) == ((-5.0, 0.0), (1000.0, 0.0), (1000.0, 400.0))
-    assert overrun_lanes(piece[::-1], 0.0, 5.0) == (
-        (1000.0, 400.0), (1000.0, 0.0), (-5.0, 0.0))
