@@ -32,4 +32,5 @@ def test_mavsdk_probe_passes_against_real_px4(px4_launcher, real_fleet):
     out = proc.stdout + proc.stderr
     print(out)
     assert proc.returncode == 0, out
-    assert out.strip().splitlines()[-1] == "13 passed, 0 failed", out
+    # the probe's own summary; MAVSDK may log a socket error after it as it shuts down
+    assert "13 passed, 0 failed" in [line.strip() for line in out.splitlines()], out
