@@ -1249,14 +1249,11 @@ class ControlCenter:
         """The better spots the drones' own counts point to, or None to stay."""
         deployed = [(self._spot_of(k), getattr(self.agents[k].strategy, "deployed_users", None))
                     for k in self._deploy_targets if k in self.agents]
-        if not deployed or any(u is None for _, u in deployed):
-            return None
         n = len(deployed)
         ranked = choose_deployment(self.bus.all_spots(), n, min_separation_m=self.radius_m)
         count = min(len(self.bus.samples_m), len(self.bus.sample_users))
         samples_m = np.asarray(self.bus.samples_m[:count], dtype=float).reshape(-1, 2)
-        return second_round([(p, int(u)) for p, u in deployed if u is not None],
-                            [(s.position_m, s.users) for s in ranked], samples_m,
+        return second_round(deployed, [(s.position_m, s.users) for s in ranked], samples_m,
                             self.bus.sample_users[:count], self.radius_m,
                             area=self.plan.area.polygon_m)
 

@@ -59,14 +59,16 @@ def counted_value(spots: Sequence[tuple[Vec, int | None]], est: DensityEstimate,
     return counted + (1.0 - discount) * (value - counted)
 
 
-def second_round(deployed: Sequence[tuple[Vec, int]], reported: Sequence[tuple[Vec, int]],
+def second_round(deployed: Sequence[tuple[Vec, int | None]],
+                 reported: Sequence[tuple[Vec, int]],
                  samples_m: npt.ArrayLike, sample_users: npt.ArrayLike, radius_m: float, *,
                  area: BaseGeometry | None = None,
                  min_gain_share: float = MIN_GAIN_SHARE,
                  ) -> tuple[tuple[Vec, ...], float, float] | None:
     """Where the fleet should move after the first round, or None to stay.
 
-    ``deployed``: each drone's refined spot and the users it counted there; ``reported``: the
+    ``deployed``: each drone's refined spot and the users it counted there (None: not yet
+    counted, and no second round); ``reported``: the
     searches' spots, ranked; ``samples_m`` / ``sample_users``: every sample so far, the
     deployment's included, refitted in ``area`` (:func:`mission.coverage.union_deployment`).
     The candidates are :func:`mission.coverage.measured_or_union` from the reported, the
@@ -75,14 +77,17 @@ def second_round(deployed: Sequence[tuple[Vec, int]], reported: Sequence[tuple[V
     estimate where its disks overlap. Returns the best candidate's spots, its value and the
     deployment's, if it gains more than ``min_gain_share``.
     """
-    n = len(deployed)
+    counted = [(p, u) for p, u in deployed if u is not None]
+    if not deployed or len(counted) < len(deployed):
+        return None
+    n = len(counted)
     union, est = union_deployment(samples_m, sample_users, n, radius_m, area=area)
     sampled = disjoint_sampled_spots(samples_m, sample_users, n, radius_m)
-    known = {_key(p): u for p, u in (*sampled, *reported, *deployed)}
+    known = {_key(p): u for p, u in (*sampled, *reported, *counted)}
     # the estimate around the drones is fitted to their refinement's probes: not discounted
-    now = hybrid_value(deployed, est, radius_m)[0]
+    now = hybrid_value(counted, est, radius_m)[0]
     candidates = [measured_or_union(union, spots, est, radius_m)[0]
-                  for spots in (reported, sampled, deployed) if spots]
+                  for spots in (reported, sampled, counted) if spots]
     best, value = None, now * (1.0 + min_gain_share)
     for spots in candidates:
         v = counted_value([(p, known.get(_key(p))) for p in spots], est, radius_m)

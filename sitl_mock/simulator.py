@@ -782,15 +782,13 @@ def _second_round(strategies: Sequence[StrategyBase], reports: Sequence[Spot], k
     sample ``k``: True if the fleet was sent to better spots."""
     deployed = [(s.deployed_spot_m, s.deployed_users) for s in strategies
                 if s.deployed_spot_m is not None]
-    if not deployed or any(u is None for _, u in deployed):
-        return False
     n, radius = len(deployed), plan.coverage_radius_m
     ranked = [(s.position_m, s.users) for s in deployment_from(reports, [], n, radius)]
     samples_m = np.column_stack([np.concatenate([x[: k + 1] for x in xs]),
                                  np.concatenate([y[: k + 1] for y in ys])])
     sample_users = np.concatenate([c[: k + 1] for c in cs])
-    moved = second_round([(p, int(u)) for p, u in deployed if u is not None], ranked,
-                         samples_m, sample_users, radius, area=plan.area.polygon_m)
+    moved = second_round(deployed, ranked, samples_m, sample_users, radius,
+                         area=plan.area.polygon_m)
     if moved is None:
         return False
     log.debug("second round: %.0f users counted, %.0f on offer", moved[2], moved[1])
